@@ -3,7 +3,9 @@ direct actions, and the non-finite guard."""
 
 from __future__ import annotations
 
+import math
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -139,7 +141,7 @@ def test_engine_gradient_equals_torch_autograd(config: PolicyConfig) -> None:
     cfg = SPPOConfig(entropy_coef=0.05, value_coef=0.7, clip_range=0.2)
     engine = _Engine(policy, cfg)
     terms, _ = engine.evaluate(batch)
-    engine.gradient(batch, slice(None))
+    engine.gradient(batch, np.arange(n))
 
     o, m = torch.from_numpy(obs), torch.from_numpy(mask)
     logp = policy.torch_log_probs(o, m)
@@ -298,23 +300,54 @@ def test_nan_midway_rolls_back_every_step(monkeypatch: pytest.MonkeyPatch) -> No
     episode = override_episode(policy, 0, Action.R, Action.F)
     digest = policy.weights_sha256()
     calls = {"n": 0}
-    original = _Engine.gradient
+    original = _Engine.epoch
 
-    def poisoned(self: _Engine, batch: _Batch, idx: slice) -> float:
-        clipped = original(self, batch, idx)
+    def poisoned(self: _Engine, batch: _Batch, order: np.ndarray) -> tuple[int, bool, float]:
+        result = original(self, batch, order)
         calls["n"] += 1
-        if calls["n"] == 4:  # after three Adam steps have moved the flat parameters
-            self.grad[0] = np.nan
-        return clipped
+        if calls["n"] == 2:  # after two passes of Adam steps have moved the flat parameters
+            self.theta[0] = np.nan
+        return result
 
-    monkeypatch.setattr(_Engine, "gradient", poisoned)
+    monkeypatch.setattr(_Engine, "epoch", poisoned)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        stats = SharedPPO().update(policy, SharedRolloutBuffer(), episode)
-    assert calls["n"] == 4
-    assert not stats.accepted and stats.stop_reason == "non-finite gradient"
+        stats = SharedPPO(SPPOConfig(target_kl=math.inf, plateau_tol=0.0)).update(
+            policy, SharedRolloutBuffer(), episode
+        )
+    assert calls["n"] == 2
+    assert not stats.accepted and stats.stop_reason == "non-finite parameter"
     assert any(issubclass(w.category, UpdateRejectedWarning) for w in caught)
     assert policy.weights_sha256() == digest
+
+
+def test_a_non_finite_gradient_stops_the_pass_before_its_step() -> None:
+    """Inside the compiled pass: the step whose gradient is not finite is not taken, and
+    the update is rejected with the policy unchanged."""
+    policy = Policy(47, seed=0)
+    episode = override_episode(policy, 0, Action.R, Action.F)
+    ppo = SharedPPO()
+    adv, targets = ppo.advantages(policy, episode)
+    batch = ppo._batch(policy, episode, adv, targets, [])
+    batch.obs[7, 0] = np.inf  # the second minibatch (samples 5..9) meets it
+    engine = _Engine(policy, ppo.config)
+    theta = engine.theta.copy()
+    steps, ok, _ = engine.epoch(batch, np.arange(len(batch)))
+    assert (steps, ok) == (1, False)
+    assert engine.step_count == 1
+    assert not np.array_equal(engine.theta, theta)  # the first step was taken
+    digest = policy.weights_sha256()
+    with pytest.warns(UpdateRejectedWarning, match="non-finite"):
+        stats = ppo.update(policy, SharedRolloutBuffer(), _poison_obs(episode, 7))
+    assert not stats.accepted
+    assert policy.weights_sha256() == digest
+
+
+def _poison_obs(episode: list[Transition], k: int) -> list[Transition]:
+    t = episode[k]
+    obs = np.array(t.obs, copy=True)
+    obs[0] = np.inf
+    return [*episode[:k], replace(t, obs=obs), *episode[k + 1 :]]
 
 
 def test_config_and_input_errors() -> None:

@@ -64,6 +64,8 @@ import torch
 from numpy.typing import NDArray
 from torch import nn
 
+from shared_autonomy import _kernels
+from shared_autonomy._kernels import layer_table
 from shared_autonomy.buffer import SharedRolloutBuffer
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.policy import Policy
@@ -234,21 +236,14 @@ def _linears(*nets: nn.Sequential) -> list[list[nn.Linear]]:
     return [[m for m in net if isinstance(m, nn.Linear)] for net in nets]
 
 
-@dataclass(eq=False)
-class _Layer:
-    weight: F32
-    """``(in, out)`` view into the flat parameter vector."""
-    bias: F32
-    grad_weight: F32
-    grad_bias: F32
-
-
 class _Engine:
     """The policy's actor and critic over one flat float32 parameter vector, with Adam.
 
-    Forward and backward passes are written out for the MLPs (the gradients equal torch
-    autograd's); parameters, gradients and Adam moments are single flat arrays, so the
-    optimiser step is a dozen vector operations whatever the depth.
+    The minibatch work (forward, the hand-written backward pass, the norm clip and the Adam
+    step) runs in the compiled kernels of :mod:`shared_autonomy._kernels`, one call per pass
+    over the samples; the gradients equal torch autograd's. Gradients and Adam moments are
+    a float64 flat vector beside the parameters; the Adam moments are float32, as torch keeps
+    them.
     """
 
     def __init__(self, policy: Policy, config: SPPOConfig) -> None:
@@ -256,124 +251,87 @@ class _Engine:
         self.config = config
         self.inv_temperature = 1.0 / policy.config.temperature
         self.relu = policy.config.activation == "relu"
-        modules = _linears(policy.net.actor, policy.net.critic)
-        size = sum(m.in_features * m.out_features + m.out_features for t in modules for m in t)
+        actor, critic = _linears(policy.net.actor, policy.net.critic)
+        self.actor = layer_table([(m.in_features, m.out_features) for m in actor])
+        end = int(self.actor[-1, 3] + self.actor[-1, 1])
+        self.critic = layer_table([(m.in_features, m.out_features) for m in critic], end)
+        size = int(self.critic[-1, 3] + self.critic[-1, 1])
         self.theta = np.zeros(size, dtype=np.float32)
-        self.grad = np.zeros(size, dtype=np.float32)
+        self.grad = np.zeros(size)
         self.m = np.zeros(size, dtype=np.float32)
         self.v = np.zeros(size, dtype=np.float32)
-        self.tmp = np.zeros(size, dtype=np.float32)
         self.step_count = 0
-        self.towers: list[list[_Layer]] = []
-        offset = 0
-        for tower in modules:
-            layers = []
-            for module in tower:
-                n_in, n_out = module.in_features, module.out_features
-                end = offset + n_in * n_out
-                layer = _Layer(
-                    self.theta[offset:end].reshape(n_in, n_out),
-                    self.theta[end : end + n_out],
-                    self.grad[offset:end].reshape(n_in, n_out),
-                    self.grad[end : end + n_out],
-                )
-                layer.weight[...] = module.weight.detach().numpy().T
-                layer.bias[...] = module.bias.detach().numpy()
-                layers.append(layer)
-                offset = end + n_out
-            self.towers.append(layers)
+        for table, modules in ((self.actor, actor), (self.critic, critic)):
+            for row, module in zip(table, modules, strict=True):
+                self.weight(row)[...] = module.weight.detach().numpy().T
+                self.theta[row[3] : row[3] + row[1]] = module.bias.detach().numpy()
 
-    def _tower_forward(self, layers: list[_Layer], x: F32) -> tuple[F32, list[F32]]:
-        inputs = []
-        last = len(layers) - 1
-        for k, layer in enumerate(layers):
-            inputs.append(x)
-            x = x @ layer.weight
-            x += layer.bias
-            if k < last:
-                x = np.maximum(x, 0.0) if self.relu else np.tanh(x, out=x)
-        return x, inputs
+    def weight(self, row: NDArray[np.int64], flat: NDArray[Any] | None = None) -> NDArray[Any]:
+        """The ``(in, out)`` weight of layer ``row`` as a view into ``flat`` (θ by default)."""
+        n_in, n_out, at = int(row[0]), int(row[1]), int(row[2])
+        return (self.theta if flat is None else flat)[at : at + n_in * n_out].reshape(n_in, n_out)
 
-    def _tower_backward(self, layers: list[_Layer], inputs: list[F32], g: F32) -> None:
-        for k in range(len(layers) - 1, -1, -1):
-            layer = layers[k]
-            np.matmul(inputs[k].T, g, out=layer.grad_weight)
-            g.sum(axis=0, out=layer.grad_bias)
-            if k > 0:
-                h = inputs[k]
-                g = g @ layer.weight.T
-                if self.relu:
-                    g *= h > 0
-                else:
-                    g *= 1.0 - h * h
+    def forward(self, obs: F32) -> tuple[F32, F32]:
+        """Logits ``(N, 4)`` and values ``(N,)`` on a whole batch (numpy: on hundreds of
+        rows, BLAS beats the per-row kernels)."""
+        towers = []
+        for table in (self.actor, self.critic):
+            x = obs
+            for k, row in enumerate(table):
+                x = x @ self.weight(row)
+                x += self.theta[row[3] : row[3] + row[1]]
+                if k < len(table) - 1:
+                    x = np.maximum(x, 0.0) if self.relu else np.tanh(x, out=x)
+            towers.append(x)
+        return towers[0], towers[1][:, 0]
 
-    def forward(self, obs: F32) -> tuple[F32, F32, list[list[F32]]]:
-        logits, actor_inputs = self._tower_forward(self.towers[0], obs)
-        value, critic_inputs = self._tower_forward(self.towers[1], obs)
-        return logits, value[:, 0], [actor_inputs, critic_inputs]
+    def gradient(self, batch: _Batch, samples: NDArray[np.int64]) -> float:
+        """Write the loss gradient on ``batch[samples]`` into :attr:`grad`; return the share
+        of those samples the clip cut off. (Losses are evaluated per epoch, by
+        :meth:`evaluate`; a non-finite input shows up as a non-finite gradient.)"""
+        cut = _kernels.minibatch_gradient(
+            self.theta, self.actor, self.critic, self.relu, samples, *batch.arrays(),
+            *self._loss_settings(), self.grad,
+        )  # fmt: skip
+        return float(cut) / len(samples)
 
-    def gradient(self, batch: _Batch, idx: slice) -> float:
-        """Write the loss gradient on ``batch[idx]`` into :attr:`grad`; return the share of
-        samples the clip cut off. (Losses are evaluated per epoch, by :meth:`evaluate`; a
-        non-finite input shows up as a non-finite gradient.)"""
+    def epoch(self, batch: _Batch, order: NDArray[np.int64]) -> tuple[int, bool, float]:
+        """One pass over ``batch`` in ``order``, in minibatches: ``(steps, ok, summed clip
+        fraction)``; ``ok`` is False when a gradient was not finite (the pass stopped)."""
         cfg = self.config
-        obs = batch.obs[idx]
-        logits, value, cache = self.forward(obs)
-        dl, clipped = _policy_gradient(
-            logits, batch, idx, self.inv_temperature, cfg.clip_range, cfg.entropy_coef
-        )
-        self._tower_backward(self.towers[0], cache[0], dl)
-        dvalue = value - batch.target[idx]
-        dvalue *= batch.value_weight[idx]
-        dvalue *= 2.0 * cfg.value_coef / obs.shape[0]
-        self._tower_backward(self.towers[1], cache[1], dvalue[:, None])
-        return clipped
+        steps, failed, clipped = _kernels.run_epoch(
+            self.theta, self.grad, self.m, self.v, self.step_count, self.actor, self.critic,
+            self.relu, order, cfg.minibatch_size, *batch.arrays(), *self._loss_settings(),
+            cfg.learning_rate, cfg.adam_eps, cfg.max_grad_norm,
+        )  # fmt: skip
+        self.step_count += int(steps)
+        return int(steps), not failed, float(clipped)
+
+    def _loss_settings(self) -> tuple[float, float, float, float]:
+        cfg = self.config
+        return self.inv_temperature, cfg.clip_range, cfg.entropy_coef, cfg.value_coef
 
     def evaluate(self, batch: _Batch) -> tuple[_Terms, F32]:
         """Full-batch loss terms (no gradient) and log-probabilities ``(N, 4)``."""
         cfg = self.config
-        logits, value, _ = self.forward(batch.obs)
+        logits, value = self.forward(batch.obs)
         terms = _policy_terms(logits, batch, self.inv_temperature, cfg.clip_range)
         diff = (value - batch.target) * batch.value_weight
         value_loss = float(np.dot(diff, diff)) / len(batch)
         total = terms.policy_loss + cfg.value_coef * value_loss - cfg.entropy_coef * terms.entropy
         return _Terms(total, terms.policy_loss, value_loss, terms.entropy, 0.0), terms.logp
 
-    def adam_step(self) -> bool:
-        """Clip the gradient norm and take one Adam step; False if the gradient is not finite."""
-        cfg, g, m, v, tmp = self.config, self.grad, self.m, self.v, self.tmp
-        sq = float(np.dot(g, g))
-        if not math.isfinite(sq):
-            return False
-        norm = math.sqrt(sq)
-        if norm > cfg.max_grad_norm:
-            g *= cfg.max_grad_norm / (norm + 1e-6)
-        self.step_count += 1
-        b1, b2 = 0.9, 0.999
-        np.subtract(g, m, out=tmp)  # m ← b1 m + (1 − b1) g
-        tmp *= 1.0 - b1
-        m += tmp
-        np.multiply(g, g, out=tmp)  # v ← b2 v + (1 − b2) g²
-        tmp -= v
-        tmp *= 1.0 - b2
-        v += tmp
-        # θ ← θ − lr m̂ / (√v̂ + ε), with the bias corrections folded into two scalars.
-        root_bc2 = math.sqrt(1.0 - b2**self.step_count)
-        np.sqrt(v, out=tmp)
-        tmp += cfg.adam_eps * root_bc2
-        np.divide(m, tmp, out=tmp)
-        tmp *= cfg.learning_rate * root_bc2 / (1.0 - b1**self.step_count)
-        self.theta -= tmp
-        return True
-
     def write_back(self) -> None:
         """Copy the flat parameters into the policy's torch modules and refresh its cache."""
         net = self.policy.net
         with torch.no_grad():
-            for tower, modules in zip(self.towers, _linears(net.actor, net.critic), strict=True):
-                for layer, module in zip(tower, modules, strict=True):
-                    module.weight.copy_(torch.from_numpy(np.ascontiguousarray(layer.weight.T)))
-                    module.bias.copy_(torch.from_numpy(layer.bias.copy()))
+            for table, modules in zip(
+                (self.actor, self.critic), _linears(net.actor, net.critic), strict=True
+            ):
+                for row, module in zip(table, modules, strict=True):
+                    module.weight.copy_(torch.from_numpy(np.ascontiguousarray(self.weight(row).T)))
+                    bias = self.theta[row[3] : row[3] + row[1]]
+                    module.bias.copy_(torch.from_numpy(bias.copy()))
         self.policy.refresh()
 
 
@@ -399,9 +357,18 @@ class _Batch:
     def __len__(self) -> int:
         return int(self.obs.shape[0])
 
-    def take(self, order: NDArray[np.int64]) -> _Batch:
-        """The samples in ``order`` (so that minibatches are contiguous slices)."""
-        return _Batch(**{name: getattr(self, name)[order] for name in self.__dataclass_fields__})
+    def arrays(self) -> tuple[F32, F32, NDArray[np.int64], F32, F32, F32, F32, F32]:
+        """The columns the loss reads, in the kernels' argument order."""
+        return (
+            self.obs,
+            self.mask_add,
+            self.action,
+            self.advantage,
+            self.anchor,
+            self.weight,
+            self.target,
+            self.value_weight,
+        )
 
 
 @dataclass(frozen=True)
@@ -448,44 +415,6 @@ def _policy_terms(
     surrogate = np.minimum(ratio * batch.advantage, clipped * batch.advantage)
     policy_loss = -float(np.dot(batch.weight, surrogate)) / n
     return _PolicyTerms(policy_loss, entropy, 0.0, logp)
-
-
-_ROWS = np.arange(4096)
-
-
-def _policy_gradient(
-    logits: F32,
-    batch: _Batch,
-    idx: slice,
-    inv_temperature: float,
-    clip_range: float,
-    entropy_coef: float,
-) -> tuple[F32, float]:
-    """Gradient of ``−mean(w · min(ρA, clip(ρ)A)) − c · mean(H)`` on ``batch[idx]`` w.r.t.
-    the raw logits, and the share of samples whose gradient the clip cut off."""
-    action = batch.action[idx]
-    adv = batch.advantage[idx]
-    n = logits.shape[0]
-    rows = _ROWS[:n] if n <= _ROWS.shape[0] else np.arange(n)
-    p, logp = _log_softmax(logits, batch.mask_add[idx], inv_temperature)
-    ratio = p[rows, action] / batch.anchor[idx]
-    # The unclipped branch is the minimum unless ρ is outside [1 − ε, 1 + ε] on the side
-    # the advantage pushes towards; there the sample gives no gradient.
-    use1 = np.where(adv >= 0, ratio <= 1.0 + clip_range, ratio >= 1.0 - clip_range)
-    # d(−w ρ A / n)/d log π(a|s) = −w A ρ / n, and d log π(a|s)/d l_j = 1[j = a] − p_j.
-    g = batch.weight[idx] * adv
-    g *= ratio
-    g *= use1
-    g *= -inv_temperature / n
-    dl = p * (-g[:, None])
-    dl[rows, action] += g
-    # Entropy bonus −c·mean(H), H = −Σ p log p: dH/dl_j = −p_j (log p_j + H).
-    entropy_rows = (p * logp).sum(axis=1)
-    logp -= entropy_rows[:, None]
-    logp *= p
-    logp *= entropy_coef * inv_temperature / n
-    dl += logp
-    return dl, 1.0 - float(np.count_nonzero(use1)) / n
 
 
 # --------------------------------------------------------------------------- the algorithm
@@ -654,12 +583,11 @@ class SharedPPO:
         kl = 0.0
         after = before
         for _ in range(cfg.max_epochs):
-            shuffled = batch.take(rng.permutation(n))
-            for lo in range(0, n, cfg.minibatch_size):
-                clipped_sum += engine.gradient(shuffled, slice(lo, lo + cfg.minibatch_size))
-                if not engine.adam_step():
-                    return self._reject(policy, "non-finite gradient", n_fresh, n_reused, start)
-                steps += 1
+            taken, ok, clipped = engine.epoch(batch, rng.permutation(n))
+            if not ok:
+                return self._reject(policy, "non-finite gradient", n_fresh, n_reused, start)
+            steps += taken
+            clipped_sum += clipped
             epochs += 1
             if not bool(np.isfinite(engine.theta).all()):
                 return self._reject(policy, "non-finite parameter", n_fresh, n_reused, start)
