@@ -4,7 +4,7 @@ The case of the issue: a 30-step episode just ended and the shared rollout buffe
 300 human-in-the-loop samples of earlier episodes. Each repetition starts from the same
 policy and buffer, so every repetition does the same work. The table also shows the
 same update with torch autograd doing the minibatch steps, measured in the same run, to
-show why the update runs on its own numpy engine.
+show why the update runs on its own compiled engine.
 
 Target: p95 ≤ 100 ms.
 

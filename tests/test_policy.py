@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -14,6 +16,7 @@ from shared_autonomy.policy import (
     Policy,
     PolicyConfig,
     load_base_policy,
+    masked_log_softmax,
 )
 
 
@@ -31,25 +34,61 @@ def random_batch(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 )
 def test_numpy_path_equals_torch(config: PolicyConfig) -> None:
     policy = Policy(47, config, seed=3)
-    # Larger weights than at initialisation, so the comparison is not trivially near uniform.
+    obs, mask = random_batch(256)
+    # At the weights a policy has (initialisation here; the shipped π0 below), the float64
+    # numpy paths match the float32 torch forward within 1e-6.
+    with torch.no_grad():
+        expected = policy.torch_log_probs(torch.from_numpy(obs), torch.from_numpy(mask)).exp()
+    single = np.stack([policy.probabilities(o, m) for o, m in zip(obs, mask, strict=True)])
+    for got in (policy.probabilities(obs, mask), single):
+        assert got.dtype == np.float64 and got.shape == (256, 4)
+        np.testing.assert_allclose(got, expected.numpy(), atol=1e-6, rtol=0)
+
+    # Larger weights, so the comparison is not near uniform. float32 rounding in torch itself
+    # then reaches ~1e-6 (it depends on the CPU's kernels), so the reference is the same torch
+    # module in float64: the numpy paths compute the same function to ~1e-12.
     with torch.no_grad():
         for p in policy.net.parameters():
             p.mul_(8.0)
     policy.refresh()
-    obs, mask = random_batch(256)
+    net64 = copy.deepcopy(policy.net).double()
+    obs64, mask_t = torch.from_numpy(obs).double(), torch.from_numpy(mask)
     with torch.no_grad():
-        expected = policy.torch_log_probs(torch.from_numpy(obs), torch.from_numpy(mask)).exp()
-        values = policy.torch_values(torch.from_numpy(obs))
+        expected = masked_log_softmax(net64.actor(obs64), mask_t, config.temperature).exp()
+        values = net64.critic(obs64).squeeze(-1)
     got = policy.probabilities(obs, mask)
-    assert got.dtype == np.float64 and got.shape == (256, 4)
-    np.testing.assert_allclose(got, expected.numpy(), atol=1e-6, rtol=0)
-    # float32 torch vs float64 numpy: values reach ~100s here, so compare relatively.
-    np.testing.assert_allclose(policy.value(obs), values.numpy(), atol=1e-4, rtol=1e-5)
-    # The per-step path (one state, float32 like the torch module) matches torch on every row.
+    np.testing.assert_allclose(got, expected.numpy(), atol=1e-12, rtol=0)
+    np.testing.assert_allclose(policy.value(obs), values.numpy(), atol=1e-9, rtol=1e-12)
+    # The per-step path (one state, one compiled call) matches torch on every row.
     single = np.stack([policy.probabilities(o, m) for o, m in zip(obs, mask, strict=True)])
-    np.testing.assert_allclose(single, expected.numpy(), atol=1e-6, rtol=0)
+    np.testing.assert_allclose(single, expected.numpy(), atol=1e-12, rtol=0)
     assert np.all(single[~mask] == 0.0) and np.allclose(single.sum(axis=1), 1.0, atol=1e-12)
-    assert policy.value(obs[7]) == pytest.approx(float(values[7]), rel=1e-5, abs=1e-4)
+    assert policy.value(obs[7]) == pytest.approx(float(values[7]), rel=1e-12, abs=1e-9)
+    # ... and so the float32 forward, within float32's own rounding.
+    with torch.no_grad():
+        expected32 = policy.torch_log_probs(torch.from_numpy(obs), mask_t).exp()
+    np.testing.assert_allclose(got, expected32.numpy(), atol=1e-5, rtol=0)
+
+
+def test_the_shipped_base_policy_matches_torch_within_1e_6() -> None:
+    policy = load_base_policy()
+    env = FellerBuncherEnv(encoder=policy.encoder_name, layout=policy.layout_name)
+    rows, masks = [], []
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        rows.append(obs)
+        masks.append(env.action_masks())
+        action = int(rng.choice(np.flatnonzero(masks[-1])))
+        obs, _, done, truncated, _ = env.step(action)
+        if done or truncated:
+            obs, _ = env.reset()
+    obs_b, mask_b = np.stack(rows), np.stack(masks)
+    with torch.no_grad():
+        expected = policy.torch_log_probs(torch.from_numpy(obs_b), torch.from_numpy(mask_b)).exp()
+    np.testing.assert_allclose(policy.probabilities(obs_b, mask_b), expected.numpy(), atol=1e-6)
+    single = np.stack([policy.probabilities(o, m) for o, m in zip(obs_b, mask_b, strict=True)])
+    np.testing.assert_allclose(single, expected.numpy(), atol=1e-6, rtol=0)
 
 
 def test_masked_actions_get_exactly_zero() -> None:

@@ -671,10 +671,12 @@ def _prior_tuple(prior: ArrayLike) -> list[float]:
         raise ConfigError(
             f"prior has {len(values)} entries; expected {N_ACTIONS}: one per action L, R, F, B"
         )
-    out = [float(v) for v in values]
-    for v in out:
-        if not (v >= 0 and v != math.inf):
-            raise ConfigError(f"prior = {out} must hold finite, non-negative probabilities")
+    out = list(map(float, values))
+    # One test for the common case: NaN or +inf anywhere makes the sum fail ``< inf``.
+    if not (min(out) >= 0 and out[0] + out[1] + out[2] + out[3] < math.inf):
+        for v in out:
+            if not (v >= 0 and v != math.inf):
+                raise ConfigError(f"prior = {out} must hold finite, non-negative probabilities")
     return out
 
 
@@ -684,7 +686,7 @@ def _mask_list(mask: ArrayLike | None) -> list[bool] | None:
     values = _plain_list(mask)
     if len(values) != N_ACTIONS:
         raise ConfigError(f"mask has {len(values)} entries; expected {N_ACTIONS} (L, R, F, B)")
-    return [bool(v) for v in values]
+    return list(map(bool, values))
 
 
 def _cell_tuple(layout: Layout, value: Any, name: str) -> Cell:
@@ -793,6 +795,37 @@ class Explanation:
         }
 
 
+def _align(
+    layout: Layout,
+    cell: Cell,
+    goals: tuple[Cell, ...],
+    weights: list[float],
+    goal_index: int,
+    prior: list[float],
+    config: InferenceConfig,
+    mask: list[bool] | None,
+    stacklevel: int,
+) -> tuple[list[float], list[float], bool]:
+    """Eqs. 3 and 1 at ``cell`` given goal weights and ``g*`` (all validated):
+    ``(likelihoods, posterior, degenerate)``."""
+    _, table = _weight_table(config.beta, layout.rings + layout.n_sectors + 1)
+    if config.mode == "argmax":
+        lik = _fast_likelihoods(layout, cell, goals[goal_index], table, mask)
+    else:
+        per_goal = [_fast_likelihoods(layout, cell, g, table, mask) for g in goals]
+        lik = _fast_mix(weights, per_goal)
+    post, degenerate = _fast_posterior(prior, lik)
+    if degenerate:
+        warnings.warn(
+            DegeneratePosteriorWarning(
+                f"at cell {list(cell)} no permissible action has posterior mass (the prior "
+                f"{prior} sits on actions the likelihood rules out): returned the prior"
+            ),
+            stacklevel=stacklevel + 1,
+        )
+    return lik, post, degenerate
+
+
 def _explain(
     layout: Layout,
     cell: Cell,
@@ -804,29 +837,16 @@ def _explain(
     config: InferenceConfig,
     mask: list[bool] | None,
 ) -> Explanation:
-    """Eqs. 3 and 1 at ``cell`` given goal weights and ``g*`` (all validated)."""
-    _, table = _weight_table(config.beta, layout.rings + layout.n_sectors + 1)
-    goal = goals[goal_index]
-    if config.mode == "argmax":
-        lik = _fast_likelihoods(layout, cell, goal, table, mask)
-    else:
-        per_goal = [_fast_likelihoods(layout, cell, g, table, mask) for g in goals]
-        lik = _fast_mix(weights, per_goal)
-    post, degenerate = _fast_posterior(prior, lik)
-    if degenerate:
-        warnings.warn(
-            DegeneratePosteriorWarning(
-                f"at cell {list(cell)} no permissible action has posterior mass (the prior "
-                f"{prior} sits on actions the likelihood rules out): returned the prior"
-            ),
-            stacklevel=3,
-        )
+    """:func:`_align` as the Figure-9 record."""
+    lik, post, degenerate = _align(
+        layout, cell, goals, weights, goal_index, prior, config, mask, stacklevel=4
+    )
     return Explanation(
         cell=cell,
         human_action=human_action,
         goals=goals,
         goal_probs=tuple(weights),
-        goal=goal,
+        goal=goals[goal_index],
         likelihoods=tuple(lik),
         prior=tuple(prior),
         posterior=tuple(post),
@@ -878,6 +898,17 @@ def explain_step(
 
 
 # --------------------------------------------------------------------------- the SH step
+
+
+class StepAlignment(NamedTuple):
+    """What :meth:`ShortHorizonStep.aligned` returns (probabilities in order L, R, F, B)."""
+
+    goal: Cell
+    """The evidence ``g*``."""
+    likelihoods: list[float]
+    """``p(g* | a, s)`` (Eq. 3), or the goal-marginal likelihood in ``marginal`` mode."""
+    posterior: list[float]
+    """The aligned policy π_sh(a | g*, s) (Eq. 1)."""
 
 
 class CloseReason(StrEnum):
@@ -935,6 +966,8 @@ class ShortHorizonStep:
         self._human_action = -1
         self._goals: tuple[Cell, ...] = ()
         self._belief: dict[Cell, float] = {}
+        self._space_seen: tuple[Cell, ...] | None = None
+        self._held: tuple[tuple[Cell, ...], list[float], int] = ((), [], 0)
         self.opened_at: Cell | None = None
         """The cell where the open SH step began (``None`` while closed)."""
         self.close_reason: CloseReason | None = None
@@ -984,6 +1017,7 @@ class ShortHorizonStep:
         self._goals = goals
         self._human_action = code
         self._belief = dict(zip(goals, weights, strict=True))
+        self._forget_space()
         self.opened_at = here
         return self._goal
 
@@ -1000,34 +1034,93 @@ class ShortHorizonStep:
         not in ``goal_space``. ``mask`` (e.g. ``env.action_masks()``) is ANDed with the
         band's permissibility.
         """
+        held = self._held_at(cell, goal_space)
+        if held is None:
+            return None
+        here, goals, weights, best = held
+        return _explain(
+            self.layout,
+            here,
+            self._human_action,
+            goals,
+            weights,
+            best,
+            _prior_tuple(prior),
+            self.config,
+            _mask_list(mask),
+        )
+
+    def aligned(
+        self,
+        cell: Cell | Sequence[int],
+        goal_space: Sequence[Cell] | Sequence[Sequence[int]],
+        prior: ArrayLike,
+        mask: ArrayLike | None = None,
+    ) -> StepAlignment | None:
+        """:meth:`posterior_at` without the full record: ``g*``, the likelihoods and the
+        posterior (the protocol's per-step path). Same numbers, same closing rules.
+
+        >>> from shared_autonomy.env import load_layout
+        >>> sh = ShortHorizonStep(load_layout("paper"))
+        >>> _ = sh.open((0, 0), Action.L, [(1, 1), (3, 2)])
+        >>> step = sh.aligned((0, 1), [(1, 1), (3, 2)], [0.25, 0.25, 0.25, 0.25])
+        >>> step.goal, [round(p, 3) for p in step.posterior]
+        ((1, 1), [0.018, 0.018, 0.965, 0.0])
+        """
+        held = self._held_at(cell, goal_space)
+        if held is None:
+            return None
+        here, goals, weights, best = held
+        lik, post, _ = _align(
+            self.layout,
+            here,
+            goals,
+            weights,
+            best,
+            _prior_tuple(prior),
+            self.config,
+            _mask_list(mask),
+            stacklevel=2,
+        )
+        return StepAlignment(goals[best], lik, post)
+
+    def _held_at(
+        self, cell: Cell | Sequence[int], goal_space: Sequence[Cell] | Sequence[Sequence[int]]
+    ) -> tuple[Cell, tuple[Cell, ...], list[float], int] | None:
+        """``(s, goals held, their weights, index of g*)``, or ``None`` (closing the step)
+        when it is closed, ``s`` is ``g*``, or ``g*`` left the goal space."""
         if self._goal is None:
             return None
         here = _cell_tuple(self.layout, cell, "cell")
         if here == self._goal:
             self.close(CloseReason.GOAL_REACHED)
             return None
-        goals = tuple(_cell_tuple(self.layout, g, "goal_space") for g in goal_space)
-        if self._goal not in goals:
-            self.close(CloseReason.GOAL_LEFT)
-            return None
-        held = tuple(g for g in self._goals if g in goals)
-        weights = [self._belief[g] for g in held]
-        if len(held) < len(self._goals):
-            total = 0.0
-            for w in weights:
-                total += w
-            weights = [w / total for w in weights]
-        return _explain(
-            self.layout,
-            here,
-            self._human_action,
-            held,
-            weights,
-            held.index(self._goal),
-            _prior_tuple(prior),
-            self.config,
-            _mask_list(mask),
-        )
+        space = tuple(goal_space) if type(goal_space) is list else goal_space
+        if not (
+            type(space) is tuple
+            and all(type(g) is tuple for g in space)
+            and space == self._space_seen
+        ):
+            # A new goal space (G changes only when an object is grabbed or unloaded).
+            goals = tuple(_cell_tuple(self.layout, g, "goal_space") for g in goal_space)
+            if self._goal not in goals:
+                self.close(CloseReason.GOAL_LEFT)
+                return None
+            held = tuple(g for g in self._goals if g in goals)
+            weights = [self._belief[g] for g in held]
+            if len(held) < len(self._goals):
+                total = 0.0
+                for w in weights:
+                    total += w
+                weights = [w / total for w in weights]
+            self._space_seen = goals
+            self._held = (held, weights, held.index(self._goal))
+        return (here, *self._held)
+
+    def _forget_space(self) -> None:
+        """Drop the goal space last seen, and what the open step held of it."""
+        self._space_seen = None
+        self._held = ((), [], 0)
 
     def close(self, reason: CloseReason = CloseReason.CLOSED) -> None:
         """End the open SH step (no-op while closed); the belief is kept for ``accumulate``."""
@@ -1035,6 +1128,7 @@ class ShortHorizonStep:
             self._goal = None
             self.opened_at = None
             self.close_reason = reason
+            self._forget_space()
 
     def reset(self) -> None:
         """Close and forget the evidence history (call at the start of an episode)."""

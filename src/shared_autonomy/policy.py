@@ -10,7 +10,9 @@ Two forward paths give the same numbers:
 - **torch** (:meth:`Policy.torch_log_probs`, :meth:`Policy.torch_values`), used to train;
 - **numpy** (:meth:`Policy.probabilities`, :meth:`Policy.value`), used at every protocol
   step: float64 copies of the weights are cached and refreshed by :meth:`Policy.refresh`
-  after each update, so one decision costs a few microseconds and no torch dispatch.
+  after each update. A batch goes through numpy (BLAS); one state, the per-step decision,
+  through one compiled call (:func:`shared_autonomy._kernels.masked_softmax_one`), a few
+  microseconds and no torch dispatch.
 
 A policy saves to one checkpoint file (weights, architecture, encoder and layout names,
 format version and the sha256 of the weights); loading checks the version and the hash.
@@ -45,6 +47,7 @@ import torch
 from numpy.typing import NDArray
 from torch import nn
 
+from shared_autonomy._kernels import layer_table, masked_softmax_one
 from shared_autonomy.env.actions import N_ACTIONS
 from shared_autonomy.env.encoding import get_encoder
 from shared_autonomy.env.layout import load_layout
@@ -227,6 +230,11 @@ class Policy:
         inv_t = 1.0 / self.config.temperature
         self._actor_scaled = [*self._actor_np[:-1], (head_w * inv_t, head_b * inv_t)]
         self._relu = self.config.activation == "relu"
+        # The same scaled actor as one flat vector for the compiled one-state kernel.
+        self._actor_table = layer_table([w.shape for w, _ in self._actor_scaled])
+        self._actor_flat = np.concatenate(
+            [part for w, b in self._actor_scaled for part in (w.ravel(), b)]
+        )
 
     def _forward_np(
         self, layers: Sequence[tuple[NDArray[Any], NDArray[Any]]], x: Any
@@ -252,18 +260,21 @@ class Policy:
             InvalidActionError: a row of ``mask`` forbids every action.
         """
         mask = np.asarray(mask, dtype=bool)
-        if mask.ndim == 1:  # one decision: the per-step path
-            allowed = mask.tolist()
-            if not any(allowed):
+        if mask.ndim == 1:  # one decision: the per-step path, one compiled call
+            if not any(mask.tolist()):
                 _check_masks(mask)
-            logits = self._forward_np(self._actor_scaled, np.asarray(obs, np.float64)).tolist()
-            # Four numbers: plain Python is cheaper than a handful of numpy calls here.
-            top = max(z for z, ok in zip(logits, allowed, strict=True) if ok)
-            weights = [
-                math.exp(z - top) if ok else 0.0 for z, ok in zip(logits, allowed, strict=True)
-            ]
-            total = math.fsum(weights)
-            return np.array([w / total for w in weights])
+            obs = np.asarray(obs)
+            if obs.shape != (self.obs_dim,):
+                raise ConfigError(
+                    f"obs has shape {obs.shape}; this policy reads ({self.obs_dim},) "
+                    "observations (or a batch (N, obs_dim) with masks (N, 4))"
+                )
+            if mask.shape != (N_ACTIONS,):
+                raise ConfigError(f"mask has shape {mask.shape}; expected ({N_ACTIONS},)")
+            probs: FloatArray = masked_softmax_one(
+                self._actor_flat, self._actor_table, self._relu, obs, mask
+            )
+            return probs
         _check_masks(mask)
         z = self._forward_np(self._actor_scaled, np.asarray(obs, dtype=np.float64))
         z[~mask] = -np.inf

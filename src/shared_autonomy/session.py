@@ -161,7 +161,9 @@ class Decision:
 
     @property
     def proposal(self) -> int:
-        return int(np.argmax(self.probs))
+        """``argmax`` of :attr:`probs` (the first maximum, as ``np.argmax``)."""
+        probs = self.probs.tolist()
+        return probs.index(max(probs))  # type: ignore[no-any-return]
 
     @property
     def source(self) -> Source:
@@ -367,13 +369,13 @@ class Session:
         env = self.env
         obs, mask = env.observe(), env.action_masks()
         prior = np.asarray(self.policy.probabilities(obs, mask), dtype=np.float64)
-        aligned = self.shft.posterior_at(env.cell, env.goal_space, prior, mask)
+        aligned = self.shft.aligned(env.cell, env.goal_space, prior, mask)
         if aligned is None:
             return Decision(obs, mask, prior, prior, None, None)
         if not self.experiment.shft:  # EXP-4 records the inferred goal but does not align
             return Decision(obs, mask, prior, prior, None, aligned.goal)
-        posterior = np.asarray(aligned.posterior, dtype=np.float64)
-        likelihood = np.asarray(aligned.likelihoods, dtype=np.float64)
+        posterior = np.array(aligned.posterior)
+        likelihood = np.array(aligned.likelihoods)
         return Decision(obs, mask, posterior, prior, likelihood, aligned.goal)
 
     def _ask(self, moment: Moment, allowed: Allowed, **shown: object) -> Signals:
@@ -393,19 +395,18 @@ class Session:
     def world_view(self) -> WorldView:
         """The world as the operator sees it now."""
         env = self.env
-        state, tables = env.state, env.tables
-        standing = tuple(
-            c for c, up in zip(env.layout.objects, state.on_ground[0].tolist(), strict=True) if up
-        )
+        state, tables, layout = env.state, env.tables, env.layout
+        up = state.on_ground[0].tolist()
+        standing = tuple(c for c, there in zip(layout.objects, up, strict=True) if there)
         cell = int(state.cell[0])
         return WorldView(
-            cell=tables.cell_tuples[cell],
-            carried=int(state.carried[0]),
-            capacity=env.layout.capacity,
-            standing=standing,
-            storage=env.layout.storage,
-            goal_space=tuple(env.goal_space),
-            mask=tables.mask_tuples[cell],
+            tables.cell_tuples[cell],
+            int(state.carried[0]),
+            layout.capacity,
+            standing,
+            layout.storage,
+            tuple(env.goal_space),
+            tables.mask_tuples[cell],
         )
 
     def _human_acted(self, action: int) -> None:

@@ -32,11 +32,14 @@ the policy on the shared rollout buffer and returns :class:`UpdateStats`:
 6. **Safety**: a non-finite loss, gradient or parameter rejects the whole update (with an
    :class:`UpdateRejectedWarning`); the policy stays bit-identical to before.
 
-The per-minibatch work runs on a small numpy engine (flat float32 parameters, hand-written
-backward pass, Adam) rather than torch autograd: with minibatches of 5 the cost is dispatch,
-not arithmetic, and this is about 10× faster than torch autograd on the same steps (a pass
-over 330 samples in about 15 ms, see ``bench/update_latency.py``). Its gradients equal
-torch autograd's on the same loss (checked in ``tests/test_sppo.py``). Each update starts
+The per-minibatch work runs on a small engine of its own rather than torch autograd: flat
+float32 parameters and a hand-written backward pass, compiled with numba
+(:mod:`shared_autonomy._kernels`), one call per pass for every minibatch's gradient, norm
+clip and Adam step. With minibatches of 5 the cost of autograd is dispatch, not arithmetic;
+the engine is about 18× faster on the same steps (an update of 330 samples in about 20 ms,
+see ``bench/update_latency.py``). Its gradients equal torch autograd's on the same loss
+(checked in ``tests/test_sppo.py``); full-batch evaluations (KL, loss, values) use numpy.
+Each update starts
 a fresh Adam state: the policy may be swapped or reloaded between long-horizon steps.
 Advantages are divided by their root mean square (``normalize_advantage``), not centred.
 
@@ -229,7 +232,7 @@ def gae(
     return advantages, advantages + values
 
 
-# --------------------------------------------------------------------------- numpy engine
+# --------------------------------------------------------------------------- engine
 
 
 def _linears(*nets: nn.Sequential) -> list[list[nn.Linear]]:

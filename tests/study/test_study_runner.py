@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import os
 import signal
+import sqlite3
 import subprocess
 import sys
 import time
 import uuid
+from contextlib import closing
 from pathlib import Path
 from typing import Any
 
@@ -160,6 +162,17 @@ def test_a_different_study_on_the_same_database_is_refused(
         run_study(small(policy_path, seed=1), serial_db)
 
 
+def _rows(db: str, table: str) -> int:
+    """Rows in ``table`` of a SQLite file another process is writing (0 before it exists)."""
+    if not Path(db).is_file():
+        return 0
+    try:
+        with closing(sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=1.0)) as con:
+            return int(con.execute(f'SELECT count(*) FROM "{table}"').fetchone()[0])
+    except sqlite3.OperationalError:  # the schema is not there yet
+        return 0
+
+
 def test_sigkill_at_random_points_then_resume_equals_uninterrupted(
     serial_db: str, policy_path: str, tmp_path: Path
 ) -> None:
@@ -184,18 +197,24 @@ def test_sigkill_at_random_points_then_resume_equals_uninterrupted(
         "--no-analysis",
         "--quiet",
     ]
+    # Kill points by progress, not by wall time (a fast machine would finish before a timer):
+    # three increasing shares of the uninterrupted study's steps, then a random few ms more.
     rng = np.random.default_rng(11)
+    total = StudyStore(serial_db).counts()["step"]
+    thresholds = np.sort(rng.uniform(0.05, 0.85, size=3)) * total
     kills = 0
-    for _ in range(3):
+    for threshold in thresholds:
         process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-        time.sleep(float(rng.uniform(3.0, 7.0)))
+        while process.poll() is None and _rows(db, "step") < threshold:
+            time.sleep(0.005)
+        time.sleep(float(rng.uniform(0.0, 0.2)))
         if process.poll() is None:
             os.kill(process.pid, signal.SIGKILL)
             kills += 1
         process.wait()
     final = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
     assert final.returncode == 0, final.stderr
-    assert kills >= 1
+    assert kills >= 2, kills
     assert_same_study(db, serial_db)
 
 

@@ -53,7 +53,7 @@ def _nearest_goal_one(tables: WorldTables, state: WorldState) -> int:
     members = goal_members(tables, state)
     if not members:
         return -1
-    distance = tables.goal_distance[int(state.cell[0])].tolist()
+    distance = tables.goal_distance_rows[int(state.cell[0])]
     return min(members, key=distance.__getitem__)
 
 
@@ -63,12 +63,12 @@ def _task_and_human_one(tables: WorldTables, state: WorldState, out: ObsArray) -
     n_cells = layout.n_cells
     row = out[0]
     cell = int(state.cell[0])
-    row[: n_cells + 2 + N_ACTIONS + 1] = 0.0
+    row.fill(0.0)  # (the ``rich`` columns after these are all written next)
     row[cell] = 1.0
     row[n_cells] = int(state.carried[0]) / layout.capacity
     goal = _nearest_goal_one(tables, state)
     if goal >= 0:
-        d_theta = int(tables.cells[tables.goal_cells[goal], 1] - tables.cells[cell, 1])
+        d_theta = tables.goal_tuples[goal][1] - tables.cell_tuples[cell][1]
         row[n_cells + 1] = d_theta / max(layout.n_sectors - 1, 1)
     row[n_cells + 2 + int(state.human_action[0]) % (N_ACTIONS + 1)] = 1.0
     return n_cells + 2 + N_ACTIONS + 1

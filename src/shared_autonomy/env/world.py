@@ -64,6 +64,10 @@ class WorldTables:
     """``cells`` as plain tuples, for scalar lookups on the per-step path."""
     mask_tuples: tuple[tuple[bool, bool, bool, bool], ...] = ()
     """``masks`` as plain tuples."""
+    goal_distance_rows: tuple[tuple[int, ...], ...] = ()
+    """``goal_distance`` as plain tuples."""
+    goal_tuples: tuple[Cell, ...] = ()
+    """The goal candidates' cells ``(r, θ)``: objects, then storage."""
 
     @property
     def n_objects(self) -> int:
@@ -116,6 +120,8 @@ def _tables(layout: Layout) -> WorldTables:
         storage=layout.cell_index(layout.storage),
         cell_tuples=tuple((int(r), int(t)) for r, t in cells),
         mask_tuples=tuple(tuple(bool(m) for m in row) for row in inside),  # type: ignore[misc]
+        goal_distance_rows=tuple(tuple(int(d) for d in row) for row in goal_distance),
+        goal_tuples=(*layout.objects, layout.storage),
     )
 
 
@@ -290,5 +296,5 @@ def goal_members(tables: WorldTables, state: WorldState, row: int = 0) -> list[i
 
 def goal_space(tables: WorldTables, state: WorldState, row: int = 0) -> list[Cell]:
     """The goal space G of copy ``row`` as a list of cells ``(r, θ)``."""
-    candidates = (*tables.layout.objects, tables.layout.storage)
+    candidates = tables.goal_tuples
     return [candidates[k] for k in goal_members(tables, state, row)]
