@@ -504,6 +504,55 @@ def test_sh_step_drives_a_feller_buncher_env_episode() -> None:
     assert sh.close_reason is CloseReason.GOAL_REACHED
 
 
+@pytest.mark.parametrize(
+    "config",
+    [
+        InferenceConfig(),
+        InferenceConfig(mode="marginal"),
+        InferenceConfig(accumulate=True, hazard=0.1),
+    ],
+    ids=["argmax", "marginal", "accumulate"],
+)
+def test_sh_step_aligned_equals_posterior_at_through_random_episodes(
+    config: InferenceConfig,
+) -> None:
+    # Two SH steps in lockstep: ``aligned`` (the protocol's path, which caches what it holds
+    # of an unchanged goal space) and ``posterior_at`` (the full record) agree on every step,
+    # across grabs and unloads that change G, reopenings and closings.
+    env = FellerBuncherEnv(max_steps=200)
+    fast, full = ShortHorizonStep(env.layout, config), ShortHorizonStep(env.layout, config)
+    rng = np.random.default_rng(5)
+    compared = closings = 0
+    for episode in range(20):
+        env.reset(seed=episode)
+        fast.reset()
+        full.reset()
+        done = False
+        while not done:
+            mask = env.action_masks()
+            if rng.random() < 0.15:  # a direct human action opens a new step
+                action = int(rng.choice(np.flatnonzero(mask)))
+                assert fast.open(env.cell, action, env.goal_space) == full.open(
+                    env.cell, action, env.goal_space
+                )
+            prior = rng.dirichlet(np.ones(4))
+            a = fast.aligned(env.cell, env.goal_space, prior, mask)
+            b = full.posterior_at(env.cell, env.goal_space, prior, mask)
+            assert (a is None) == (b is None) and fast.close_reason == full.close_reason
+            if a is None or b is None:
+                closings += fast.close_reason is not None
+                action = int(rng.choice(np.flatnonzero(mask)))
+            else:
+                assert a.goal == b.goal
+                assert list(a.likelihoods) == list(b.likelihoods)
+                assert list(a.posterior) == list(b.posterior)
+                compared += 1
+                action = b.action if rng.random() < 0.8 else int(rng.choice(np.flatnonzero(mask)))
+            _, _, terminated, truncated, _ = env.step(action)
+            done = terminated or truncated
+    assert compared > 200 and closings > 20
+
+
 def test_sh_step_errors() -> None:
     sh = ShortHorizonStep(PAPER)
     with pytest.raises(InvalidActionError, match="impermissible"):

@@ -100,6 +100,9 @@ def test_masked_actions_get_exactly_zero() -> None:
     probs = policy.probabilities(obs, mask)
     assert np.all(probs[~mask] == 0.0)
     np.testing.assert_allclose(probs.sum(axis=1), 1.0, atol=1e-12)
+    single = np.stack([policy.probabilities(o, m) for o, m in zip(obs, mask, strict=True)])
+    assert np.all(single[~mask] == 0.0) and np.all(np.isfinite(single))
+    np.testing.assert_allclose(single, probs, atol=1e-12)
     log_probs = policy.torch_log_probs(torch.from_numpy(obs), torch.from_numpy(mask))
     assert torch.all(torch.isneginf(log_probs[torch.from_numpy(~mask)]))
 
@@ -117,6 +120,15 @@ def test_all_masked_row_is_refused() -> None:
     policy = Policy(47, seed=0)
     with pytest.raises(InvalidActionError, match="every action masked"):
         policy.probabilities(np.zeros(47, np.float32), np.zeros(4, bool))
+
+
+def test_one_state_shapes_are_checked() -> None:
+    # The compiled one-state path reads raw memory, so shapes are checked before it runs.
+    policy = Policy(47, seed=0)
+    with pytest.raises(ConfigError, match=r"obs has shape \(46,\); this policy reads \(47,\)"):
+        policy.probabilities(np.zeros(46, np.float32), np.ones(4, bool))
+    with pytest.raises(ConfigError, match=r"mask has shape \(5,\); expected \(4,\)"):
+        policy.probabilities(np.zeros(47, np.float32), np.ones(5, bool))
 
 
 def test_config_validation_names_the_field() -> None:
