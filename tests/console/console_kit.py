@@ -61,12 +61,13 @@ def open_console(page: Any, console: Console) -> dict[str, Any]:
 
 
 def wait_settled(page: Any, old_prompt: int | None) -> dict[str, Any]:
-    """Wait until a prompt other than ``old_prompt`` is open, or the episode is over."""
+    """Wait until a prompt other than ``old_prompt`` is open, or the episode is over, as the
+    console sees this tab after its hello (the state sent on connecting precedes it)."""
     page.wait_for_function(
         """old => {
             const s = window.saConsole.state;
-            if (!s) return false;
-            if (s.prompt) return s.prompt.id !== old && window.saConsole.you.control !== undefined;
+            if (!s || !window.saConsole.you.greeted) return false;
+            if (s.prompt) return s.prompt.id !== old;
             return ["learning", "questionnaire", "report", "done", "error"].includes(s.phase);
         }""",
         arg=old_prompt,

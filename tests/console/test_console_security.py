@@ -107,7 +107,12 @@ def test_websocket_with_wrong_token_or_foreign_origin_is_closed_1008(make_consol
     assert close_code(ws_url(console, token), None) == 1008  # a socket must say its origin
     with connect(ws_url(console, token), origin=own, open_timeout=10) as socket:  # type: ignore[arg-type]
         first = json.loads(socket.recv(timeout=10))
-        assert first["type"] == "state" and first["you"]["control"] is False
+        assert first["type"] == "state"
+        assert first["you"] == {
+            "control": False,
+            "why": "connecting: this tab has not said hello yet",
+            "greeted": False,
+        }
         socket.send(json.dumps({"type": "signals", "prompt": 1}))
         refused = json.loads(socket.recv(timeout=10))
         assert refused == {
@@ -120,4 +125,5 @@ def test_websocket_with_wrong_token_or_foreign_origin_is_closed_1008(make_consol
             message = json.loads(socket.recv(timeout=10))
             if message["type"] == "state" and message["you"]["control"]:
                 break
+        assert message["you"]["greeted"] is True
         assert message["control"] == {"held": True, "tabs": 1}

@@ -24,8 +24,9 @@ Socket protocol (JSON text frames). From the page::
 
 From the console::
 
-    {"type": "state", "state": {...snapshot...}, "you": {"control": true, "why": ""},
-     "control": {"held": true, "tabs": 2}}              after every change, to every tab
+    {"type": "state", "state": {...snapshot...},          on connecting, then after every
+     "you": {"control": true, "why": "", "greeted": true}, change, to every tab ("greeted":
+     "control": {"held": true, "tabs": 2}}              this tab's hello was processed)
     {"type": "accepted", "request": "signals"}
     {"type": "refused", "request": "signals", "reason": "..."}
     {"type": "pong"}
@@ -185,9 +186,12 @@ class _Hub:
             conn.put(self.state_message(conn))
 
     def state_message(self, conn: _Connection) -> dict[str, Any]:
-        control = conn.client is not None and conn.client == self.holder
+        greeted = conn.client is not None
+        control = greeted and conn.client == self.holder
         if control:
             why = ""
+        elif not greeted:
+            why = "connecting: this tab has not said hello yet"
         elif self.holder is None:
             why = "no tab holds control: press Take control to operate from this tab"
         else:
@@ -195,7 +199,7 @@ class _Hub:
         return {
             "type": "state",
             "state": self.latest,
-            "you": {"control": control, "why": why},
+            "you": {"control": control, "why": why, "greeted": greeted},
             "control": self.control(),
         }
 

@@ -356,7 +356,7 @@
   function render() {
     const state = api.state;
     if (!state) return;
-    const you = api.you || { control: false, why: "" };
+    const you = api.you || { control: false, why: "", greeted: false };
     const prompt = state.prompt;
     document.body.dataset.phase = state.phase;
     document.body.dataset.prompt = prompt ? String(prompt.id) : "";
@@ -374,7 +374,7 @@
       ? `${state.experiment_info.description} Direct actions: ${state.experiment_info.direct_windows}.`
       : "";
     $("role").textContent = you.control ? "You hold control." : you.why;
-    $("take-control").hidden = you.control || (api.control && api.control.held) || closedForGood;
+    $("take-control").hidden = you.control || !you.greeted || (api.control && api.control.held) || closedForGood;
     const link = $("report-link");
     link.hidden = !state.report;
     if (state.report) link.setAttribute("href", state.report);
