@@ -7,6 +7,7 @@ exactly ±1: with β = −2 an approaching action weighs 1 and a departing one `
 
 from __future__ import annotations
 
+import inspect
 import math
 from typing import NamedTuple
 
@@ -128,6 +129,16 @@ def test_degenerate_posterior_returns_the_prior_with_a_warning() -> None:
         step = explain_step(PAPER, (0, 0), "L", PAPER_G, [0.0, 0.0, 0.0, 1.0])
     assert step.posterior == (0.0, 0.0, 0.0, 1.0)
     assert step.degenerate
+    # The warning points at the line that made the call, on every path.
+    sh = ShortHorizonStep(PAPER)
+    sh.open((0, 1), "R", PAPER_G)
+    on_b = [0.0, 0.0, 0.0, 1.0]
+    with pytest.warns(DegeneratePosteriorWarning) as caught:
+        line = inspect.currentframe().f_lineno + 1  # type: ignore[union-attr]
+        explain_step(PAPER, (0, 0), "L", PAPER_G, on_b)
+        sh.posterior_at((0, 0), PAPER_G, on_b)
+        sh.aligned((0, 0), PAPER_G, on_b)
+    assert [(w.filename, w.lineno) for w in caught] == [(__file__, line + k) for k in range(3)]
     with pytest.warns(DegeneratePosteriorWarning):
         post = posterior([[0.0, 0.0, 0.0, 1.0], PAPER_PRIOR], likelihoods(PAPER, (0, 0), (1, 1)))
     assert post[0].tolist() == [0.0, 0.0, 0.0, 1.0]

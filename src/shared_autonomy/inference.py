@@ -807,7 +807,8 @@ def _align(
     stacklevel: int,
 ) -> tuple[list[float], list[float], bool]:
     """Eqs. 3 and 1 at ``cell`` given goal weights and ``g*`` (all validated):
-    ``(likelihoods, posterior, degenerate)``."""
+    ``(likelihoods, posterior, degenerate)``. A degenerate posterior warns at the frame
+    ``stacklevel`` levels above the caller of this function (1: that caller)."""
     _, table = _weight_table(config.beta, layout.rings + layout.n_sectors + 1)
     if config.mode == "argmax":
         lik = _fast_likelihoods(layout, cell, goals[goal_index], table, mask)
@@ -839,7 +840,7 @@ def _explain(
 ) -> Explanation:
     """:func:`_align` as the Figure-9 record."""
     lik, post, degenerate = _align(
-        layout, cell, goals, weights, goal_index, prior, config, mask, stacklevel=4
+        layout, cell, goals, weights, goal_index, prior, config, mask, stacklevel=3
     )
     return Explanation(
         cell=cell,
