@@ -395,18 +395,19 @@ class Session:
     def world_view(self) -> WorldView:
         """The world as the operator sees it now."""
         env = self.env
-        state, tables, layout = env.state, env.tables, env.layout
-        up = state.on_ground[0].tolist()
-        standing = tuple(c for c, there in zip(layout.objects, up, strict=True) if there)
+        state, tables = env.state, env.tables
+        standing = tuple(
+            c for c, up in zip(env.layout.objects, state.on_ground[0].tolist(), strict=True) if up
+        )
         cell = int(state.cell[0])
         return WorldView(
-            tables.cell_tuples[cell],
-            int(state.carried[0]),
-            layout.capacity,
-            standing,
-            layout.storage,
-            tuple(env.goal_space),
-            tables.mask_tuples[cell],
+            cell=tables.cell_tuples[cell],
+            carried=int(state.carried[0]),
+            capacity=env.layout.capacity,
+            standing=standing,
+            storage=env.layout.storage,
+            goal_space=tuple(env.goal_space),
+            mask=tables.mask_tuples[cell],
         )
 
     def _human_acted(self, action: int) -> None:
