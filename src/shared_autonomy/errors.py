@@ -21,3 +21,24 @@ class LayoutError(ConfigError):
 
 class InvalidActionError(SharedAutonomyError, ValueError):
     """An action that the current state's mask forbids was asked to be executed."""
+
+
+class DependencyNotInstalled(SharedAutonomyError, ImportError):
+    """An optional dependency a feature needs is missing; the message names the extra.
+
+    >>> print(DependencyNotInstalled("Ray", "ray"))
+    Ray is not installed: pip install 'shared-autonomy[ray]'
+    """
+
+    def __init__(self, what: str, extra: str, detail: str = "") -> None:
+        self.what, self.extra = what, extra
+        suffix = f" ({detail})" if detail else ""
+        super().__init__(f"{what} is not installed: pip install 'shared-autonomy[{extra}]'{suffix}")
+
+
+class UnreachablePose(SharedAutonomyError, ValueError):
+    """A cell's pose is outside what the arm can reach (no inverse-kinematics solution)."""
+
+
+class StudyIncomplete(SharedAutonomyError, RuntimeError):
+    """A study stopped before every run finished; rerunning the same command resumes it."""
