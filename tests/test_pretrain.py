@@ -18,17 +18,10 @@ from shared_autonomy.pretrain import (
     OperatorModelConfig,
     PretrainConfig,
     VectorOperatorModel,
-    action_deviation,
     evaluate_greedy,
     optimal_agreement,
     pretrain,
 )
-
-
-def test_action_deviation_matches_the_paper() -> None:
-    autonomy = np.array([0, 0, 0, 0, 2, 3])
-    human = np.array([0, 1, 2, 3, 3, 2])
-    assert action_deviation(autonomy, human).tolist() == [0.0, 1.0, 0.5, 0.5, 1.0, 1.0]
 
 
 def test_operator_model_points_toward_its_hidden_goal() -> None:

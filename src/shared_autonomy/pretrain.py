@@ -56,6 +56,7 @@ from numpy.typing import NDArray
 
 from shared_autonomy.env import FellerBuncherEnv, FellerBuncherVectorEnv
 from shared_autonomy.env.actions import N_ACTIONS
+from shared_autonomy.env.geometry import deviations
 from shared_autonomy.env.layout import load_layout
 from shared_autonomy.env.world import NO_HUMAN_ACTION, WorldState, WorldTables, goal_membership
 from shared_autonomy.errors import ConfigError
@@ -66,18 +67,6 @@ from shared_autonomy.sppo import single_threaded_blas
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
 FloatArray = NDArray[np.float64]
-
-
-def action_deviation(autonomy: IntArray, human: IntArray) -> FloatArray:
-    """Normalised deviation ``e`` of actions (paper Algorithm 2): 0 same, 1 opposite
-    (L↔R, F↔B), 0.5 perpendicular.
-
-    >>> action_deviation(np.array([0, 0, 2]), np.array([0, 1, 0])).tolist()
-    [0.0, 1.0, 0.5]
-    """
-    same = autonomy == human
-    opposite = (autonomy ^ 1) == human
-    return np.where(same, 0.0, np.where(opposite, 1.0, 0.5))
 
 
 @dataclass(frozen=True)
@@ -433,7 +422,7 @@ class _Trainer:
             obs, reward, terminated, truncated, info = env.step(action)
             reward = reward.astype(np.float64)
             if fresh.any():
-                r2 = -action_deviation(action, human_now)
+                r2 = -deviations(action, human_now)
                 reward = reward + cfg.operator.r2_weight * np.where(fresh, r2, 0.0)
             if truncated.any():
                 # Bootstrap the cut-off episodes from the value of their last state.

@@ -30,20 +30,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from shared_autonomy.channels import ExperimentConfig
-from shared_autonomy.env.actions import Action
-
-#: Deviation ``e`` between perpendicular actions (e.g. L and F).
-PERPENDICULAR_DEVIATION = 0.5
-
-
-def deviation(autonomous: int, human: int) -> float:
-    """Normalised deviation ``e`` of the autonomous action from the human's (0, 0.5 or 1)."""
-    a, h = Action(int(autonomous)), Action(int(human))
-    if a == h:
-        return 0.0
-    if a.opposite == h:
-        return 1.0
-    return PERPENDICULAR_DEVIATION
+from shared_autonomy.env.geometry import PERPENDICULAR_DEVIATION, deviation
 
 
 def deviation_term(autonomous: int, human: int | None) -> float:
@@ -85,3 +72,14 @@ def total_reward(terms: RewardTerms, experiment: ExperimentConfig) -> float:
     """``R = cᵀR`` over the experiment's live terms."""
     kept = live_terms(terms, experiment).as_tuple()
     return float(sum(c * r for c, r in zip(experiment.weights, kept, strict=True)))
+
+
+__all__ = [
+    "PERPENDICULAR_DEVIATION",
+    "RewardTerms",
+    "deviation",
+    "deviation_term",
+    "override_term",
+    "satisfaction_term",
+    "total_reward",
+]

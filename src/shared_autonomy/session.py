@@ -53,8 +53,9 @@ from shared_autonomy.channels import (
     WorldView,
     require,
 )
-from shared_autonomy.env.actions import N_ACTIONS, Action
+from shared_autonomy.env.actions import N_ACTIONS
 from shared_autonomy.env.feller_buncher import FellerBuncherEnv
+from shared_autonomy.env.geometry import next_cell
 from shared_autonomy.env.layout import Cell
 from shared_autonomy.inference import InferenceConfig, ShortHorizonStep
 from shared_autonomy.operators.base import EpisodeStart, Operator
@@ -440,8 +441,7 @@ class Session:
     def _robot_move(self, action: int) -> None:
         if self.backend is not None:
             cell = self.env.cell
-            dr, dt = Action(action).delta
-            self.backend.move(cell, (cell[0] + dr, cell[1] + dt))
+            self.backend.move(cell, next_cell(cell, action))
             self._robot_moves += 1
 
     def _robot_undo(self) -> None:

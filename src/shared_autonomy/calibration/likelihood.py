@@ -44,15 +44,10 @@ from scipy.optimize import minimize
 
 from shared_autonomy.channels import WorldView
 from shared_autonomy.env.actions import N_ACTIONS
+from shared_autonomy.env.geometry import manhattan, next_cell
 from shared_autonomy.env.layout import Cell
 from shared_autonomy.errors import ConfigError
-from shared_autonomy.operators.simulated import (
-    OperatorParams,
-    SimulatedOperator,
-    grabs_other,
-    manhattan,
-    moved,
-)
+from shared_autonomy.operators.simulated import OperatorParams, SimulatedOperator, grabs_other
 from shared_autonomy.sppo import single_threaded_blas
 
 from .records import DirectWindow, EpisodeAnswers, ProposalAnswer
@@ -188,7 +183,7 @@ def _opinion_class(answer: ProposalAnswer, goal: Cell, person: SimulatedOperator
     world, action = answer.world, answer.proposal
     if action == person.own_action(world, goal):
         return _OWN
-    approaches = manhattan(moved(world.cell, action), goal) < manhattan(world.cell, goal)
+    approaches = manhattan(next_cell(world.cell, action), goal) < manhattan(world.cell, goal)
     if grabs_other(world, action, goal) or not approaches:
         return _AWAY
     return _LENIENT
@@ -202,7 +197,9 @@ def _costs(window: DirectWindow, goal: Cell, person: SimulatedOperator) -> list[
         options = [a for a in range(N_ACTIONS) if world.mask[a]]
     own = person.own_action(world, goal)
     return [
-        manhattan(moved(world.cell, a), goal) + 2.0 * grabs_other(world, a, goal) - 0.5 * (a == own)
+        manhattan(next_cell(world.cell, a), goal)
+        + 2.0 * grabs_other(world, a, goal)
+        - 0.5 * (a == own)
         if a in options
         else math.inf
         for a in range(N_ACTIONS)

@@ -42,6 +42,7 @@ import numpy as np
 
 from shared_autonomy.channels import Moment, Prompt, Signals, WorldView
 from shared_autonomy.env.actions import DELTAS, N_ACTIONS
+from shared_autonomy.env.geometry import manhattan, next_cell
 from shared_autonomy.env.layout import Cell
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.operators.base import EpisodeStart
@@ -110,15 +111,6 @@ _PROBABILITIES = (
     "goal_change_rate",
     "myopia",
 )
-
-
-def manhattan(a: Cell, b: Cell) -> int:
-    return abs(a[0] - b[0]) + abs(a[1] - b[1])
-
-
-def moved(cell: Cell, action: int) -> Cell:
-    dr, dt = DELTAS[action]
-    return (cell[0] + int(dr), cell[1] + int(dt))
 
 
 @dataclass
@@ -229,7 +221,7 @@ class SimulatedOperator:
         toward = [
             a
             for a in range(N_ACTIONS)
-            if world.mask[a] and manhattan(moved(here, a), goal) < manhattan(here, goal)
+            if world.mask[a] and manhattan(next_cell(here, a), goal) < manhattan(here, goal)
         ]
         clean = [a for a in toward if not grabs_other(world, a, goal)] or toward
         if not clean:
@@ -244,7 +236,7 @@ class SimulatedOperator:
         if proposal == self.own_action(world, goal):
             return 1, True
         here = world.cell
-        approaches = manhattan(moved(here, proposal), goal) < manhattan(here, goal)
+        approaches = manhattan(next_cell(here, proposal), goal) < manhattan(here, goal)
         if grabs_other(world, proposal, goal) or not approaches:
             return -1, False
         return (1 if memory.rng.random() < self.params.leniency else -1), False
@@ -279,7 +271,7 @@ class SimulatedOperator:
         own = self.own_action(world, goal)
         cost = np.array(
             [
-                manhattan(moved(world.cell, a), goal)
+                manhattan(next_cell(world.cell, a), goal)
                 + 2.0 * grabs_other(world, a, goal)
                 - 0.5 * (a == own)
                 for a in options
@@ -299,5 +291,5 @@ class SimulatedOperator:
 
 def grabs_other(world: WorldView, action: int, goal: Cell) -> bool:
     """``action`` lands on a standing object other than ``goal`` with room in the hand."""
-    there = moved(world.cell, action)
+    there = next_cell(world.cell, action)
     return world.carried < world.capacity and there != goal and there in world.standing
