@@ -1,0 +1,40 @@
+"""``analyze`` writes, byte for byte, what it wrote before the statistics became typed records.
+
+``tests/data/synthetic_analysis/<case>/`` was written by ``tests/data/make_synthetic_analysis.py``
+on main before issue 16's change (commit f9aca0e); this test reruns each case and compares
+``stats.json`` (with its ``reproduction`` entry), ``tables.md`` and every CSV. The recorded
+files are never edited to make the test pass.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+RECORDED = DATA / "synthetic_analysis"
+
+
+def _maker() -> ModuleType:
+    spec = importlib.util.spec_from_file_location(
+        "make_analysis", DATA / "make_synthetic_analysis.py"
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+MAKER = _maker()
+
+
+@pytest.mark.parametrize("case", list(MAKER.CASES))
+def test_output_equals_the_recording(case: str, tmp_path: Path) -> None:
+    written = MAKER.run(case, tmp_path)
+    recorded = sorted((RECORDED / case).iterdir())
+    assert [p.name for p in written] == [p.name for p in recorded]
+    different = [p.name for p in recorded if (tmp_path / p.name).read_bytes() != p.read_bytes()]
+    assert different == [], f"{case}: differs from the recording in {different}"
