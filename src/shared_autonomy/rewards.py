@@ -74,12 +74,32 @@ def total_reward(terms: RewardTerms, experiment: ExperimentConfig) -> float:
     return float(sum(c * r for c, r in zip(experiment.weights, kept, strict=True)))
 
 
+def reward_terms(
+    experiment: ExperimentConfig,
+    r1: float,
+    action: int,
+    human: int | None,
+    satisfaction: int,
+    override: bool,
+) -> RewardTerms:
+    """The live terms of one step: task reward ``r1``, the deviation of ``action`` from the
+    human's direct action, the rating and the override, with the experiment's off terms 0."""
+    raw = RewardTerms(
+        r1=r1,
+        r2=deviation_term(action, human),
+        r3=satisfaction_term(satisfaction),
+        r4=override_term(override),
+    )
+    return live_terms(raw, experiment)
+
+
 __all__ = [
     "PERPENDICULAR_DEVIATION",
     "RewardTerms",
     "deviation",
     "deviation_term",
     "override_term",
+    "reward_terms",
     "satisfaction_term",
     "total_reward",
 ]

@@ -1,0 +1,429 @@
+"""The per-step arbitration loop: Algorithm 2 inside Algorithm 1's episode loop.
+
+One protocol step at state ``s`` (:meth:`Session.step`):
+
+1. **Plan start** (the episode's first step and the step after each unload), when the
+   experiment allows a direct action there (EXP-4, EXP-5): the operator may give ``aH``. It
+   enters the observation (policy adapting: the autonomy acts after the human, §5.2.1) and
+   opens a short-horizon step whose evidence ``g*`` comes from Eq. 2 — EXP-4 records ``g*``,
+   EXP-5 also aligns with it.
+2. The policy's probabilities: π0, or the SHFT posterior π_sh (Eq. 1) while the experiment
+   enables SHFT and a short-horizon step is open. The autonomy proposes ``argmax``.
+3. The operator rates the proposal (``b2``, recorded in every experiment, §6.3) and may
+   override it (``b1``). On an override the robot returns to ``s`` and the overridden
+   action is recorded with ``R4 = −1`` (``next_obs == obs``); then, where the experiment
+   allows (EXP-3 onward), the human's direct action is executed (behaviour probability 1,
+   an expert sample; with SHFT it opens a short-horizon step), otherwise the next best action
+   of ``argsort(−probs)`` that was not overridden at ``s`` is proposed, and so on down the
+   ranking. The last permissible action left cannot be overridden.
+4. The chosen action is executed; ``R = cᵀ[R1, R2, R3, R4]`` over the experiment's live
+   terms (:mod:`shared_autonomy.rewards`).
+
+The expert sample of step 3 is recorded with the observation the autonomy decided on (before
+the human's action entered it): the long-horizon update then learns to take, unprompted,
+the action the human had to give.
+
+A signal the prompt does not allow raises :class:`~shared_autonomy.channels.SignalRefused`
+and the whole protocol step is rolled back: world, robot and records are as before it.
+
+>>> from shared_autonomy.channels import EXPERIMENTS
+>>> from shared_autonomy.env import FellerBuncherEnv
+>>> from shared_autonomy.operators import ScriptedOperator
+>>> from shared_autonomy.session import UniformPolicy
+>>> session = Session(FellerBuncherEnv(), UniformPolicy(), ScriptedOperator(), EXPERIMENTS["EXP-1"])
+>>> result = session.run_episode(seed=0)
+>>> result.terminated or result.truncated, result.transitions[0].source.value
+(True, 'autonomy')
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shared_autonomy.channels import (
+    Allowed,
+    ExperimentConfig,
+    Moment,
+    Prompt,
+    SignalRefused,
+    Signals,
+    WorldView,
+    require,
+)
+from shared_autonomy.env.actions import N_ACTIONS
+from shared_autonomy.env.feller_buncher import FellerBuncherEnv
+from shared_autonomy.env.geometry import next_cell
+from shared_autonomy.inference import InferenceConfig, ShortHorizonStep
+from shared_autonomy.operators.base import EpisodeStart, Operator
+from shared_autonomy.rewards import RewardTerms, reward_terms
+from shared_autonomy.robot.backend import RobotBackend
+from shared_autonomy.session.decision import Decision, PolicyLike, behaviour_prob
+from shared_autonomy.session.records import make_transition, world_view_of
+from shared_autonomy.session.result import EpisodeResult
+from shared_autonomy.transitions import Source, Transition
+
+FloatArray = NDArray[np.float64]
+
+
+class Session:
+    """One operator, one policy, one experiment: runs episodes step by step.
+
+    Args:
+        env: the world; its layout and encoder must be the policy's.
+        policy: gives π0 (``probabilities(obs, mask)``).
+        operator: answers the prompts (:class:`~shared_autonomy.operators.Operator`).
+        experiment: which channels, reward terms and fine-tunings are live (Table 2).
+        inference: settings of the short-horizon fine-tuning (paper's rule by default).
+        backend: an optional robot backend that executes every move (Block VIII): a
+            proposal is executed before the operator answers, and undone on an override.
+    """
+
+    def __init__(
+        self,
+        env: FellerBuncherEnv,
+        policy: PolicyLike,
+        operator: Operator,
+        experiment: ExperimentConfig,
+        inference: InferenceConfig | None = None,
+        backend: RobotBackend | None = None,
+    ) -> None:
+        self.env = env
+        self.policy = policy
+        self.operator = operator
+        self.experiment = experiment
+        self.backend = backend
+        self.shft = ShortHorizonStep(env.layout, inference)
+        self.episode = 0
+        self.lh_step = 0
+        self.transitions: list[Transition] = []
+        self.direct_actions = 0
+        self._plan_start = True
+        self._ended = True
+        self._terminated = False
+        self._truncated = False
+        self._robot_moves = 0
+        self._pending: list[Transition] = []
+
+    # ------------------------------------------------------------------ episode
+
+    def reset(self, seed: int | None = None, episode: int = 0, lh_step: int = 0) -> None:
+        """Start an episode: reset the world, the SH step and the records; tell the operator."""
+        self.env.reset(seed=seed)
+        self.shft.reset()
+        self.episode, self.lh_step = episode, lh_step
+        self.transitions = []
+        self.direct_actions = 0
+        self._plan_start = True
+        self._ended = self._terminated = self._truncated = False
+        if self.backend is not None:
+            self.backend.home()
+        layout = self.env.layout
+        self.operator.begin_episode(
+            EpisodeStart(
+                experiment=self.experiment.name,
+                episode=episode,
+                lh_step=lh_step,
+                seed=0 if seed is None else int(seed),
+                objects=layout.objects,
+                storage=layout.storage,
+            )
+        )
+
+    @property
+    def done(self) -> bool:
+        """The episode succeeded or reached its step limit."""
+        return self._ended
+
+    def run_episode(
+        self, seed: int | None = None, episode: int = 0, lh_step: int = 0
+    ) -> EpisodeResult:
+        """Reset, then step until the episode succeeds or reaches the step limit."""
+        self.reset(seed=seed, episode=episode, lh_step=lh_step)
+        while not self._ended:
+            self.step()
+        self.operator.end_episode(self._terminated)
+        return self.result()
+
+    def result(self) -> EpisodeResult:
+        """The records and metrics of the episode so far."""
+        return EpisodeResult(
+            transitions=list(self.transitions),
+            terminated=self._terminated,
+            truncated=self._truncated,
+            elapsed=float(self.env.state.elapsed[0]),
+            direct_actions=self.direct_actions,
+        )
+
+    # ------------------------------------------------------------------ one protocol step
+
+    def step(self) -> list[Transition]:
+        """Run one protocol step (prompts until an action is executed); return its records.
+
+        Raises:
+            SignalRefused: the operator sent a signal the prompt did not allow; the world,
+                the robot, the SH step and the records are as before the step.
+        """
+        if self._ended:
+            raise SignalRefused("the episode has ended: call reset() for the next one")
+        world = self.env.snapshot()
+        saved = (dict(self.shft.__dict__), self._plan_start, self.direct_actions)
+        pending: list[Transition] = []
+        self._pending = pending
+        self._robot_moves = 0
+        try:
+            self._protocol_step(pending)
+        except SignalRefused:
+            self.env.restore(world)
+            self.shft.__dict__.clear()
+            self.shft.__dict__.update(saved[0])
+            self._plan_start, self.direct_actions = saved[1], saved[2]
+            for _ in range(self._robot_moves):
+                if self.backend is not None:
+                    self.backend.undo()
+            raise
+        self.transitions.extend(pending)
+        return pending
+
+    def _protocol_step(self, pending: list[Transition]) -> None:
+        exp = self.experiment
+        human: int | None = None
+        if self._plan_start and exp.direct_after_unload:
+            human = self._ask(Moment.PLAN_START, Allowed(direct=True)).direct_action
+            if human is not None:
+                self._human_acted(human)
+        self._plan_start = False
+        shown = self.decide()
+        probs = shown.probs
+        source = shown.source
+        overridden: list[int] = []
+        proposal = shown.proposal
+        while True:
+            remaining = [a for a in range(N_ACTIONS) if shown.mask[a] and a not in overridden]
+            last = len(remaining) == 1
+            self._robot_move(proposal)
+            signals = self._ask(
+                Moment.PROPOSAL,
+                Allowed(
+                    satisfaction=True,
+                    override=not last,
+                    hint="this is the last permissible action not yet overridden here"
+                    if last
+                    else "",
+                ),
+                proposal=proposal,
+                proposed_by=source.value,
+                probs=probs,
+                prior=shown.prior,
+                goal=shown.goal,
+                overridden=tuple(overridden),
+            )
+            behaviour = behaviour_prob(probs, proposal, remaining, source)
+            if not signals.override:
+                pending.append(
+                    self._execute(shown, proposal, source, behaviour, signals.satisfaction, human)
+                )
+                return
+            self._robot_undo()
+            overridden.append(proposal)
+            done = self._after_override(
+                pending, shown, tuple(overridden), source, behaviour, signals, human
+            )
+            if done:
+                return
+            ranked = [int(a) for a in np.argsort(-probs, kind="stable")]
+            proposal = next(a for a in ranked if shown.mask[a] and a not in overridden)
+            source = Source.NEXT_BEST
+
+    # ------------------------------------------------------------------ pieces
+
+    def _after_override(
+        self,
+        pending: list[Transition],
+        shown: Decision,
+        overridden: tuple[int, ...],
+        source: Source,
+        behaviour: float,
+        signals: Signals,
+        human: int | None,
+    ) -> bool:
+        """Record the proposal just overridden (``overridden[-1]``); where the experiment allows,
+        ask for the human's direct action and execute it. True when it was (the step is over)."""
+        proposal = overridden[-1]
+        follow_up = None
+        if self.experiment.direct_after_override:
+            follow_up = self._ask(
+                Moment.AFTER_OVERRIDE,
+                Allowed(direct=True),
+                proposal=proposal,
+                proposed_by=source.value,
+                overridden=overridden,
+            ).direct_action
+        pending.append(
+            self._overridden(
+                shown,
+                proposal,
+                source,
+                behaviour,
+                signals.satisfaction,
+                human if follow_up is None else follow_up,
+            )
+        )
+        if follow_up is None:
+            return False
+        self._human_acted(follow_up)
+        expert = replace(shown, probs=np.eye(N_ACTIONS)[follow_up], likelihood=None)
+        self._robot_move(follow_up)
+        pending.append(self._execute(expert, follow_up, Source.HUMAN, 1.0, 0, follow_up))
+        return True
+
+    def decide(self) -> Decision:
+        """π0 at the current state, aligned by the SH step when SHFT is live and open.
+
+        This is the per-step decision (encode, π0, SHFT posterior); it changes nothing.
+        """
+        env = self.env
+        obs, mask = env.observe(), env.action_masks()
+        prior = np.asarray(self.policy.probabilities(obs, mask), dtype=np.float64)
+        aligned = self.shft.aligned(env.cell, env.goal_space, prior, mask)
+        if aligned is None:
+            return Decision(obs, mask, prior, prior, None, None)
+        if not self.experiment.shft:  # EXP-4 records the inferred goal but does not align
+            return Decision(obs, mask, prior, prior, None, aligned.goal)
+        posterior = np.array(aligned.posterior)
+        likelihood = np.array(aligned.likelihoods)
+        return Decision(obs, mask, posterior, prior, likelihood, aligned.goal)
+
+    def _ask(self, moment: Moment, allowed: Allowed, **shown: object) -> Signals:
+        view = self.world_view()
+        prompt = Prompt(
+            moment,
+            allowed,
+            view,
+            self.experiment.name,
+            self.episode,
+            self.lh_step,
+            len(self.transitions) + len(self._pending),
+            **shown,  # type: ignore[arg-type]
+        )
+        return require(self.operator.respond(prompt), allowed, view)
+
+    def world_view(self) -> WorldView:
+        """The world as the operator sees it now."""
+        return world_view_of(self.env)
+
+    def _human_acted(self, action: int) -> None:
+        """A direct human action: into the observation, and the evidence of a new SH step."""
+        self.direct_actions += 1
+        self.env.set_human_action(action)
+        self.shft.open(self.env.cell, action, self.env.goal_space)
+
+    def _robot_move(self, action: int) -> None:
+        if self.backend is not None:
+            cell = self.env.cell
+            self.backend.move(cell, next_cell(cell, action))
+            self._robot_moves += 1
+
+    def _robot_undo(self) -> None:
+        if self.backend is not None:
+            self.backend.undo()
+            self._robot_moves -= 1
+
+    def _record(
+        self,
+        shown: Decision,
+        action: int,
+        source: Source,
+        behaviour: float,
+        terms: RewardTerms,
+        satisfaction: int,
+        human: int | None,
+        **outcome: Any,
+    ) -> Transition:
+        step = len(self.transitions) + len(self._pending)
+        return make_transition(
+            self.experiment,
+            shown,
+            action,
+            source,
+            behaviour,
+            terms,
+            satisfaction,
+            human,
+            episode=self.episode,
+            step=step,
+            **outcome,
+        )
+
+    def _overridden(
+        self,
+        shown: Decision,
+        action: int,
+        proposed_by: Source,
+        behaviour: float,
+        satisfaction: int,
+        human: int | None,
+    ) -> Transition:
+        terms = reward_terms(self.experiment, 0.0, action, human, satisfaction, override=True)
+        return self._record(
+            shown,
+            action,
+            Source.OVERRIDDEN,
+            behaviour,
+            terms,
+            satisfaction,
+            human,
+            cell=self.env.cell,
+            next_obs=shown.obs,
+            terminated=False,
+            truncated=False,
+            override=True,
+            proposed_by=proposed_by,
+            info={"task_r1": 0.0},
+        )
+
+    def _execute(
+        self,
+        shown: Decision,
+        action: int,
+        source: Source,
+        behaviour: float,
+        satisfaction: int,
+        human: int | None,
+    ) -> Transition:
+        env = self.env
+        cell = env.cell
+        next_obs, r1, terminated, truncated, info = env.step(action)
+        if self.backend is not None:
+            if info["grabbed"]:
+                self.backend.grab(env.cell)
+            if info["unloaded"]:
+                self.backend.release(env.cell)
+        self._plan_start = bool(info["unloaded"])
+        self._terminated, self._truncated = terminated, truncated
+        self._ended = terminated or truncated
+        terms = reward_terms(
+            self.experiment, float(r1), action, human, satisfaction, override=False
+        )
+        return self._record(
+            shown,
+            action,
+            source,
+            behaviour,
+            terms,
+            satisfaction,
+            human,
+            cell=cell,
+            next_obs=next_obs,
+            terminated=terminated,
+            truncated=truncated,
+            info={
+                "task_r1": float(r1),
+                "grabbed": bool(info["grabbed"]),
+                "unloaded": int(info["unloaded"]),
+                "duration": float(info["duration"]),
+            },
+        )

@@ -1,0 +1,72 @@
+"""What a protocol step shows and records: the operator's view of the world, and the
+:class:`~shared_autonomy.transitions.Transition` of an executed or overridden action."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from shared_autonomy.channels import ExperimentConfig, WorldView
+from shared_autonomy.env.feller_buncher import FellerBuncherEnv
+from shared_autonomy.rewards import RewardTerms, total_reward
+from shared_autonomy.session.decision import Decision
+from shared_autonomy.transitions import Source, Transition
+
+
+def world_view_of(env: FellerBuncherEnv) -> WorldView:
+    """The world of ``env`` as the operator sees it now."""
+    state, tables = env.state, env.tables
+    standing = tuple(
+        c for c, up in zip(env.layout.objects, state.on_ground[0].tolist(), strict=True) if up
+    )
+    cell = int(state.cell[0])
+    return WorldView(
+        cell=tables.cell_tuples[cell],
+        carried=int(state.carried[0]),
+        capacity=env.layout.capacity,
+        standing=standing,
+        storage=env.layout.storage,
+        goal_space=tuple(env.goal_space),
+        mask=tables.mask_tuples[cell],
+    )
+
+
+def make_transition(
+    experiment: ExperimentConfig,
+    shown: Decision,
+    action: int,
+    source: Source,
+    behaviour: float,
+    terms: RewardTerms,
+    satisfaction: int,
+    human: int | None,
+    *,
+    episode: int,
+    step: int,
+    **outcome: Any,
+) -> Transition:
+    """The record of ``action`` decided as ``shown``; ``outcome`` holds ``cell``, ``next_obs``,
+    ``terminated``, ``truncated``, ``info`` and, for an overridden action, ``override`` and
+    ``proposed_by``."""
+    return Transition(
+        obs=shown.obs,
+        mask=shown.mask,
+        probs=shown.probs,
+        action=action,
+        source=source,
+        behaviour_prob=behaviour,
+        r1=terms.r1,
+        r2=terms.r2,
+        r3=terms.r3,
+        r4=terms.r4,
+        reward=total_reward(terms, experiment),
+        task_reward=experiment.weights[0] * terms.r1,
+        episode=episode,
+        step=step,
+        cell=outcome.pop("cell"),
+        satisfaction=satisfaction,
+        direct_action=human,
+        goal=shown.goal,
+        prior=shown.prior,
+        likelihood=shown.likelihood,
+        **outcome,
+    )
