@@ -6,9 +6,13 @@ bars when SHFT is active) and carries the controller of the paper's Figure 5c: `
 ``Good``, ``Bad``, ``Left``, ``Right``, ``Forward``, ``Back``, plus ``Continue`` (no input).
 
 - :class:`WebOperator` — the :class:`~shared_autonomy.operators.Operator` whose answers come
-  from the page, validated against the open prompt (:mod:`.web_operator`);
-- :func:`create_app`, :class:`ConsoleSettings`, :class:`ConsoleServer` — the server, its
-  token, origin checks, rate limit and socket protocol (:mod:`.app`);
+  from the page, validated against the open prompt (:mod:`.web_operator`; the records and
+  JSON the page is shown are made in :mod:`.page_state`);
+- :func:`create_app` — the web app (:mod:`.app`), put together from :mod:`.security`
+  (:class:`ConsoleSettings`, the token, Host and Origin checks in one ``authorize``, the rate
+  limit), :mod:`.hub` (the sockets, who holds control, the socket protocol) and
+  :mod:`.routes` (the page, the state API, the report, the WebSocket);
+- :class:`ConsoleServer` — uvicorn on a bound socket (:mod:`.server`);
 - :func:`build_console` — the person's runs, operator and server in one (:mod:`.launch`);
 - :mod:`.protocol` — the message schema and the buttons' gating per experiment (Table 2).
 
@@ -32,9 +36,11 @@ Left / Right; button 0 (A, ✕) = Good; 1 (B, ○) = Bad; 2 (X, □) = Override;
 (Start) = Continue.
 """
 
-from shared_autonomy.console.app import ConsoleServer, ConsoleSettings, TokenBucket, create_app
+from shared_autonomy.console.app import create_app
 from shared_autonomy.console.launch import Console, build_console
 from shared_autonomy.console.protocol import BUTTONS, ButtonState, button_states, parse_message
+from shared_autonomy.console.security import ConsoleSettings, TokenBucket
+from shared_autonomy.console.server import ConsoleServer
 from shared_autonomy.console.web_operator import ConsoleClosed, Counters, RunInfo, WebOperator
 from shared_autonomy.console.worker import ParticipantWorker
 

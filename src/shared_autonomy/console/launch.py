@@ -14,7 +14,9 @@ from shared_autonomy.env.layout import load_layout
 from shared_autonomy.study.config import StudyConfig
 from shared_autonomy.study.runner import RunSpec, prepare_human
 
-from .app import ConsoleServer, ConsoleSettings, bind, create_app
+from .app import create_app
+from .security import ConsoleSettings
+from .server import ConsoleServer, bind
 from .web_operator import WebOperator
 from .worker import REPORT_URL, ParticipantWorker
 

@@ -24,29 +24,43 @@ from __future__ import annotations
 import queue
 import threading
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from typing import Any
-
-import numpy as np
 
 from shared_autonomy.channels import (
     ExperimentConfig,
-    Moment,
     Prompt,
     SignalRefused,
     Signals,
     get_experiment,
     require,
 )
-from shared_autonomy.env.layout import Cell, Layout
+from shared_autonomy.env.layout import Layout
 from shared_autonomy.errors import SharedAutonomyError
 from shared_autonomy.operators.base import EpisodeStart
 from shared_autonomy.study.questionnaire import ITEMS, SCALE
 
-from .protocol import action_name, button_states, direct_windows
+from .page_state import (
+    Counters,
+    RunInfo,
+    Snapshot,
+    cell,
+    describe,
+    experiment_state,
+    initial_world,
+    instruction,
+    layout_state,
+    prompt_state,
+    prompt_world,
+    proposal_state,
+    questionnaire_state,
+)
+from .protocol import button_states
 
-Snapshot = dict[str, Any]
+__all__ = ["PHASES", "ConsoleClosed", "Counters", "Listener", "RunInfo", "Snapshot", "WebOperator"]
+
 Listener = Callable[[Snapshot], None]
+"""An operator subscriber: called with every new snapshot, in order."""
 
 #: Phases of the console (``snapshot()["phase"]``).
 PHASES = (
@@ -64,42 +78,6 @@ PHASES = (
 
 class ConsoleClosed(SharedAutonomyError):
     """The console was shut down while the runner waited for the participant."""
-
-
-@dataclass
-class Counters:
-    """The episode's counts so far, as the database's episode row will hold them."""
-
-    steps: int = 0
-    """Protocol records: each answered proposal, plus each direct action after an override."""
-    overrides: int = 0
-    positive: int = 0
-    negative: int = 0
-    direct_actions: int = 0
-
-
-@dataclass(frozen=True)
-class RunInfo:
-    """Where the participant is in their study."""
-
-    run_id: int
-    experiment: str
-    index: int
-    """Position of the experiment in the participant's order (0-based)."""
-    total: int
-    """Experiments the participant runs."""
-    episodes: int
-    """``N_s``, episodes of this experiment."""
-    learning: bool
-    """A long-horizon update follows each episode."""
-
-
-def _cell(cell: Cell) -> list[int]:
-    return [int(cell[0]), int(cell[1])]
-
-
-def _floats(values: Any) -> list[float] | None:
-    return None if values is None else [float(v) for v in np.asarray(values, dtype=float)]
 
 
 class WebOperator:
@@ -129,7 +107,7 @@ class WebOperator:
         self._run: RunInfo | None = None
         self._episode: int | None = None
         self._lh_step: int | None = None
-        self._world = self._initial_world()
+        self._world = initial_world(self.layout)
         self._counters = Counters()
         self._questionnaire: RunInfo | None = None
         self._report: str | None = None
@@ -160,7 +138,7 @@ class WebOperator:
             self._experiment = get_experiment(start.experiment)
             self._episode, self._lh_step = start.episode, start.lh_step
             self._counters = Counters()
-            self._world = self._initial_world()
+            self._world = initial_world(self.layout)
             self._prompt = None
             self._phase = "running"
             self._message = f"episode {start.episode + 1} begins: the robot is deciding"
@@ -177,9 +155,9 @@ class WebOperator:
                 raise ConsoleClosed("the console was shut down")
             self._prompt_id += 1
             self._prompt = prompt
-            self._world = self._world_dict(prompt)
+            self._world = prompt_world(prompt)
             self._phase = "prompt"
-            self._message = _instruction(prompt)
+            self._message = instruction(prompt)
             self._changed()
         while True:
             try:
@@ -194,7 +172,7 @@ class WebOperator:
         with self._lock:
             self._prompt = None
             if success:  # every object is in storage and the end-effector unloaded there
-                storage = _cell(self.layout.storage)
+                storage = cell(self.layout.storage)
                 self._world = {**self._world, "cell": storage, "carried": 0, "remaining": []}
             outcome = "the task is done" if success else "the step limit was reached"
             learning = self._run.learning if self._run is not None else True
@@ -227,8 +205,8 @@ class WebOperator:
                 require(signals, prompt.allowed, prompt.world)
             except SignalRefused as refused:
                 return str(refused)
-            self._count(prompt, signals)
-            self._last = _describe(prompt, signals)
+            self._counters.count(prompt, signals)
+            self._last = describe(prompt, signals)
             self._prompt = None
             self._phase = "running"
             self._message = "the robot is acting"
@@ -334,150 +312,24 @@ class WebOperator:
 
     def _snapshot(self) -> Snapshot:
         prompt, experiment, run = self._prompt, self._experiment, self._run
-        layout = self.layout
-        geometry = layout.geometry
         buttons = button_states(prompt, experiment, self._message)
-        proposal = None
-        if prompt is not None and prompt.moment is Moment.PROPOSAL and prompt.proposal is not None:
-            proposal = {
-                "action": int(prompt.proposal),
-                "name": action_name(prompt.proposal),
-                "proposed_by": prompt.proposed_by,
-            }
         return {
             "version": self._version,
             "phase": self._phase,
             "message": self._message,
             "participant": self.participant,
             "experiment": None if experiment is None else experiment.name,
-            "experiment_info": None
-            if experiment is None
-            else {
-                "name": experiment.name,
-                "description": experiment.description,
-                "shft": experiment.shft,
-                "lhft": experiment.lhft,
-                "direct_after_override": experiment.direct_after_override,
-                "direct_after_unload": experiment.direct_after_unload,
-                "direct_windows": direct_windows(experiment),
-            },
+            "experiment_info": experiment_state(experiment),
             "progress": None if run is None else asdict(run),
             "episode": self._episode,
             "lh_step": self._lh_step,
             "world": self._world,
-            "proposal": proposal,
-            "prompt": None if prompt is None else self._prompt_dict(prompt),
+            "proposal": proposal_state(prompt),
+            "prompt": None if prompt is None else prompt_state(prompt, self._prompt_id),
             "buttons": {name: state.as_dict() for name, state in buttons.items()},
             "counters": asdict(self._counters),
             "last_answer": self._last,
-            "questionnaire": None
-            if self._questionnaire is None
-            else {
-                "run": self._questionnaire.run_id,
-                "experiment": self._questionnaire.experiment,
-                "items": [{"item": k, "text": text} for k, text in ITEMS.items()],
-                "scale": list(SCALE),
-            },
+            "questionnaire": questionnaire_state(self._questionnaire),
             "report": self._report,
-            "layout": {
-                "name": layout.name,
-                "rings": layout.rings,
-                "sectors": list(layout.sectors),
-                "inner_radius": geometry.inner_radius,
-                "ring_width": geometry.ring_width,
-                "sector_width_deg": geometry.sector_width_deg,
-                "objects": [_cell(c) for c in layout.objects],
-                "storage": _cell(layout.storage),
-                "start": _cell(layout.start),
-                "capacity": layout.capacity,
-                "max_steps": layout.max_steps,
-            },
+            "layout": layout_state(self.layout),
         }
-
-    def _prompt_dict(self, prompt: Prompt) -> dict[str, Any]:
-        probs, prior = _floats(prompt.probs), _floats(prompt.prior)
-        shft = prompt.proposed_by == "shft" or (
-            probs is not None and prior is not None and not np.allclose(probs, prior)
-        )
-        return {
-            "id": self._prompt_id,
-            "moment": prompt.moment.value,
-            "step": prompt.step,
-            "proposal": None if prompt.proposal is None else int(prompt.proposal),
-            "proposal_name": action_name(prompt.proposal),
-            "proposed_by": prompt.proposed_by,
-            "probs": probs,
-            "prior": prior,
-            "shft": bool(shft),
-            "goal": None if prompt.goal is None else _cell(prompt.goal),
-            "overridden": [int(a) for a in prompt.overridden],
-            "allowed": {
-                "satisfaction": prompt.allowed.satisfaction,
-                "override": prompt.allowed.override,
-                "direct": prompt.allowed.direct,
-                "hint": prompt.allowed.hint,
-            },
-        }
-
-    def _initial_world(self) -> dict[str, Any]:
-        layout = self.layout
-        return {
-            "cell": _cell(layout.start),
-            "carried": 0,
-            "capacity": layout.capacity,
-            "remaining": [_cell(c) for c in layout.objects],
-            "storage": _cell(layout.storage),
-            "mask": None,
-        }
-
-    @staticmethod
-    def _world_dict(prompt: Prompt) -> dict[str, Any]:
-        world = prompt.world
-        return {
-            "cell": _cell(world.cell),
-            "carried": world.carried,
-            "capacity": world.capacity,
-            "remaining": [_cell(c) for c in world.standing],
-            "storage": _cell(world.storage),
-            "mask": list(world.mask),
-        }
-
-    def _count(self, prompt: Prompt, signals: Signals) -> None:
-        counters = self._counters
-        if prompt.moment is Moment.PROPOSAL:
-            counters.steps += 1
-            counters.overrides += int(signals.override)
-            counters.positive += int(signals.satisfaction > 0)
-            counters.negative += int(signals.satisfaction < 0)
-        elif signals.direct_action is not None:
-            counters.direct_actions += 1
-            if prompt.moment is Moment.AFTER_OVERRIDE:
-                counters.steps += 1  # the human's action is a record of its own
-
-
-def _instruction(prompt: Prompt) -> str:
-    if prompt.moment is Moment.PLAN_START:
-        return (
-            "A new plan starts: give a direction to tell the robot where you want to go "
-            "(it plans its move with it), or Continue to let it choose"
-        )
-    if prompt.moment is Moment.AFTER_OVERRIDE:
-        return (
-            f"You overrode {action_name(prompt.proposal)}: give your own direction (the robot "
-            "takes it), or Continue for the robot's next best action"
-        )
-    return (
-        f"The robot proposes {action_name(prompt.proposal)}: Good accepts it; Bad marks it, "
-        "then Override rejects it or Continue lets it run"
-    )
-
-
-def _describe(prompt: Prompt, signals: Signals) -> str:
-    parts = []
-    if signals.satisfaction:
-        parts.append("Good" if signals.satisfaction > 0 else "Bad")
-    if signals.override:
-        parts.append(f"Override {action_name(prompt.proposal)}")
-    if signals.direct_action is not None:
-        parts.append(action_name(signals.direct_action) or "")
-    return " + ".join(parts) or "Continue"

@@ -1,0 +1,208 @@
+"""The connection hub: the open sockets, which tab holds control, and what each message does.
+
+The hub lives on the server's event loop. The operator's thread hands it every new snapshot
+(:meth:`Hub.listener`), and it queues a ``state`` message for every socket; what a socket
+sends is rate-limited, parsed against the schema (:mod:`shared_autonomy.console.protocol`),
+checked against who holds control and handed to the operator, which checks it against the
+open prompt. A refusal comes back with its reason and changes nothing. One tab holds control
+(the first to say hello, kept across its reloads); other tabs watch.
+
+Socket protocol (JSON text frames). From the page::
+
+    {"type": "hello", "client": "<tab id>"}              first, on every (re)connection
+    {"type": "signals", "prompt": 7, "override": false,   the answer to prompt 7; all empty
+     "satisfaction": 1, "direct_action": null}            is Continue
+    {"type": "questionnaire", "run": 3, "scores": [6, 5, 7, 6, 5]}
+    {"type": "take_control"}                              when no tab holds control
+    {"type": "ping"}
+
+From the console::
+
+    {"type": "state", "state": {...snapshot...},          on connecting, then after every
+     "you": {"control": true, "why": "", "greeted": true}, change, to every tab ("greeted":
+     "control": {"held": true, "tabs": 2}}              this tab's hello was processed)
+    {"type": "accepted", "request": "signals"}
+    {"type": "refused", "request": "signals", "reason": "..."}
+    {"type": "pong"}
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from shared_autonomy.channels import Signals
+
+from .protocol import (
+    ClientMessage,
+    HelloMessage,
+    QuestionnaireMessage,
+    SignalsMessage,
+    parse_message,
+)
+from .security import TokenBucket
+from .web_operator import Snapshot, WebOperator
+
+Outgoing = dict[str, Any]
+"""A message to a page, as JSON values (``None`` in an outbox ends its sender)."""
+
+
+@dataclass(eq=False)
+class Connection:
+    """One open socket: what waits to be sent, its rate limit, the tab it said it is."""
+
+    outbox: asyncio.Queue[Outgoing | None]
+    bucket: TokenBucket
+    client: str | None = None
+    """The tab id of its hello (``None`` until then)."""
+    dropped: int = 0
+    """Messages dropped for flooding."""
+    last_flood_notice: float = -1e9
+
+    def put(self, message: Outgoing | None) -> None:
+        """Queue ``message`` for the socket (``None`` ends the sender)."""
+        self.outbox.put_nowait(message)
+
+
+class Hub:
+    """The event loop's side: connections, who holds control, the latest snapshot."""
+
+    def __init__(self, operator: WebOperator) -> None:
+        self.operator = operator
+        self.connections: list[Connection] = []
+        self.holder: str | None = None
+        self.latest: Snapshot = operator.snapshot()
+        self.loop: asyncio.AbstractEventLoop | None = None
+
+    # ------------------------------------------------------------------ state to the pages
+
+    def listener(self, snapshot: Snapshot) -> None:
+        """Operator subscriber: hand the snapshot to the event loop (any thread)."""
+        loop = self.loop
+        if loop is not None and not loop.is_closed():
+            loop.call_soon_threadsafe(self.publish, snapshot)
+
+    def publish(self, snapshot: Snapshot) -> None:
+        if snapshot["version"] < self.latest["version"]:
+            return
+        self.latest = snapshot
+        self.broadcast()
+
+    def broadcast(self) -> None:
+        for conn in self.connections:
+            conn.put(self.state_message(conn))
+
+    def state_message(self, conn: Connection) -> Outgoing:
+        return {
+            "type": "state",
+            "state": self.latest,
+            "you": {
+                "control": self._holds(conn),
+                "why": self._why_not(conn),
+                "greeted": conn.client is not None,
+            },
+            "control": self.control(),
+        }
+
+    def control(self) -> dict[str, Any]:
+        return {"held": self.holder is not None, "tabs": len(self.connections)}
+
+    def _holds(self, conn: Connection) -> bool:
+        return conn.client is not None and conn.client == self.holder
+
+    def _why_not(self, conn: Connection) -> str:
+        """Why ``conn`` cannot operate ("" when it holds control)."""
+        if self._holds(conn):
+            return ""
+        if conn.client is None:
+            return "connecting: this tab has not said hello yet"
+        if self.holder is None:
+            return "no tab holds control: press Take control to operate from this tab"
+        return "another tab holds control: this tab only watches"
+
+    # ------------------------------------------------------------------ connections
+
+    def join(self, conn: Connection) -> None:
+        """A socket was accepted: it gets the state at once."""
+        self.connections.append(conn)
+        conn.put(self.state_message(conn))
+
+    def hello(self, conn: Connection, client: str) -> str | None:
+        if conn.client is not None and conn.client != client:
+            return "this connection already said hello as another tab"
+        conn.client = client
+        if self.holder is None:
+            self.holder = client
+        self.broadcast()
+        return None
+
+    def take_control(self, conn: Connection) -> str | None:
+        if conn.client == self.holder:
+            return None
+        if self.holder is not None:
+            return "another tab holds control: close it (or let it disconnect) first"
+        self.holder = conn.client
+        self.broadcast()
+        return None
+
+    def leave(self, conn: Connection) -> None:
+        if conn in self.connections:
+            self.connections.remove(conn)
+        if self.holder is not None and all(c.client != self.holder for c in self.connections):
+            self.holder = None  # a reload of the same tab takes it back on its hello
+        self.broadcast()
+
+    # ------------------------------------------------------------------ from the pages
+
+    def receive(self, conn: Connection, raw: str | bytes) -> None:
+        """Act on one frame from ``conn`` and queue the answer (accepted, refused or pong)."""
+        if not conn.bucket.take():
+            _flooded(conn)
+            return
+        message = parse_message(raw)
+        if isinstance(message, str):
+            conn.put({"type": "refused", "request": None, "reason": message})
+            return
+        if message.type == "ping":
+            conn.put({"type": "pong"})
+            return
+        reason = self._act(conn, message)
+        if reason is None:
+            conn.put({"type": "accepted", "request": message.type})
+        else:
+            conn.put({"type": "refused", "request": message.type, "reason": reason})
+
+    def _act(self, conn: Connection, message: ClientMessage) -> str | None:
+        """Do what ``message`` asks if this tab may; return the reason if refused."""
+        if isinstance(message, HelloMessage):
+            return self.hello(conn, message.client)
+        if conn.client is None:
+            return "send hello first: the console does not know this tab yet"
+        if message.type == "take_control":
+            return self.take_control(conn)
+        if conn.client != self.holder:
+            return self._why_not(conn)
+        if isinstance(message, SignalsMessage):
+            signals = Signals(message.override, message.satisfaction, message.direct_action)
+            return self.operator.submit(message.prompt, signals)
+        if isinstance(message, QuestionnaireMessage):
+            return self.operator.submit_questionnaire(message.run, list(message.scores))
+        return f"unhandled message type {message.type!r}"  # pragma: no cover - schema forbids
+
+
+def _flooded(conn: Connection) -> None:
+    """Count a dropped message; tell the page at most once a second."""
+    conn.dropped += 1
+    now = time.monotonic()
+    if now - conn.last_flood_notice >= 1.0:
+        conn.last_flood_notice = now
+        conn.put(
+            {
+                "type": "refused",
+                "request": None,
+                "reason": f"too many messages: at most {conn.bucket.describe()} per second; "
+                f"{conn.dropped} dropped so far",
+            }
+        )

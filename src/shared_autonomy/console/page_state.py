@@ -1,0 +1,214 @@
+"""What the page is shown: the participant's progress records and the snapshot's JSON parts.
+
+:class:`~shared_autonomy.console.WebOperator` keeps the console's state; the functions here
+turn its parts (the layout, the world, the open prompt, the experiment, the questionnaire)
+into the plain JSON values of :meth:`~shared_autonomy.console.WebOperator.snapshot`, and
+word the page's instruction and the last answer.
+
+>>> from shared_autonomy.env import load_layout
+>>> world = initial_world(load_layout("lab"))
+>>> world["cell"], world["carried"], world["remaining"]
+([0, 0], 0, [[2, 2], [1, -3]])
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from shared_autonomy.channels import ExperimentConfig, Moment, Prompt, Signals
+from shared_autonomy.env.layout import Cell, Layout
+from shared_autonomy.study.questionnaire import ITEMS, SCALE
+
+from .protocol import action_name, direct_windows
+
+Snapshot = dict[str, Any]
+"""The console's state as plain JSON values (``GET /api/state``, the socket's ``state``)."""
+
+
+@dataclass
+class Counters:
+    """The episode's counts so far, as the database's episode row will hold them."""
+
+    steps: int = 0
+    """Protocol records: each answered proposal, plus each direct action after an override."""
+    overrides: int = 0
+    positive: int = 0
+    negative: int = 0
+    direct_actions: int = 0
+
+    def count(self, prompt: Prompt, signals: Signals) -> None:
+        """Add the accepted answer ``signals`` to ``prompt``."""
+        if prompt.moment is Moment.PROPOSAL:
+            self.steps += 1
+            self.overrides += int(signals.override)
+            self.positive += int(signals.satisfaction > 0)
+            self.negative += int(signals.satisfaction < 0)
+        elif signals.direct_action is not None:
+            self.direct_actions += 1
+            if prompt.moment is Moment.AFTER_OVERRIDE:
+                self.steps += 1  # the human's action is a record of its own
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """Where the participant is in their study."""
+
+    run_id: int
+    experiment: str
+    index: int
+    """Position of the experiment in the participant's order (0-based)."""
+    total: int
+    """Experiments the participant runs."""
+    episodes: int
+    """``N_s``, episodes of this experiment."""
+    learning: bool
+    """A long-horizon update follows each episode."""
+
+
+def cell(value: Cell) -> list[int]:
+    return [int(value[0]), int(value[1])]
+
+
+def _floats(values: Any) -> list[float] | None:
+    return None if values is None else [float(v) for v in np.asarray(values, dtype=float)]
+
+
+def layout_state(layout: Layout) -> dict[str, Any]:
+    """The world's fixed drawing: rings, sectors, objects, storage, start, limits."""
+    geometry = layout.geometry
+    return {
+        "name": layout.name,
+        "rings": layout.rings,
+        "sectors": list(layout.sectors),
+        "inner_radius": geometry.inner_radius,
+        "ring_width": geometry.ring_width,
+        "sector_width_deg": geometry.sector_width_deg,
+        "objects": [cell(c) for c in layout.objects],
+        "storage": cell(layout.storage),
+        "start": cell(layout.start),
+        "capacity": layout.capacity,
+        "max_steps": layout.max_steps,
+    }
+
+
+def initial_world(layout: Layout) -> dict[str, Any]:
+    """The world before the first prompt of an episode (no mask known yet)."""
+    return {
+        "cell": cell(layout.start),
+        "carried": 0,
+        "capacity": layout.capacity,
+        "remaining": [cell(c) for c in layout.objects],
+        "storage": cell(layout.storage),
+        "mask": None,
+    }
+
+
+def prompt_world(prompt: Prompt) -> dict[str, Any]:
+    """The world as ``prompt`` shows it."""
+    world = prompt.world
+    return {
+        "cell": cell(world.cell),
+        "carried": world.carried,
+        "capacity": world.capacity,
+        "remaining": [cell(c) for c in world.standing],
+        "storage": cell(world.storage),
+        "mask": list(world.mask),
+    }
+
+
+def prompt_state(prompt: Prompt, prompt_id: int) -> dict[str, Any]:
+    """The open prompt: its moment, proposal, the prior and posterior bars, what it allows."""
+    probs, prior = _floats(prompt.probs), _floats(prompt.prior)
+    shft = prompt.proposed_by == "shft" or (
+        probs is not None and prior is not None and not np.allclose(probs, prior)
+    )
+    return {
+        "id": prompt_id,
+        "moment": prompt.moment.value,
+        "step": prompt.step,
+        "proposal": None if prompt.proposal is None else int(prompt.proposal),
+        "proposal_name": action_name(prompt.proposal),
+        "proposed_by": prompt.proposed_by,
+        "probs": probs,
+        "prior": prior,
+        "shft": bool(shft),
+        "goal": None if prompt.goal is None else cell(prompt.goal),
+        "overridden": [int(a) for a in prompt.overridden],
+        "allowed": {
+            "satisfaction": prompt.allowed.satisfaction,
+            "override": prompt.allowed.override,
+            "direct": prompt.allowed.direct,
+            "hint": prompt.allowed.hint,
+        },
+    }
+
+
+def proposal_state(prompt: Prompt | None) -> dict[str, Any] | None:
+    """The action proposed at an open proposal prompt (``None`` at any other moment)."""
+    if prompt is None or prompt.moment is not Moment.PROPOSAL or prompt.proposal is None:
+        return None
+    return {
+        "action": int(prompt.proposal),
+        "name": action_name(prompt.proposal),
+        "proposed_by": prompt.proposed_by,
+    }
+
+
+def experiment_state(experiment: ExperimentConfig | None) -> dict[str, Any] | None:
+    """The running experiment's channels (Table 2)."""
+    if experiment is None:
+        return None
+    return {
+        "name": experiment.name,
+        "description": experiment.description,
+        "shft": experiment.shft,
+        "lhft": experiment.lhft,
+        "direct_after_override": experiment.direct_after_override,
+        "direct_after_unload": experiment.direct_after_unload,
+        "direct_windows": direct_windows(experiment),
+    }
+
+
+def questionnaire_state(run: RunInfo | None) -> dict[str, Any] | None:
+    """The Table-3 items of the open questionnaire (``None`` when none is open)."""
+    if run is None:
+        return None
+    return {
+        "run": run.run_id,
+        "experiment": run.experiment,
+        "items": [{"item": k, "text": text} for k, text in ITEMS.items()],
+        "scale": list(SCALE),
+    }
+
+
+def instruction(prompt: Prompt) -> str:
+    """What the page asks of the participant at ``prompt``."""
+    if prompt.moment is Moment.PLAN_START:
+        return (
+            "A new plan starts: give a direction to tell the robot where you want to go "
+            "(it plans its move with it), or Continue to let it choose"
+        )
+    if prompt.moment is Moment.AFTER_OVERRIDE:
+        return (
+            f"You overrode {action_name(prompt.proposal)}: give your own direction (the robot "
+            "takes it), or Continue for the robot's next best action"
+        )
+    return (
+        f"The robot proposes {action_name(prompt.proposal)}: Good accepts it; Bad marks it, "
+        "then Override rejects it or Continue lets it run"
+    )
+
+
+def describe(prompt: Prompt, signals: Signals) -> str:
+    """The answer ``signals`` in the buttons' words ("Bad + Override Left", "Continue")."""
+    parts = []
+    if signals.satisfaction:
+        parts.append("Good" if signals.satisfaction > 0 else "Bad")
+    if signals.override:
+        parts.append(f"Override {action_name(prompt.proposal)}")
+    if signals.direct_action is not None:
+        parts.append(action_name(signals.direct_action) or "")
+    return " + ".join(parts) or "Continue"
