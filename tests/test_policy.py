@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import copy
+import json
+import pickle
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +14,7 @@ import torch
 from shared_autonomy.env import FellerBuncherEnv
 from shared_autonomy.errors import ConfigError, InvalidActionError
 from shared_autonomy.policy import (
+    CHECKPOINT_FORMAT,
     CHECKPOINT_VERSION,
     CheckpointError,
     Policy,
@@ -18,6 +22,8 @@ from shared_autonomy.policy import (
     load_base_policy,
     masked_log_softmax,
 )
+from shared_autonomy.policy.archive import read_archive, write_archive
+from shared_autonomy.policy.checkpoint import policy_parts
 
 
 def random_batch(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -155,16 +161,23 @@ def test_checkpoint_round_trip(tmp_path) -> None:
     assert policy.to_bytes(metadata={"seed": 5}) == path.read_bytes()
 
 
+def _torch_payload(policy: Policy) -> dict:
+    """The checkpoint as format 1 wrote it: a torch.save dictionary."""
+    state = policy.state_dict()
+    header, _ = policy_parts(policy)
+    return {**header, "format_version": 1, "weights": state}
+
+
 def test_checkpoint_hash_and_version_failures(tmp_path) -> None:
     path = Policy(47, seed=0).save(tmp_path / "pi0.pt")
-    payload = torch.load(path, weights_only=True)
-    payload["weights"]["actor.0.weight"][0, 0] += 1.0
-    torch.save(payload, tmp_path / "edited.pt")
+    header, arrays = read_archive(path.read_bytes(), "test")
+    arrays["actor.0.weight"][0, 0] += 1.0
+    (tmp_path / "edited.pt").write_bytes(write_archive(header, arrays))
     with pytest.raises(CheckpointError, match="integrity"):
         Policy.load(tmp_path / "edited.pt")
-    payload = torch.load(path, weights_only=True)
-    payload["format_version"] = CHECKPOINT_VERSION + 1
-    torch.save(payload, tmp_path / "future.pt")
+    header, arrays = read_archive(path.read_bytes(), "test")
+    header["format_version"] = CHECKPOINT_VERSION + 1
+    (tmp_path / "future.pt").write_bytes(write_archive(header, arrays))
     with pytest.raises(CheckpointError, match="format_version"):
         Policy.load(tmp_path / "future.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
@@ -172,6 +185,56 @@ def test_checkpoint_hash_and_version_failures(tmp_path) -> None:
         Policy.load(tmp_path / "junk.pt")
     with pytest.raises(CheckpointError, match="does not exist"):
         Policy.load(tmp_path / "missing.pt")
+
+
+def test_a_checkpoint_holds_arrays_and_a_json_header_only(tmp_path) -> None:
+    policy = Policy(47, seed=2)
+    path = policy.save(tmp_path / "pi0.pt", metadata={"seed": 2})
+    with np.load(path, allow_pickle=False) as archive:
+        assert all(archive[name].dtype != object for name in archive.files)
+        header = json.loads(bytes(archive["__header__"]).decode())
+    assert header["format"] == CHECKPOINT_FORMAT and header["format_version"] == 2
+    assert header["sha256"] == policy.weights_sha256() and header["metadata"] == {"seed": 2}
+
+
+def test_a_pickle_in_place_of_a_checkpoint_is_refused_unread(tmp_path) -> None:
+    written = tmp_path / "written.txt"
+    (tmp_path / "evil.pt").write_bytes(pickle.dumps(_WritesOnUnpickle(str(written))))
+    with pytest.raises(CheckpointError, match="pickle, which is never loaded"):
+        Policy.load(tmp_path / "evil.pt")
+    assert not written.exists()
+
+
+class _WritesOnUnpickle:
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def __reduce__(self) -> tuple[object, tuple[str, str]]:
+        return (Path.write_text, (Path(self.path), "ran"))  # type: ignore[return-value]
+
+
+def test_format_1_torch_checkpoints_still_load(tmp_path) -> None:
+    # Format 1 (torch.save, read with weights_only=True) is what the shipped files and the
+    # policies pre-trained by earlier versions are.
+    policy = Policy(47, PolicyConfig(activation="relu"), seed=4)
+    torch.save(_torch_payload(policy), tmp_path / "v1.pt")
+    loaded = Policy.load(tmp_path / "v1.pt")
+    assert loaded.config == policy.config and loaded.weights_sha256() == policy.weights_sha256()
+    payload = _torch_payload(policy)
+    payload["weights"]["actor.0.weight"][0, 0] += 1.0
+    torch.save(payload, tmp_path / "edited.pt")
+    with pytest.raises(CheckpointError, match="integrity"):
+        Policy.load(tmp_path / "edited.pt")
+
+
+def test_the_shipped_policy_resaves_to_the_same_numbers(tmp_path) -> None:
+    shipped = load_base_policy()
+    again = Policy.load(shipped.save(tmp_path / "pi0.pt"))
+    assert again.weights_sha256() == shipped.weights_sha256()
+    assert again.metadata == shipped.metadata
+    obs, mask = random_batch(32)
+    obs = np.pad(obs, ((0, 0), (0, 4)))
+    np.testing.assert_array_equal(again.probabilities(obs, mask), shipped.probabilities(obs, mask))
 
 
 def test_copy_is_independent() -> None:

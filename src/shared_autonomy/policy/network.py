@@ -1,9 +1,9 @@
-"""Block VI, the policy: a masked actor-critic, the base policy π0 of the paper (§3.2).
+"""The masked actor-critic (paper §3.2): :class:`PolicyConfig`, the torch networks and
+:class:`Policy`, with a torch path to train and a numpy path to decide.
 
 The actor is an MLP (2 × 64, tanh, paper defaults) whose logits go through a softmax at
 temperature 5 after masking: impermissible actions get logit −∞, hence probability exactly 0.
-The critic ``V_φ`` is a separate MLP of the same shape. Everything is configurable through a
-frozen :class:`PolicyConfig`.
+The critic ``V_φ`` is a separate MLP of the same shape.
 
 Two forward paths give the same numbers:
 
@@ -14,31 +14,23 @@ Two forward paths give the same numbers:
   through one compiled call (:func:`shared_autonomy._kernels.masked_softmax_one`), a few
   microseconds and no torch dispatch.
 
-A policy saves to one checkpoint file (weights, architecture, encoder and layout names,
-format version and the sha256 of the weights); loading checks the version and the hash.
-Stable-Baselines3 ``PPO`` / sb3-contrib ``MaskablePPO`` models trained on this environment
-load with :meth:`Policy.from_sb3` (optional extra ``sb3``).
+The checkpoint file format is :mod:`shared_autonomy.policy.checkpoint`, Stable-Baselines3
+loading :mod:`shared_autonomy.policy.sb3`; :class:`Policy` reaches both through its methods.
 
 >>> import numpy as np
 >>> policy = Policy(obs_dim=47, seed=0)
->>> obs = np.zeros(47, dtype=np.float32)
->>> probs = policy.probabilities(obs, np.array([True, True, True, False]))
->>> probs.shape, float(probs[3]), bool(abs(probs.sum() - 1.0) < 1e-12)
-((4,), 0.0, True)
+>>> policy.value(np.zeros((3, 47), dtype=np.float32)).shape
+(3,)
 """
 
 from __future__ import annotations
 
 import copy as _copy
 import hashlib
-import io
 import itertools
 import math
-import os
-import tempfile
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
-from importlib import resources
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -49,23 +41,12 @@ from torch import nn
 
 from shared_autonomy._kernels import layer_table, masked_softmax_one
 from shared_autonomy.env.actions import N_ACTIONS
-from shared_autonomy.env.encoding import get_encoder
-from shared_autonomy.env.layout import load_layout
-from shared_autonomy.env.world import WorldTables
-from shared_autonomy.errors import ConfigError, InvalidActionError, SharedAutonomyError
+from shared_autonomy.errors import ConfigError, InvalidActionError
+from shared_autonomy.policy.archive import CheckpointError
 
 FloatArray = NDArray[np.float64]
 
-#: Name written into every checkpoint, so a stray ``.pt`` file is recognised as foreign.
-CHECKPOINT_FORMAT = "shared-autonomy-policy"
-#: Version of the checkpoint layout; a file of another version is refused.
-CHECKPOINT_VERSION = 1
-
 _ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU}
-
-
-class CheckpointError(SharedAutonomyError):
-    """A policy checkpoint is unreadable, of another format version, or fails its hash."""
 
 
 @dataclass(frozen=True)
@@ -322,112 +303,45 @@ class Policy:
 
     def weights_sha256(self) -> str:
         """sha256 of the weights (names, shapes and float32 bytes, in name order)."""
-        return _weights_hash(self.state_dict())
+        return weights_hash(self.state_dict())
 
     def parameters_finite(self) -> bool:
         """True when no weight is NaN or infinite."""
         return all(bool(torch.isfinite(p).all()) for p in self.net.parameters())
 
-    # ------------------------------------------------------------------ checkpoints
+    # ------------------------------------------------------------------ files
 
     def save(self, path: str | Path, metadata: Mapping[str, Any] | None = None) -> Path:
-        """Write one checkpoint file, atomically (temporary file, then rename).
+        """Write one checkpoint file atomically (see :func:`~shared_autonomy.policy.checkpoint.
+        save_policy`); ``metadata`` is merged over :attr:`metadata`. Returns the path."""
+        from shared_autonomy.policy.checkpoint import save_policy
 
-        ``metadata`` (JSON-like values: training seed, steps, returns …) is stored alongside,
-        merged over :attr:`metadata`. Returns the path written.
-        """
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        data = self.to_bytes(metadata)
-        handle, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(handle, "wb") as file:
-                file.write(data)
-                file.flush()
-                os.fsync(file.fileno())
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; a checkpoint is shareable
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+        return save_policy(self, path, metadata)
 
     def to_bytes(self, metadata: Mapping[str, Any] | None = None) -> bytes:
         """The checkpoint file's contents (what :meth:`save` writes), without touching disk."""
-        state = self.state_dict()
-        payload = {
-            "format": CHECKPOINT_FORMAT,
-            "format_version": CHECKPOINT_VERSION,
-            "obs_dim": self.obs_dim,
-            "config": self.config.to_dict(),
-            "encoder": self.encoder_name,
-            "layout": self.layout_name,
-            "weights": state,
-            "sha256": _weights_hash(state),
-            "metadata": {**self.metadata, **dict(metadata or {})},
-        }
-        buffer = io.BytesIO()
-        torch.save(payload, buffer)
-        return buffer.getvalue()
+        from shared_autonomy.policy.checkpoint import policy_to_bytes
+
+        return policy_to_bytes(self, metadata)
+
+    @classmethod
+    def from_bytes(cls, data: bytes, what: str = "policy checkpoint") -> Policy:
+        """The policy a checkpoint's bytes hold (see :meth:`load`)."""
+        from shared_autonomy.policy.checkpoint import policy_from_bytes
+
+        return policy_from_bytes(data, what)
 
     @classmethod
     def load(cls, path: str | Path) -> Policy:
-        """Read a checkpoint written by :meth:`save`.
+        """Read a checkpoint written by :meth:`save` (or by an earlier version's torch format).
 
         Raises:
             CheckpointError: missing or unreadable file, another format or format version,
                 or weights whose sha256 differs from the recorded one (a corrupt file).
         """
-        path = Path(path)
-        if not path.is_file():
-            raise CheckpointError(f"policy checkpoint {str(path)!r} does not exist")
-        try:
-            payload = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as error:
-            raise CheckpointError(
-                f"policy checkpoint {str(path)!r} is not readable ({type(error).__name__}: "
-                f"{error}); re-create it with Policy.save or `shared-autonomy pretrain`"
-            ) from None
-        if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-            raise CheckpointError(
-                f"{str(path)!r} is not a shared-autonomy policy checkpoint "
-                f"(field 'format' should be {CHECKPOINT_FORMAT!r})"
-            )
-        version = payload.get("format_version")
-        if version != CHECKPOINT_VERSION:
-            raise CheckpointError(
-                f"policy checkpoint {str(path)!r} has format_version = {version!r}; this "
-                f"version of shared-autonomy reads format_version {CHECKPOINT_VERSION}: "
-                "re-export it with the version that wrote it, or retrain"
-            )
-        weights = payload["weights"]
-        digest = _weights_hash(weights)
-        if digest != payload.get("sha256"):
-            raise CheckpointError(
-                f"policy checkpoint {str(path)!r} fails its integrity check: sha256 of the "
-                f"weights is {digest[:12]}…, the file records {str(payload.get('sha256'))[:12]}…; "
-                "the file is corrupt or was edited: restore it or retrain"
-            )
-        policy = cls(
-            obs_dim=int(payload["obs_dim"]),
-            config=PolicyConfig.from_dict(payload["config"]),
-            encoder_name=str(payload["encoder"]),
-            layout_name=str(payload["layout"]),
-            seed=0,
-        )
-        try:
-            policy.load_state_dict(weights)
-        except RuntimeError as error:
-            raise CheckpointError(
-                f"policy checkpoint {str(path)!r}: weights do not fit the recorded "
-                f"architecture ({error})"
-            ) from None
-        policy.metadata = dict(payload.get("metadata", {}))
-        return policy
+        from shared_autonomy.policy.checkpoint import load_policy
 
-    # ------------------------------------------------------------------ Stable-Baselines3
+        return load_policy(path)
 
     @classmethod
     def from_sb3(
@@ -437,104 +351,15 @@ class Policy:
         encoder: str = "paper",
         temperature: float = 5.0,
     ) -> Policy:
-        """Load an SB3 ``PPO`` or sb3-contrib ``MaskablePPO`` (a ``.zip`` path or a model).
+        """Load an SB3 ``PPO`` or sb3-contrib ``MaskablePPO`` (a ``.zip`` path or a model);
+        see :func:`shared_autonomy.policy.sb3.policy_from_sb3`."""
+        from shared_autonomy.policy.sb3 import policy_from_sb3
 
-        The MLP weights are copied as they are; the action head is multiplied by
-        ``temperature`` so that ``softmax(logits / T)`` reproduces SB3's probabilities exactly
-        on permissible actions (renormalised over them when the model is a plain ``PPO``,
-        which does not mask). Needs the optional extra ``sb3``.
-
-        Raises:
-            ConfigError: SB3 is missing, the model is not an MLP actor-critic of this kind,
-                or its observation width does not match ``encoder`` on ``layout``.
-        """
-        model = _load_sb3(path_or_model)
-        sb3_policy = model.policy
-        from stable_baselines3.common.torch_layers import FlattenExtractor
-
-        if not isinstance(sb3_policy.features_extractor, FlattenExtractor):
-            raise ConfigError(
-                "from_sb3: the model's features extractor is "
-                f"{type(sb3_policy.features_extractor).__name__}; only MlpPolicy "
-                "(FlattenExtractor) models can be loaded"
-            )
-        activation = {nn.Tanh: "tanh", nn.ReLU: "relu"}.get(sb3_policy.activation_fn)
-        if activation is None:
-            raise ConfigError(
-                f"from_sb3: activation_fn {sb3_policy.activation_fn.__name__} is not supported; "
-                "use nn.Tanh or nn.ReLU"
-            )
-        extractor = sb3_policy.mlp_extractor
-        pi = [m for m in extractor.policy_net if isinstance(m, nn.Linear)]
-        vf = [m for m in extractor.value_net if isinstance(m, nn.Linear)]
-        if not pi or not vf:
-            raise ConfigError("from_sb3: the model needs hidden layers in both pi and vf nets")
-        tables = WorldTables.of(load_layout(layout))
-        obs_dim = get_encoder(encoder).size(tables)
-        if pi[0].in_features != obs_dim:
-            raise ConfigError(
-                f"from_sb3: the model reads observations of width {pi[0].in_features}, the "
-                f"{encoder!r} encoder on layout {layout!r} gives {obs_dim}: pass the layout "
-                "and encoder it was trained with"
-            )
-        config = PolicyConfig(
-            actor_hidden=tuple(m.out_features for m in pi),
-            critic_hidden=tuple(m.out_features for m in vf),
-            activation=activation,
-            temperature=temperature,
-        )
-        policy = cls(obs_dim, config, encoder_name=encoder, layout_name=tables.layout.name, seed=0)
-        actor = [m for m in policy.net.actor if isinstance(m, nn.Linear)]
-        critic = [m for m in policy.net.critic if isinstance(m, nn.Linear)]
-        with torch.no_grad():
-            for ours, theirs in zip(actor[:-1], pi, strict=True):
-                ours.weight.copy_(theirs.weight)
-                ours.bias.copy_(theirs.bias)
-            actor[-1].weight.copy_(sb3_policy.action_net.weight * temperature)
-            actor[-1].bias.copy_(sb3_policy.action_net.bias * temperature)
-            for ours, theirs in zip(critic[:-1], vf, strict=True):
-                ours.weight.copy_(theirs.weight)
-                ours.bias.copy_(theirs.bias)
-            critic[-1].weight.copy_(sb3_policy.value_net.weight)
-            critic[-1].bias.copy_(sb3_policy.value_net.bias)
-        policy.refresh()
-        policy.metadata = {"source": f"sb3:{type(model).__name__}"}
-        return policy
+        return policy_from_sb3(path_or_model, layout, encoder, temperature)
 
 
-def _load_sb3(path_or_model: Any) -> Any:
-    try:
-        from stable_baselines3 import PPO
-    except ImportError:
-        raise ConfigError(
-            "from_sb3 needs Stable-Baselines3: pip install 'shared-autonomy[sb3]'"
-        ) from None
-    if not isinstance(path_or_model, str | Path):
-        return path_or_model
-    path = Path(path_or_model)
-    if not path.is_file() and path.with_suffix(".zip").is_file():
-        path = path.with_suffix(".zip")
-    if not path.is_file():
-        raise ConfigError(f"from_sb3: model file {str(path)!r} does not exist")
-    errors = []
-    try:
-        from sb3_contrib import MaskablePPO
-
-        return MaskablePPO.load(path, device="cpu")
-    except ImportError:
-        pass
-    except Exception as error:
-        errors.append(f"MaskablePPO: {error}")
-    try:
-        return PPO.load(path, device="cpu")
-    except Exception as error:
-        errors.append(f"PPO: {error}")
-    raise ConfigError(
-        f"from_sb3: {str(path)!r} is neither a PPO nor a MaskablePPO model ({'; '.join(errors)})"
-    )
-
-
-def _weights_hash(state: Mapping[str, torch.Tensor]) -> str:
+def weights_hash(state: Mapping[str, torch.Tensor]) -> str:
+    """sha256 of a state dict: names, shapes and float32 bytes, in name order."""
     digest = hashlib.sha256()
     for name in sorted(state):
         tensor = state[name].detach().cpu().to(torch.float32).contiguous()
@@ -542,46 +367,3 @@ def _weights_hash(state: Mapping[str, torch.Tensor]) -> str:
         digest.update(str(tuple(tensor.shape)).encode())
         digest.update(tensor.numpy().tobytes())
     return digest.hexdigest()
-
-
-@dataclass(frozen=True)
-class _Shipped:
-    file: str
-    description: str = field(default="")
-
-
-#: The base policies shipped in ``shared_autonomy/data`` per ``(layout, variant)``.
-SHIPPED_POLICIES: dict[tuple[str, str], _Shipped] = {
-    ("paper", "suboptimal"): _Shipped(
-        "base_policy_paper.pt",
-        "the study's π0: pre-trained without a human, then made sub-optimal on purpose by "
-        "the documented handicap of shared_autonomy.suboptimal (paper §7.1)",
-    ),
-    ("paper", "solved"): _Shipped(
-        "base_policy_paper_solved.pt", "pre-trained until solved (≥ 95 % of the optimal return)"
-    ),
-}
-
-
-def load_base_policy(layout: str = "paper", variant: str = "suboptimal") -> Policy:
-    """The shipped base policy π0 of ``layout``.
-
-    ``variant="suboptimal"`` (default) is the study's starting point: the paper fine-tunes
-    "a pre-trained, intentionally sub-optimal model" (§7.1), so that the long-horizon
-    updates have room to show; it is made by :func:`shared_autonomy.suboptimal.pretrain_suboptimal`
-    (``shared-autonomy pretrain --seed 0 --suboptimal``). ``variant="solved"`` is a PPO run
-    (with simulated operators in the loop) trained until the greedy policy reaches 95 % of the
-    planner's optimal return.
-
-    Raises:
-        ConfigError: no policy ships for this layout and variant.
-    """
-    entry = SHIPPED_POLICIES.get((layout, variant))
-    if entry is None:
-        shipped = ", ".join(f"{lay}/{var}" for lay, var in sorted(SHIPPED_POLICIES))
-        raise ConfigError(
-            f"no base policy ships for layout {layout!r}, variant {variant!r} (shipped: "
-            f"{shipped}); train one with `shared-autonomy pretrain --layout {layout}`"
-        )
-    resource = resources.files("shared_autonomy") / "data" / entry.file
-    return Policy.load(Path(str(resource)))

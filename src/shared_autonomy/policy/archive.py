@@ -1,0 +1,112 @@
+"""Explicit archives: named arrays plus a JSON header, read without executing anything.
+
+A checkpoint (a policy file, a study run's resume state) is data, never code: a zip of
+``.npy`` arrays (``numpy.lib.format``, read with ``allow_pickle=False``, so an object array is
+refused) and one member ``__header__`` holding UTF-8 JSON: the format's name, its version and
+every setting. Reading a file someone else wrote therefore cannot run code, and renaming a
+class breaks nothing stored. Members are written in name order with a fixed timestamp, so the
+same state always gives the same bytes.
+
+>>> import numpy as np
+>>> data = write_archive({"format": "demo", "format_version": 1}, {"w": np.eye(2)})
+>>> header, arrays = read_archive(data, "demo archive")
+>>> header["format"], arrays["w"].tolist()
+('demo', [[1.0, 0.0], [0.0, 1.0]])
+>>> read_archive(b"\\x80\\x04K\\x01.", "demo archive")  # doctest: +ELLIPSIS
+Traceback (most recent call last):
+...
+shared_autonomy.policy.archive.CheckpointError: demo archive is a Python pickle, which is ...
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shared_autonomy.errors import SharedAutonomyError
+
+#: Name of the archive member holding the JSON header.
+HEADER = "__header__"
+
+_EPOCH = (1980, 1, 1, 0, 0, 0)  # zip's earliest date: the bytes do not depend on the clock
+
+
+class CheckpointError(SharedAutonomyError):
+    """A checkpoint is unreadable, of another format version, fails its hash, or is a pickle."""
+
+
+def is_pickle(data: bytes) -> bool:
+    """True for the bytes of a Python pickle (protocol 2 or later starts with ``0x80``)."""
+    return data[:1] == b"\x80"
+
+
+def write_archive(header: Mapping[str, Any], arrays: Mapping[str, NDArray[Any]]) -> bytes:
+    """The archive of ``arrays`` (numeric or boolean) and the JSON-able ``header``."""
+    text = json.dumps(dict(header), sort_keys=True, allow_nan=True)
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_STORED) as archive:
+        archive.writestr(zipfile.ZipInfo(f"{HEADER}.npy", _EPOCH), _npy(_text_array(text)))
+        for name in sorted(arrays):
+            if name == HEADER:
+                raise CheckpointError(f"array name {name!r} is reserved")
+            archive.writestr(zipfile.ZipInfo(f"{name}.npy", _EPOCH), _npy(arrays[name]))
+    return buffer.getvalue()
+
+
+def read_archive(data: bytes, what: str) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
+    """The header and arrays of an archive written by :func:`write_archive`.
+
+    ``what`` names the archive in messages (``"policy checkpoint 'pi0.pt'"``).
+
+    Raises:
+        CheckpointError: the bytes are a pickle (refused unread), not an archive, or hold an
+            object array or no header.
+    """
+    if is_pickle(data):
+        raise CheckpointError(
+            f"{what} is a Python pickle, which is never loaded (its bytes could run any code); "
+            "it was written by an earlier shared-autonomy or by someone else"
+        )
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as archive:
+            names = set(archive.files)
+            if HEADER not in names:
+                raise CheckpointError(f"{what} has no {HEADER} member: it is not an archive")
+            arrays = {name: archive[name] for name in sorted(names - {HEADER})}
+            text = bytes(archive[HEADER]).decode("utf-8")
+        header = json.loads(text)
+    except CheckpointError:
+        raise
+    except Exception as error:
+        raise CheckpointError(f"{what} is not readable ({type(error).__name__}: {error})") from None
+    if not isinstance(header, dict):
+        raise CheckpointError(f"{what}: its header is {type(header).__name__}, not an object")
+    return header, arrays
+
+
+def check_format(header: Mapping[str, Any], name: str, version: int, what: str, fix: str) -> None:
+    """Refuse a header of another format, or of another version of this one."""
+    if header.get("format") != name:
+        raise CheckpointError(f"{what} is not a {name} archive (field 'format' should be {name!r})")
+    found = header.get("format_version")
+    if found != version:
+        raise CheckpointError(
+            f"{what} has format_version = {found!r}; this version of shared-autonomy reads "
+            f"format_version {version}: {fix}"
+        )
+
+
+def _text_array(text: str) -> NDArray[np.uint8]:
+    return np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
+
+
+def _npy(array: NDArray[Any]) -> bytes:
+    out = io.BytesIO()
+    np.lib.format.write_array(out, np.asarray(array), allow_pickle=False)
+    return out.getvalue()
