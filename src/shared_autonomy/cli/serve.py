@@ -51,6 +51,7 @@ def add_parser(commands: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from shared_autonomy.channels import get_experiment
     from shared_autonomy.console import build_console
+    from shared_autonomy.console.security import LOOPBACK
     from shared_autonomy.study.config import StudyConfig, load_study_config
 
     if not 0 <= args.port <= 65535:
@@ -70,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     if done:
         print("resuming: " + ", ".join(f"{e} {n}/{config.episodes} done" for e, n in done.items()))
     print(f"database: {args.db}")
-    if args.host not in ("127.0.0.1", "localhost", "::1"):
+    if args.host not in LOOPBACK:
         print(
             f"warning: bound to {args.host}: anyone who can reach this address and has the "
             "token can operate the console"

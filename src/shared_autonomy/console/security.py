@@ -37,7 +37,8 @@ from shared_autonomy.errors import ConfigError
 POLICY_VIOLATION = 1008
 """WebSocket close code for a refused connection (RFC 6455 §7.4.1)."""
 
-_LOOPBACK = ("127.0.0.1", "localhost", "::1")
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+"""Addresses that reach only this machine (binding elsewhere exposes the console)."""
 _ANY = ("0.0.0.0", "::", "")
 
 
@@ -85,7 +86,7 @@ class ConsoleSettings:
             return False
         if self.host in _ANY:
             return True
-        names = _LOOPBACK if self.host in _LOOPBACK else (self.host,)
+        names = LOOPBACK if self.host in LOOPBACK else (self.host,)
         wanted = {f"[{n}]:{self.port}" if ":" in n else f"{n}:{self.port}" for n in names}
         return header.lower() in wanted
 

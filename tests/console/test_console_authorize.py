@@ -1,0 +1,76 @@
+"""``authorize``: the one token, Host and Origin check of HTTP requests and WebSockets."""
+
+from __future__ import annotations
+
+import pytest
+from starlette.requests import HTTPConnection
+
+from shared_autonomy.console.security import (
+    LOOPBACK,
+    ConsoleSettings,
+    Refusal,
+    authorize,
+)
+
+TOKEN = "0123456789abcdef-token"
+SETTINGS = ConsoleSettings(port=8765, token=TOKEN)
+OWN = "http://127.0.0.1:8765"
+
+
+def connection(
+    kind: str = "http",
+    host: str | None = "127.0.0.1:8765",
+    origin: str | None = None,
+    query: str = "",
+    **headers: str,
+) -> HTTPConnection:
+    pairs = {"host": host, "origin": origin, **{k.replace("_", "-"): v for k, v in headers.items()}}
+    raw = [(k.encode(), v.encode()) for k, v in pairs.items() if v is not None]
+    return HTTPConnection({"type": kind, "headers": raw, "query_string": query.encode()})
+
+
+@pytest.mark.parametrize(
+    "request_",
+    [
+        connection(query=f"token={TOKEN}"),
+        connection(x_console_token=TOKEN),
+        connection(authorization=f"Bearer {TOKEN}"),
+        connection(cookie=f"{SETTINGS.cookie}={TOKEN}"),
+        connection(host="localhost:8765", origin="http://localhost:8765", x_console_token=TOKEN),
+        connection("websocket", origin=OWN, query=f"token={TOKEN}"),
+    ],
+)
+def test_the_token_anywhere_it_may_be_is_enough(request_: HTTPConnection) -> None:
+    assert authorize(SETTINGS, request_) is None
+
+
+def test_refusals_name_the_check_in_each_transports_words() -> None:
+    wrong = authorize(SETTINGS, connection(query=f"token={TOKEN}x"))
+    assert wrong is not None and wrong.status == 401
+    assert wrong.reason.startswith("the session token is missing or wrong")
+    assert wrong.close_reason == "session token missing or wrong"
+    assert authorize(SETTINGS, connection(host="evil.example:80", x_console_token=TOKEN)) == (
+        Refusal(
+            403,
+            "host 'evil.example:80' is not this console's address",
+            "host is not this console's address",
+        )
+    )
+    foreign = authorize(SETTINGS, connection(origin="http://evil.example", x_console_token=TOKEN))
+    assert foreign is not None and foreign.status == 403
+    assert foreign.reason == "origin 'http://evil.example' is not this console's own"
+
+
+def test_a_websocket_must_say_its_origin_an_http_request_need_not() -> None:
+    assert authorize(SETTINGS, connection("http", x_console_token=TOKEN)) is None
+    refused = authorize(SETTINGS, connection("websocket", x_console_token=TOKEN))
+    assert refused is not None and refused.close_reason == "origin is not this console's own"
+    # the Host is checked before the token: a rebinding page learns nothing about the token
+    rebound = authorize(SETTINGS, connection("websocket", host="evil.example:8765"))
+    assert rebound is not None and rebound.close_reason == "host is not this console's address"
+
+
+def test_loopback_console_answers_to_every_loopback_name() -> None:
+    for name in LOOPBACK:
+        host = f"[{name}]:8765" if ":" in name else f"{name}:8765"
+        assert authorize(SETTINGS, connection(host=host, x_console_token=TOKEN)) is None
