@@ -33,9 +33,10 @@ def test_robot_demo_plays_the_scripted_episode(
     assert len(rows) == 33 and rows[0]["call"] == "home"
     assert all(r["reached"] == "1" and float(r["error_mm"]) <= 5.0 for r in rows)
     assert sorted(p.name for p in out.glob("frame_*.png"))[-1] == "frame_033.png"
-    from PIL import Image
+    from PIL import GifImagePlugin, Image
 
     with Image.open(out / "episode.gif") as gif:
+        assert isinstance(gif, GifImagePlugin.GifImageFile)
         assert gif.size == (96, 72) and gif.n_frames > 10
 
 

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from shared_autonomy.env import FellerBuncherEnv, available_layouts
 from shared_autonomy.env.greedy import greedy_actions
-from shared_autonomy.errors import ConfigError, InvalidActionError
+from shared_autonomy.errors import ConfigError, DependencyNotInstalled, InvalidActionError
 from shared_autonomy.robot import (
     FrameSource,
     GridBackend,
@@ -128,7 +128,8 @@ def test_release_fills_distinct_spots_in_storage() -> None:
     robot.move((1, 0), (0, 0))
     robot.release((0, 0))
     spots = {robot.object_spots()[k] for k in (0, 1)}
-    assert {s.cell for s in spots} == {(0, 0)} and len(spots) == 2
+    assert None not in spots and len(spots) == 2
+    assert {s.cell for s in spots if s is not None} == {(0, 0)}
 
 
 def test_protocol_misuse_names_the_problem() -> None:
@@ -165,5 +166,19 @@ def test_home_restores_the_start_of_an_episode() -> None:
 
 
 def test_missing_extra_explains_the_install() -> None:
-    with pytest.raises(ConfigError, match=r"pip install 'shared-autonomy\[robot\]'"):
+    with pytest.raises(
+        DependencyNotInstalled, match=r"pip install 'shared-autonomy\[robot\]'"
+    ) as caught:
         require("shared_autonomy_no_such_package")
+    assert caught.value.extra == "robot" and not isinstance(caught.value, ConfigError)
+
+
+def test_missing_jaco_model_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
+    import importlib.util
+
+    from shared_autonomy.robot.scene import kinova_assets
+
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name: None)
+    with pytest.raises(DependencyNotInstalled, match="dm-control") as caught:
+        kinova_assets()
+    assert caught.value.extra == "robot"

@@ -15,7 +15,7 @@ pytest.importorskip("dm_control")
 
 from shared_autonomy.env import FellerBuncherEnv, load_layout
 from shared_autonomy.env.greedy import greedy_actions
-from shared_autonomy.errors import ConfigError
+from shared_autonomy.errors import ConfigError, UnreachablePose
 from shared_autonomy.robot import FrameSource, GridBackend, Motion, RobotBackend, Workspace
 from shared_autonomy.robot.backend import CellBackend, MoveOutcome
 from shared_autonomy.robot.mujoco_jaco import MujocoJacoBackend, kinova_assets
@@ -232,5 +232,13 @@ def test_grid_and_mujoco_give_the_same_cell_sequence(jaco: MujocoJacoBackend) ->
 
 
 def test_an_unreachable_band_is_refused() -> None:
-    with pytest.raises(ConfigError, match="out of the Jaco's reach"):
+    with pytest.raises(UnreachablePose, match="out of the Jaco's reach") as caught:
         MujocoJacoBackend("paper", workspace=Workspace(min_reach=1.1, max_reach=1.5))
+    assert not isinstance(caught.value, ConfigError)
+
+
+def test_a_frame_larger_than_the_offscreen_buffer_is_a_setting_error(
+    jaco: MujocoJacoBackend,
+) -> None:
+    with pytest.raises(ConfigError, match="offscreen buffer holds at most"):
+        jaco.render(4000, 3000)

@@ -17,8 +17,9 @@ import argparse
 import csv
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,6 +28,9 @@ from shared_autonomy.env import Action, FellerBuncherEnv
 from shared_autonomy.env.greedy import greedy_actions
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.robot.backend import MoveOutcome
+
+if TYPE_CHECKING:
+    from shared_autonomy.robot.mujoco_jaco import MujocoJacoBackend
 
 Decide = Callable[[FellerBuncherEnv], int]
 
@@ -137,6 +141,38 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     print(f"layout {env.layout.name!r} on the simulated Kinova Jaco (MuJoCo)")
     print(f"autonomy: {described}")
+    try:
+        played = _play(env, robot, decide, out)
+    finally:
+        robot.close()
+    _write_table(played.rows, out / "moves.csv")
+    if frames:
+        _save_gif(frames, out / "episode.gif", args.frame_period)
+    _print_table(played.rows)
+    _print_summary(env, played)
+    gif = f", {out / 'episode.gif'} ({len(frames)} frames)" if frames else ""
+    print(f"wrote {len(played.pictures)} PNG frames, {out / 'moves.csv'}{gif}")
+    return 0
+
+
+@dataclass(frozen=True)
+class _Played:
+    """What one episode on the arm left behind."""
+
+    rows: list[tuple[int, str, MoveOutcome]]
+    """Every arm call: the env step, the action's name and the call's outcome."""
+    pictures: list[Path]
+    """The PNG written after each call."""
+    terminated: bool
+    """The episode ended in success (else it was truncated)."""
+    stored: int
+    """Objects at the storage cell at the end, as measured in MuJoCo."""
+    wall: float
+    """Wall time of the episode, rendering included, s."""
+
+
+def _play(env: FellerBuncherEnv, robot: MujocoJacoBackend, decide: Decide, out: Path) -> _Played:
+    """Run one episode, each executed action an arm call, with a PNG after every call."""
     rows: list[tuple[int, str, MoveOutcome]] = []
     pictures: list[Path] = []
     began = time.perf_counter()
@@ -147,38 +183,33 @@ def run(args: argparse.Namespace) -> int:
         _save_png(robot.render(), picture)
         pictures.append(picture)
 
-    try:
-        record(0, "-", robot.home())
-        terminated = truncated = False
-        while not (terminated or truncated):
-            before = env.cell
-            action = Action(decide(env))
-            _, _, terminated, truncated, info = env.step(action)
-            step = int(info["step"])
-            record(step, action.name, robot.move(before, info["cell"]))
-            if info["grabbed"]:
-                record(step, action.name, robot.grab(info["cell"]))
-            if info["unloaded"]:
-                record(step, action.name, robot.release(info["cell"]))
-        wall = time.perf_counter() - began
-        stored = robot.measured_object_cells().count(env.layout.storage)
-    finally:
-        robot.close()
-    _write_table(rows, out / "moves.csv")
-    if frames:
-        _save_gif(frames, out / "episode.gif", args.frame_period)
-    _print_table(rows)
+    record(0, "-", robot.home())
+    terminated = truncated = False
+    while not (terminated or truncated):
+        before = env.cell
+        action = Action(decide(env))
+        _, _, terminated, truncated, info = env.step(action)
+        step = int(info["step"])
+        record(step, action.name, robot.move(before, info["cell"]))
+        if info["grabbed"]:
+            record(step, action.name, robot.grab(info["cell"]))
+        if info["unloaded"]:
+            record(step, action.name, robot.release(info["cell"]))
+    wall = time.perf_counter() - began
+    stored = robot.measured_object_cells().count(env.layout.storage)
+    return _Played(rows, pictures, terminated, stored, wall)
+
+
+def _print_summary(env: FellerBuncherEnv, played: _Played) -> None:
+    rows = played.rows
     simulated = sum(o.duration_s for _, _, o in rows)
-    outcome = "success" if terminated else "truncated"
+    outcome = "success" if played.terminated else "truncated"
     print(
         f"\nsummary: {outcome} in {int(env.state.steps[0])} actions, {len(rows)} arm calls, "
-        f"{simulated:.1f} s simulated in {wall:.1f} s wall (incl. rendering); max error "
+        f"{simulated:.1f} s simulated in {played.wall:.1f} s wall (incl. rendering); max error "
         f"{max(o.error_mm for _, _, o in rows):.2f} mm; objects at storage (measured in "
-        f"MuJoCo): {stored}/{len(env.layout.objects)}"
+        f"MuJoCo): {played.stored}/{len(env.layout.objects)}"
     )
-    gif = f", {out / 'episode.gif'} ({len(frames)} frames)" if frames else ""
-    print(f"wrote {len(pictures)} PNG frames, {out / 'moves.csv'}{gif}")
-    return 0
 
 
 def _write_table(rows: list[tuple[int, str, MoveOutcome]], path: Path) -> None:

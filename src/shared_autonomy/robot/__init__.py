@@ -23,6 +23,11 @@ control, rendering). The session calls ``move`` after each executed action, ``gr
 >>> robot.undo().cell                           # override: "return to s"
 (0, 0)
 
+The package, one idea per module: ``backend`` (the protocol and shared books), ``grid``,
+``poses`` (cells to Cartesian poses), ``ik``, ``trajectory``, and for the arm ``jaco_settings``,
+``scene`` (the MJCF), ``grasp`` (the weld), ``gl`` (offscreen OpenGL) and ``mujoco_jaco``
+(the backend).
+
 Cells map to Cartesian poses through :class:`~shared_autonomy.robot.poses.CellPoses`. A
 backend that can draw its scene is a :class:`FrameSource` (``render(width, height)`` → RGB
 array), for the console to show beside the cell view. The arm, with the extra installed::
@@ -61,7 +66,9 @@ def make_backend(name: str, layout: Layout | str, **settings: Any) -> RobotBacke
     :class:`~shared_autonomy.robot.mujoco_jaco.MujocoJacoBackend`).
 
     Raises:
-        ConfigError: unknown name, or "mujoco" without the ``robot`` extra installed.
+        ConfigError: unknown name, or settings given to "grid".
+        DependencyNotInstalled: "mujoco" without the ``robot`` extra installed.
+        UnreachablePose: "mujoco" with a start cell out of the arm's reach.
     """
     key = name.strip().lower()
     if key == "grid":

@@ -5,7 +5,7 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-from shared_autonomy.errors import ConfigError
+from shared_autonomy.errors import DependencyNotInstalled
 
 ROBOT_EXTRA = ("mujoco", "ruckig", "dm_control")
 """Import names of the packages the MuJoCo backend needs."""
@@ -15,12 +15,11 @@ def require(module: str) -> ModuleType:
     """Import ``module`` from the ``robot`` extra, or explain how to install it.
 
     Raises:
-        ConfigError: the package is not installed.
+        DependencyNotInstalled: the package is not installed (the message names the extra).
     """
     try:
         return importlib.import_module(module)
     except ImportError as error:
-        raise ConfigError(
-            f"backend 'mujoco' needs the optional package {module!r}, which is not installed "
-            f"({error}); install the robot extra: pip install 'shared-autonomy[robot]'"
+        raise DependencyNotInstalled(
+            f"the optional package {module!r} (backend 'mujoco')", "robot", detail=str(error)
         ) from None
