@@ -31,9 +31,13 @@ class DependencyNotInstalled(SharedAutonomyError, ImportError):
     """
 
     def __init__(self, what: str, extra: str, detail: str = "") -> None:
-        self.what, self.extra = what, extra
+        self.what, self.extra, self.detail = what, extra, detail
         suffix = f" ({detail})" if detail else ""
         super().__init__(f"{what} is not installed: pip install 'shared-autonomy[{extra}]'{suffix}")
+
+    def __reduce__(self) -> tuple[type[DependencyNotInstalled], tuple[str, str, str]]:
+        # Rebuilt from its arguments, so that it crosses a process pool or Ray intact.
+        return (type(self), (self.what, self.extra, self.detail))
 
 
 class UnreachablePose(SharedAutonomyError, ValueError):

@@ -62,6 +62,7 @@ from shared_autonomy.env.world import NO_HUMAN_ACTION, WorldState, WorldTables, 
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.planner import actions_toward, optimal_return
 from shared_autonomy.policy import Policy, PolicyConfig
+from shared_autonomy.ppo import PPOConfig, gae
 from shared_autonomy.sppo import single_threaded_blas
 
 IntArray = NDArray[np.int64]
@@ -92,8 +93,10 @@ class OperatorModelConfig:
 
 
 @dataclass(frozen=True)
-class PretrainConfig:
-    """Settings of PPO pre-training (PPO values: SB3/cleanrl defaults unless noted)."""
+class PretrainConfig(PPOConfig):
+    """Settings of PPO pre-training: the PPO hyper-parameters
+    (:class:`~shared_autonomy.ppo.PPOConfig`, shared with the long-horizon update) and the
+    training loop's own."""
 
     layout: str = "paper"
     """Shipped layout name or layout file."""
@@ -109,16 +112,6 @@ class PretrainConfig:
     """Passes over each batch."""
     minibatches: int = 4
     """Minibatches per pass."""
-    learning_rate: float = 1e-3
-    """Adam step size (paper: 1e-3)."""
-    gamma: float = 0.99
-    """Discount (paper: 0.99)."""
-    gae_lambda: float = 0.95
-    clip_range: float = 0.2
-    """PPO clip ε (paper: 0.2)."""
-    value_coef: float = 0.5
-    entropy_coef: float = 0.01
-    max_grad_norm: float = 0.5
     random_start: bool = True
     """Start training episodes in random free cells (coverage of off-plan states)."""
     operator: OperatorModelConfig = field(default_factory=OperatorModelConfig)
@@ -143,6 +136,7 @@ class PretrainConfig:
     """Torch intra-op threads during training (restored afterwards)."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         positive = ("total_steps", "num_envs", "rollout_steps", "epochs", "minibatches")
         for name in (*positive, "eval_episodes", "eval_every", "torch_threads"):
             if int(getattr(self, name)) < 1:
@@ -162,8 +156,6 @@ class PretrainConfig:
                 f"PretrainConfig.degrade = {self.degrade} must be in (0, solved_fraction = "
                 f"{self.solved_fraction}): the share of the optimal return to stop at"
             )
-        if self.learning_rate <= 0 or not 0 < self.clip_range < 1:
-            raise ConfigError("PretrainConfig: learning_rate must be > 0 and clip_range in (0, 1)")
 
     @property
     def target_fraction(self) -> float:
@@ -327,7 +319,7 @@ class _Trainer:
             seed=config.seed,
         )
         self.optimiser = torch.optim.Adam(
-            self.policy.net.parameters(), lr=config.learning_rate, eps=1e-5
+            self.policy.net.parameters(), lr=config.learning_rate, eps=config.adam_eps
         )
         self.rng = np.random.default_rng(config.seed)
         self.operators = VectorOperatorModel(
@@ -390,22 +382,13 @@ class _Trainer:
 
     def _rollout(
         self, obs: NDArray[np.float32], info: dict[str, Any], plan_start: BoolArray
-    ) -> tuple[dict[str, Any], NDArray[np.float32], dict[str, Any], BoolArray]:
+    ) -> tuple[Rollout, NDArray[np.float32], dict[str, Any], BoolArray]:
         cfg, env, policy = self.config, self.env, self.policy
-        t, n = cfg.rollout_steps, cfg.num_envs
-        store = {
-            "obs": np.zeros((t, n, obs.shape[1]), dtype=np.float32),
-            "mask": np.zeros((t, n, N_ACTIONS), dtype=bool),
-            "action": np.zeros((t, n), dtype=np.int64),
-            "logp": np.zeros((t, n)),
-            "value": np.zeros((t, n)),
-            "reward": np.zeros((t, n)),
-            "done": np.zeros((t, n), dtype=bool),
-        }
-        rows = np.arange(n)
-        for k in range(t):
+        rollout = Rollout.empty(cfg.rollout_steps, cfg.num_envs, obs.shape[1])
+        rows = np.arange(cfg.num_envs)
+        for k in range(cfg.rollout_steps):
             mask = info["action_mask"]
-            fresh = np.zeros(n, dtype=bool)
+            fresh = np.zeros(cfg.num_envs, dtype=bool)
             if cfg.operator.enabled:
                 human, fresh = self.operators.act(env.state, plan_start)
                 if fresh.any():
@@ -413,74 +396,125 @@ class _Trainer:
                     obs = env.observe()
             probs = policy.probabilities(obs, mask)
             action = _sample(probs, self.rng)
-            store["obs"][k] = obs
-            store["mask"][k] = mask
-            store["action"][k] = action
-            store["logp"][k] = np.log(probs[rows, action])
-            store["value"][k] = policy.value(obs)
+            rollout.obs[k], rollout.mask[k], rollout.action[k] = obs, mask, action
+            rollout.logp[k] = np.log(probs[rows, action])
+            rollout.value[k] = policy.value(obs)
             human_now = env.state.human_action.copy()
             obs, reward, terminated, truncated, info = env.step(action)
             reward = reward.astype(np.float64)
             if fresh.any():
                 r2 = -deviations(action, human_now)
                 reward = reward + cfg.operator.r2_weight * np.where(fresh, r2, 0.0)
-            if truncated.any():
-                # Bootstrap the cut-off episodes from the value of their last state.
-                final = info["final_obs"][truncated]
-                reward[truncated] += cfg.gamma * np.asarray(policy.value(final))
-            store["reward"][k] = reward
-            done = terminated | truncated
-            store["done"][k] = done
-            plan_start = done | (info["unloaded"] > 0)
-        store["last_value"] = np.asarray(policy.value(obs))
-        return store, obs, info, plan_start
+            rollout.reward[k] = reward
+            rollout.terminated[k], rollout.truncated[k] = terminated, truncated
+            if truncated.any():  # bootstrap the cut-off episodes from their last state
+                rollout.final_value[k, truncated] = policy.value(info["final_obs"][truncated])
+            plan_start = terminated | truncated | (info["unloaded"] > 0)
+        rollout.last_value[:] = policy.value(obs)
+        return rollout, obs, info, plan_start
 
-    def _update(self, store: dict[str, Any]) -> None:
+    def _update(self, rollout: Rollout) -> None:
         cfg = self.config
-        t = cfg.rollout_steps
-        advantages = np.zeros_like(store["reward"])
-        carry = np.zeros(cfg.num_envs)
-        for k in range(t - 1, -1, -1):
-            next_value = store["last_value"] if k == t - 1 else store["value"][k + 1]
-            alive = ~store["done"][k]
-            delta = store["reward"][k] + cfg.gamma * next_value * alive - store["value"][k]
-            carry = delta + cfg.gamma * cfg.gae_lambda * alive * carry
-            advantages[k] = carry
-        returns = advantages + store["value"]
-        obs = torch.from_numpy(store["obs"].reshape(-1, store["obs"].shape[-1]))
-        mask = torch.from_numpy(store["mask"].reshape(-1, N_ACTIONS))
-        action = torch.from_numpy(store["action"].reshape(-1))
-        logp_old = torch.from_numpy(store["logp"].reshape(-1)).float()
+        advantages, returns = gae(
+            rollout.reward,
+            rollout.value,
+            rollout.next_values(),
+            rollout.terminated,
+            rollout.truncated,
+            cfg.gamma,
+            cfg.gae_lambda,
+        )
+        obs = torch.from_numpy(rollout.obs.reshape(-1, rollout.obs.shape[-1]))
+        mask = torch.from_numpy(rollout.mask.reshape(-1, N_ACTIONS))
+        action = torch.from_numpy(rollout.action.reshape(-1))
+        logp_old = torch.from_numpy(rollout.logp.reshape(-1)).float()
         adv = torch.from_numpy(advantages.reshape(-1)).float()
         ret = torch.from_numpy(returns.reshape(-1)).float()
         total = obs.shape[0]
         size = total // cfg.minibatches
-        params = list(self.policy.net.parameters())
         for _ in range(cfg.epochs):
             order = torch.from_numpy(self.rng.permutation(total))
             for lo in range(0, size * cfg.minibatches, size):
                 idx = order[lo : lo + size]
-                logp_all = self.policy.torch_log_probs(obs[idx], mask[idx])
-                logp = logp_all.gather(1, action[idx, None]).squeeze(1)
-                ratio = torch.exp(logp - logp_old[idx])
-                a = adv[idx]
-                a = (a - a.mean()) / (a.std() + 1e-8)
-                surrogate = torch.min(
-                    ratio * a, ratio.clamp(1 - cfg.clip_range, 1 + cfg.clip_range) * a
+                self._minibatch_step(
+                    obs[idx], mask[idx], action[idx], logp_old[idx], adv[idx], ret[idx]
                 )
-                p = logp_all.exp()
-                entropy = -(p * logp_all.masked_fill(~mask[idx], 0.0)).sum(1)
-                value = self.policy.torch_values(obs[idx])
-                loss = (
-                    -surrogate.mean()
-                    + cfg.value_coef * ((value - ret[idx]) ** 2).mean()
-                    - cfg.entropy_coef * entropy.mean()
-                )
-                self.optimiser.zero_grad(set_to_none=True)
-                loss.backward()  # type: ignore[no-untyped-call]
-                torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
-                self.optimiser.step()
         self.policy.refresh()
+
+    def _minibatch_step(
+        self,
+        obs: torch.Tensor,
+        mask: torch.Tensor,
+        action: torch.Tensor,
+        logp_old: torch.Tensor,
+        a: torch.Tensor,
+        ret: torch.Tensor,
+    ) -> None:
+        """One clipped-surrogate Adam step on a minibatch (cleanrl's PPO loss)."""
+        cfg = self.config
+        logp_all = self.policy.torch_log_probs(obs, mask)
+        logp = logp_all.gather(1, action[:, None]).squeeze(1)
+        ratio = torch.exp(logp - logp_old)
+        a = (a - a.mean()) / (a.std() + 1e-8)
+        surrogate = torch.min(ratio * a, ratio.clamp(1 - cfg.clip_range, 1 + cfg.clip_range) * a)
+        p = logp_all.exp()
+        entropy = -(p * logp_all.masked_fill(~mask, 0.0)).sum(1)
+        value = self.policy.torch_values(obs)
+        loss = (
+            -surrogate.mean()
+            + cfg.value_coef * ((value - ret) ** 2).mean()
+            - cfg.entropy_coef * entropy.mean()
+        )
+        self.optimiser.zero_grad(set_to_none=True)
+        loss.backward()  # type: ignore[no-untyped-call]
+        torch.nn.utils.clip_grad_norm_(list(self.policy.net.parameters()), cfg.max_grad_norm)
+        self.optimiser.step()
+
+
+@dataclass
+class Rollout:
+    """One batch of pre-training experience: ``(T, N)`` arrays, T steps of N copies."""
+
+    obs: NDArray[np.float32]
+    """``(T, N, D)`` encoded states the policy acted on."""
+    mask: BoolArray
+    """``(T, N, 4)`` permissible actions."""
+    action: IntArray
+    logp: FloatArray
+    """``log π_old(a | s)`` of the sampled actions."""
+    value: FloatArray
+    """``V(s)`` before each step."""
+    reward: FloatArray
+    """Task reward, plus the operators' weighted R2 where they gave a direct action."""
+    terminated: BoolArray
+    truncated: BoolArray
+    final_value: FloatArray
+    """``V`` of the final state of a copy truncated at that step (autoreset replaced it)."""
+    last_value: FloatArray
+    """``(N,)`` ``V`` of the states after the last step, to bootstrap from."""
+
+    @classmethod
+    def empty(cls, steps: int, copies: int, obs_dim: int) -> Rollout:
+        shape = (steps, copies)
+        return cls(
+            obs=np.zeros((*shape, obs_dim), dtype=np.float32),
+            mask=np.zeros((*shape, N_ACTIONS), dtype=bool),
+            action=np.zeros(shape, dtype=np.int64),
+            logp=np.zeros(shape),
+            value=np.zeros(shape),
+            reward=np.zeros(shape),
+            terminated=np.zeros(shape, dtype=bool),
+            truncated=np.zeros(shape, dtype=bool),
+            final_value=np.zeros(shape),
+            last_value=np.zeros(copies),
+        )
+
+    def next_values(self) -> FloatArray:
+        """``V(s'_t)`` of every step: the next step's value, the bootstrap after the last step,
+        and the final state's value where a copy was truncated (and then reset)."""
+        following = np.concatenate([self.value[1:], self.last_value[None]], axis=0)
+        next_values: FloatArray = np.where(self.truncated, self.final_value, following)
+        return next_values
 
 
 class NoopOnInvalidAction(gym.Wrapper[Any, Any, Any, Any]):
