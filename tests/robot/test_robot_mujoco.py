@@ -1,4 +1,4 @@
-"""The simulated Kinova Jaco: reach, undo, pick and place, a full episode, frames, and
+"""The simulated Kinova Jaco: reach, undo, grab and release, a full episode, frames, and
 agreement with the grid backend. One model serves every test (module-scoped fixture)."""
 
 from __future__ import annotations
@@ -139,7 +139,7 @@ def test_a_grab_with_nothing_between_the_fingers_is_reported(jaco: MujocoJacoBac
     assert jaco.measured_object_cells() == list(jaco.layout.objects)
 
 
-def _place_tree_at_storage(robot: CellBackend) -> list[MoveOutcome]:
+def _store_tree(robot: CellBackend) -> list[MoveOutcome]:
     robot.home()
     steps = [((0, 0), (1, 0)), ((1, 0), (1, -1)), ((1, -1), (1, -2)), ((1, -2), (0, -2))]
     outcomes = [robot.move(*steps[0]), robot.grab((1, 0))]
@@ -148,9 +148,9 @@ def _place_tree_at_storage(robot: CellBackend) -> list[MoveOutcome]:
     return outcomes
 
 
-def test_pick_and_place_moves_the_object_body_to_storage(jaco: MujocoJacoBackend) -> None:
+def test_grab_and_release_move_the_object_body_to_storage(jaco: MujocoJacoBackend) -> None:
     before = jaco.object_positions().copy()
-    outcomes = _place_tree_at_storage(jaco)
+    outcomes = _store_tree(jaco)
     assert all(o.reached for o in outcomes)
     grab, release = outcomes[1], outcomes[-1]
     assert (grab.motion, grab.objects, release.objects) == (Motion.GRAB, (1,), (1,))

@@ -10,7 +10,7 @@ learning never depend on which backend runs.
 :class:`CellBackend` keeps the books once for every implementation — where the end-effector
 is, what it carries, where each object lies, the history that :meth:`~CellBackend.undo`
 reverses — and checks every call against them; a concrete backend fills in the physical
-hooks (``_home``, ``_move``, ``_unmove``, ``_pick``, ``_place``).
+hooks (``_home``, ``_move``, ``_undo``, ``_grab``, ``_release``).
 """
 
 from __future__ import annotations
@@ -35,9 +35,9 @@ class Motion(StrEnum):
     MOVE = "move"
     """Option O1: one cell to a neighbour, along the envelope arc or straight along a radius."""
     GRAB = "grab"
-    """Option O2 pick: lower, close the fingers, lift."""
+    """Option O2 grab: lower, close the fingers, lift."""
     RELEASE = "release"
-    """Option O2 place: lower, open the fingers, lift."""
+    """Option O2 release: lower, open the fingers, lift."""
     UNDO = "undo"
     """Return to the pose, load and object placement before the last move."""
 
@@ -231,11 +231,11 @@ class CellBackend(ABC):
                 f"grab at {list(cell)}: the hand already carries {len(self._carried)} objects, "
                 f"the layout's capacity; release them first"
             )
-        picked = {k: self._spots[k] for k in standing[:room]}
-        outcome = self._pick(cell, picked)
-        self._carried.extend(picked)
-        self._record(Motion.GRAB, picked)
-        return replace(outcome, motion=Motion.GRAB, target=cell, objects=tuple(picked))
+        grabbed = {k: self._spots[k] for k in standing[:room]}
+        outcome = self._grab(cell, grabbed)
+        self._carried.extend(grabbed)
+        self._record(Motion.GRAB, grabbed)
+        return replace(outcome, motion=Motion.GRAB, target=cell, objects=tuple(grabbed))
 
     def release(self, cell: Cell) -> MoveOutcome:
         cell = self._here(cell, "release")
@@ -249,18 +249,18 @@ class CellBackend(ABC):
             if spot.cell == cell and k not in self._carried
         }
         taken |= {0} if cell in self._layout.objects else set()
-        placed: dict[int, Spot] = {}
+        released: dict[int, Spot] = {}
         index = 0
         for k in self._carried:
             while index in taken:
                 index += 1
-            placed[k] = Spot(cell, index)
+            released[k] = Spot(cell, index)
             taken.add(index)
-        outcome = self._place(cell, placed)
+        outcome = self._release(cell, released)
         self._carried = []
-        self._spots.update(placed)
-        self._record(Motion.RELEASE, placed)
-        return replace(outcome, motion=Motion.RELEASE, target=cell, objects=tuple(placed))
+        self._spots.update(released)
+        self._record(Motion.RELEASE, released)
+        return replace(outcome, motion=Motion.RELEASE, target=cell, objects=tuple(released))
 
     def undo(self) -> MoveOutcome:
         if not self._history:
@@ -269,13 +269,13 @@ class CellBackend(ABC):
         duration = 0.0
         for motion, spots in reversed(step.events):
             if motion is Motion.GRAB:
-                duration += self._place(step.end, spots).duration_s
+                duration += self._release(step.end, spots).duration_s
                 self._carried = [k for k in self._carried if k not in spots]
                 self._spots.update(spots)
             else:
-                duration += self._pick(step.end, spots).duration_s
+                duration += self._grab(step.end, spots).duration_s
                 self._carried.extend(spots)
-        outcome = self._unmove(step.start, step.end, bool(self._carried))
+        outcome = self._undo(step.start, step.end, bool(self._carried))
         self._cell = step.start
         return replace(
             outcome,
@@ -317,15 +317,15 @@ class CellBackend(ABC):
         """Move the end-effector between the cells (O1)."""
 
     @abstractmethod
-    def _unmove(self, start: Cell, end: Cell, carrying: bool) -> MoveOutcome:
+    def _undo(self, start: Cell, end: Cell, carrying: bool) -> MoveOutcome:
         """Reverse the last move, from ``end`` back to ``start``, along the same path."""
 
     @abstractmethod
-    def _pick(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
+    def _grab(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
         """Pick ``objects`` from their spots in ``cell``, ending above its key point (O2)."""
 
     @abstractmethod
-    def _place(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
+    def _release(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
         """Place the carried ``objects`` at the given spots of ``cell`` (O2)."""
 
 

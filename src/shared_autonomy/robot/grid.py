@@ -42,11 +42,11 @@ class GridBackend(CellBackend):
     def _move(self, start: Cell, end: Cell, carrying: bool) -> MoveOutcome:
         return self._done(Motion.MOVE, end)
 
-    def _unmove(self, start: Cell, end: Cell, carrying: bool) -> MoveOutcome:
+    def _undo(self, start: Cell, end: Cell, carrying: bool) -> MoveOutcome:
         return self._done(Motion.UNDO, start)
 
-    def _pick(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
+    def _grab(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
         return self._done(Motion.GRAB, cell)
 
-    def _place(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
+    def _release(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
         return self._done(Motion.RELEASE, cell)

@@ -13,7 +13,7 @@ that chain in simulation:
   straight: Cartesian waypoints a centimetre apart, each solved by damped least squares on
   the site Jacobian (:mod:`~shared_autonomy.robot.ik`), then a jerk-limited Ruckig profile
   along the joint path within the Jaco's joint velocity limits
-  (:mod:`~shared_autonomy.robot.trajectory`). Option O2 pick and place lower the hand
+  (:mod:`~shared_autonomy.robot.trajectory`). Option O2 grab and release lower the hand
   straight down, close or open the fingers, and lift.
 * **Tracking** — the position and velocity servos of every arm joint follow the reference,
   gravity compensated; after the reference ends the arm settles until it is within a
@@ -26,7 +26,7 @@ that chain in simulation:
   picks (EGL, else OSMesa) before MuJoCo is first imported.
 
 Every call returns when the simulated motion is done; ``duration_s`` is simulated time.
-A pick whose weld could not engage (nothing between the fingers) returns ``reached=False``.
+A grab whose weld could not engage (nothing between the fingers) returns ``reached=False``.
 A pose the arm cannot reach raises :class:`~shared_autonomy.errors.UnreachablePose`; a
 missing ``robot`` extra, :class:`~shared_autonomy.errors.DependencyNotInstalled`.
 
@@ -209,7 +209,7 @@ class MujocoJacoBackend(CellBackend):
         self._paths.append(path)
         return self._outcome(Motion.MOVE, end, began)
 
-    def _unmove(self, start: Cell, end: Cell, carrying: bool) -> MoveOutcome:
+    def _undo(self, start: Cell, end: Cell, carrying: bool) -> MoveOutcome:
         began = self.data.time
         path = self._paths.pop() if self._paths else None
         self._target = self._key_point(start, carrying)
@@ -223,7 +223,7 @@ class MujocoJacoBackend(CellBackend):
             self._run(self._along(back))
         return self._outcome(Motion.UNDO, start, began)
 
-    def _pick(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
+    def _grab(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
         began = self.data.time
         held = True
         for k, spot in objects.items():
@@ -235,7 +235,7 @@ class MujocoJacoBackend(CellBackend):
         outcome = self._outcome(Motion.GRAB, cell, began, objects=tuple(objects))
         return replace(outcome, reached=outcome.reached and held)
 
-    def _place(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
+    def _release(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
         began = self.data.time
         for k, spot in objects.items():
             self._descend(cell, spot, carrying=True)
