@@ -85,6 +85,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from numbers import Real
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -194,6 +195,22 @@ class BufferConfig:
             base[kind] = float(value)
         object.__setattr__(self, "base_priority", base)
 
+    def to_dict(self) -> dict[str, Any]:
+        """The settings as JSON-able values (signal kinds by name)."""
+        return {
+            "capacity": self.capacity,
+            "ageing": self.ageing,
+            "min_priority": self.min_priority,
+            "priority_exponent": self.priority_exponent,
+            "base_priority": {kind.value: value for kind, value in self.base_priority.items()},
+        }
+
+    @staticmethod
+    def from_dict(data: Mapping[str, Any]) -> BufferConfig:
+        """The settings :meth:`to_dict` wrote."""
+        base = {Signal.parse(k): float(v) for k, v in data["base_priority"].items()}
+        return BufferConfig(**{**data, "base_priority": base})
+
     def base_of(self, transition: Transition) -> tuple[float, Signal | None]:
         """Base priority of ``transition`` and the signal giving it (its strongest);
         ``(0.0, None)`` when it carries no retained signal."""
@@ -255,6 +272,26 @@ class SharedRolloutBuffer:
 
     def __len__(self) -> int:
         return len(self.episode) + len(self.retained)
+
+    @property
+    def counter(self) -> int:
+        """Samples retained so far: the :attr:`Retained.order` the next one gets."""
+        return self._counter
+
+    @classmethod
+    def restore(
+        cls,
+        config: BufferConfig,
+        episode: Sequence[Transition],
+        retained: Sequence[Retained],
+        counter: int,
+    ) -> SharedRolloutBuffer:
+        """A buffer holding exactly ``episode`` and ``retained`` (a resumed study's)."""
+        buffer = cls(config)
+        buffer.episode = list(episode)
+        buffer.retained = list(retained)
+        buffer._counter = int(counter)
+        return buffer
 
     def add(self, transition: Transition) -> None:
         """Append one protocol step to the current episode."""

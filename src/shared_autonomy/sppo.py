@@ -68,7 +68,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import asdict, dataclass
 from functools import lru_cache
@@ -503,6 +503,23 @@ class SharedPPO:
         self.config = config if config is not None else SPPOConfig()
         self.updates = 0
         """Long-horizon updates attempted so far (seeds the minibatch shuffling)."""
+
+    def state(self) -> dict[str, Any]:
+        """What a resumed study continues from, as JSON-able values: the settings and the
+        update count. Nothing else carries over between updates: each starts a fresh Adam
+        state and seeds its shuffling from ``(seed, updates)``.
+
+        >>> SharedPPO.from_state(SharedPPO(SPPOConfig(seed=3)).state()).config.seed
+        3
+        """
+        return {"config": asdict(self.config), "updates": self.updates}
+
+    @classmethod
+    def from_state(cls, state: Mapping[str, Any]) -> SharedPPO:
+        """The shared PPO :meth:`state` describes."""
+        sppo = cls(SPPOConfig(**state["config"]))
+        sppo.updates = int(state["updates"])
+        return sppo
 
     def advantages(self, policy: Policy, episode: Sequence[Transition]) -> tuple[F64, F64]:
         """Advantages and the critic's λ-return targets of one episode under ``policy``'s

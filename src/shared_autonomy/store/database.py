@@ -16,7 +16,6 @@ True
 from __future__ import annotations
 
 import json
-import pickle
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
@@ -318,8 +317,10 @@ class StudyStore:
                 .values(status="complete", finished_at=datetime.now(UTC), **asdict(metrics))
             )
 
-    def last_state(self, run_id: int) -> tuple[int, Any] | None:
-        """``(lh_step, state)`` of the run's last complete episode, or ``None``."""
+    def last_state(self, run_id: int) -> tuple[int, bytes] | None:
+        """``(lh_step, state)`` of the run's last complete episode, or ``None``; ``state`` is
+        the stored bytes, read by :meth:`RunState.from_bytes
+        <shared_autonomy.store.checkpoint.RunState.from_bytes>` (which refuses a pickle)."""
         with self.session() as s:
             row = s.execute(
                 select(schema.Episode.lh_step, schema.Checkpoint.state)
@@ -330,7 +331,7 @@ class StudyStore:
             ).first()
         if row is None:
             return None
-        return int(row[0]), pickle.loads(row[1])  # our own database's bytes, written by execute_run
+        return int(row[0]), bytes(row[1])
 
     def add_questionnaire(self, run_id: int, scores: dict[int, int], synthetic: bool) -> None:
         with self.session() as s:

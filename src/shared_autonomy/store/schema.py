@@ -178,9 +178,12 @@ class Checkpoint(Base):
     sha256: Mapped[str] = mapped_column(String(64))
     """Hash of the policy's weights after this LH step."""
     policy: Mapped[bytes] = mapped_column(LargeBinary)
-    """The policy checkpoint file's bytes (loadable with ``Policy.load``)."""
+    """The policy checkpoint file's bytes (``Policy.from_bytes``; what ``Policy.save``
+    writes)."""
     state: Mapped[bytes] = mapped_column(LargeBinary)
-    """Everything a resumed run continues from (policy, shared PPO, buffer), pickled."""
+    """Everything a resumed run continues from (policy, shared PPO, buffer): an archive of
+    arrays and a versioned JSON header (:class:`shared_autonomy.store.checkpoint.RunState`).
+    Databases of earlier versions hold a pickle here, which is refused, never loaded."""
 
 
 class Questionnaire(Base):

@@ -8,16 +8,14 @@ Ray tasks (``backend="ray"``), all writing to the same database.
 
 Every random draw derives from ``(study seed, participant, experiment, episode)``
 (:func:`derive_seed`), and a run continues from the checkpoint of its last complete
-episode (policy, shared PPO and buffer), so rerunning the same command on the same database
-after a crash ends with the same metrics, updates and checkpoints as an uninterrupted run;
-a half-written episode is deleted and replayed.
+episode (policy, shared PPO and buffer, stored as data by
+:class:`~shared_autonomy.store.checkpoint.RunState`), so rerunning the same command on the
+same database after a crash ends with the same metrics, updates and checkpoints as an
+uninterrupted run; a half-written episode is deleted and replayed.
 """
 
 from __future__ import annotations
 
-import hashlib
-import os
-import pickle
 import time
 import zlib
 from collections.abc import Callable, Mapping, Sequence
@@ -34,13 +32,19 @@ from shared_autonomy.env.encoding import get_encoder
 from shared_autonomy.env.feller_buncher import FellerBuncherEnv
 from shared_autonomy.env.layout import load_layout
 from shared_autonomy.env.world import WorldTables
-from shared_autonomy.errors import ConfigError
+from shared_autonomy.errors import ConfigError, DependencyNotInstalled, StudyIncomplete
 from shared_autonomy.operators.base import Operator
 from shared_autonomy.operators.population import Participant, draw_population
-from shared_autonomy.policy import SHIPPED_POLICIES, Policy, load_base_policy
+
+# The shipped-policy logic lives in policy.shipped; callers still import it from here.
+from shared_autonomy.policy.shipped import resolve_policy as resolve_policy
+from shared_autonomy.policy.shipped import ships_base_policy as ships_base_policy
+from shared_autonomy.policy.shipped import trained_base_policy as trained_base_policy
+from shared_autonomy.policy.shipped import with_base_policy as with_base_policy
 from shared_autonomy.robot import make_backend
 from shared_autonomy.session import EpisodeResult, Session
 from shared_autonomy.sppo import SharedPPO
+from shared_autonomy.store.checkpoint import RunState
 from shared_autonomy.store.database import EpisodeMetrics, StudyRecord, StudyStore
 from shared_autonomy.study.config import StudyConfig
 from shared_autonomy.study.questionnaire import (
@@ -62,67 +66,6 @@ def derive_seed(
         [study_seed, participant, experiment, episode, _PURPOSES[purpose]]
     )
     return int(sequence.generate_state(1, dtype=np.uint32)[0] >> 1)
-
-
-def trained_base_policy(layout_arg: str, seed: int) -> Path:
-    """A base policy for a layout that ships none: made once by the shipped recipe, cached.
-
-    The recipe is the shipped policy's (``shared-autonomy pretrain --suboptimal``: PPO
-    without a human, then the documented handicap of :mod:`shared_autonomy.suboptimal`),
-    seeded by the study seed, so it is the same policy on every machine. The cache key holds
-    the layout's full contents, not only its name.
-    """
-    from shared_autonomy.suboptimal import HabitConfig, pretrain_suboptimal
-
-    layout = load_layout(layout_arg)
-    digest = hashlib.sha256(repr(layout).encode()).hexdigest()[:16]
-    root = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "shared-autonomy"
-    path = root / f"base_policy_{layout.name}_{digest}_seed{seed}_suboptimal.pt"
-    if not path.is_file():
-        print(
-            f"no base policy ships for layout {layout.name!r}: making one by the shipped recipe "
-            f"(seed {seed}, cached as {path})"
-        )
-        habit = HabitConfig()
-        result = pretrain_suboptimal(layout_arg, seed=seed, habit=habit)
-        if not result.greedy_success:
-            raise ConfigError(
-                f"the sub-optimal base policy made for layout {layout.name!r} does not complete "
-                "the task greedily: train one with `shared-autonomy pretrain --layout "
-                f"{layout_arg} --suboptimal` (a larger --steps) and pass it as --policy"
-            )
-        result.policy.save(path, metadata=result.metadata(layout, habit))
-    return path
-
-
-def ships_base_policy(layout_arg: str) -> bool:
-    """A base policy ships for exactly this layout (a file named like a shipped layout but
-    with other contents does not count)."""
-    layout = load_layout(layout_arg)
-    if (layout.name, "suboptimal") not in SHIPPED_POLICIES:
-        return False
-    return layout == load_layout(layout.name)
-
-
-def with_base_policy(config: StudyConfig) -> StudyConfig:
-    """``config`` with ``policy = "base"`` made concrete where the layout ships no policy."""
-    if config.policy != "base" or ships_base_policy(config.layout):
-        return config
-    return config.with_overrides(policy=str(trained_base_policy(config.layout, config.seed)))
-
-
-def resolve_policy(config: StudyConfig) -> tuple[Policy, str]:
-    """The study's base policy and how it is named in the database."""
-    if config.policy == "base":
-        layout = load_layout(config.layout).name
-        return load_base_policy(layout), f"base:{layout}"
-    path = Path(config.policy)
-    if not path.is_file():
-        raise ConfigError(
-            f"--policy {config.policy!r} is not a checkpoint file; give a file written by "
-            "`shared-autonomy pretrain`, or 'base' for the layout's shipped policy"
-        )
-    return Policy.load(path), str(path.resolve())
 
 
 #: Participant keys of human participants start here, above any simulated index.
@@ -233,7 +176,8 @@ def execute_run(
         else:
             resumed = saved[0]
             first = resumed + 1
-            policy, sppo, buffer = saved[1]
+            restored = RunState.from_bytes(saved[1], f"the resume state of run {spec.run_id}")
+            policy, sppo, buffer = restored.policy, restored.sppo, restored.buffer
         experiment = get_experiment(spec.experiment)
         env = FellerBuncherEnv(layout=config.layout, encoder=policy.encoder_name)
         if operator is None:
@@ -253,7 +197,7 @@ def execute_run(
             stats = None
             if config.lhft and experiment.lhft:
                 stats = sppo.update(policy, buffer, result.transitions).as_dict()
-            state = pickle.dumps((policy, sppo, buffer), protocol=pickle.HIGHEST_PROTOCOL)
+            state = RunState(policy, sppo, buffer).to_bytes()
             checkpoint = (policy.weights_sha256(), policy.to_bytes(), state)
             store.finish_episode(episode_id, metrics_of(result), stats, checkpoint)
             if on_episode is not None:
@@ -453,7 +397,7 @@ def run_study(
     finally:
         store.close()
     if len(summaries) != len(specs):
-        raise ConfigError("the study stopped before every run finished; rerun to resume it")
+        raise StudyIncomplete("the study stopped before every run finished; rerun to resume it")
     order = {spec.run_id: i for i, spec in enumerate(specs)}
     summaries.sort(key=lambda s: order[s.run_id])
     return StudyOutcome(str(db), study_id, summaries, time.perf_counter() - start)
@@ -496,7 +440,7 @@ def _run_ray(
     try:
         import ray
     except ModuleNotFoundError:
-        raise ConfigError("--backend ray needs Ray: pip install 'shared-autonomy[ray]'") from None
+        raise DependencyNotInstalled("Ray", "ray", "needed by --backend ray") from None
     started = False
     if not ray.is_initialized():
         if address:

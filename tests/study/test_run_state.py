@@ -1,0 +1,194 @@
+"""The run state a study resumes from: arrays plus a JSON header, never a pickle."""
+
+from __future__ import annotations
+
+import json
+import pickle
+import sqlite3
+from contextlib import closing
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shared_autonomy.buffer import BufferConfig, SharedRolloutBuffer
+from shared_autonomy.env import WorldTables, get_encoder, load_layout
+from shared_autonomy.policy import CheckpointError, Policy
+from shared_autonomy.sppo import SharedPPO, SPPOConfig
+from shared_autonomy.store import StudyStore
+from shared_autonomy.store.checkpoint import RUN_STATE_VERSION, RunState
+from shared_autonomy.study import StudyConfig, run_study
+from shared_autonomy.transitions import Source, Transition
+
+
+def _transition(step: int, source: Source, rating: int = 0, **extra: object) -> Transition:
+    rng = np.random.default_rng(step)
+    obs = rng.random(47).astype(np.float32)
+    probs = np.array([0.1, 0.2, 0.3, 0.4])
+    return Transition(
+        obs=obs,
+        mask=np.array([True, True, False, True]),
+        probs=probs,
+        action=1,
+        source=source,
+        behaviour_prob=0.2 + step / 1e9,
+        r1=0.1 * step,
+        r2=-1.0,
+        r3=float(rating),
+        r4=0.0,
+        reward=0.1 * step - 4.0 + 8 * rating,
+        next_obs=obs + np.float32(0.5),
+        terminated=False,
+        truncated=step == 9,
+        episode=2,
+        step=step,
+        cell=(1, -2),
+        satisfaction=rating,
+        override=source is Source.OVERRIDDEN,
+        info={"task_r1": 0.1 * step, "grabbed": True},
+        task_reward=0.1 * step,
+        **extra,  # type: ignore[arg-type]
+    )
+
+
+def _filled_state() -> RunState:
+    policy = Policy(47, seed=3)
+    policy.metadata = {"seed": 3}
+    sppo = SharedPPO(SPPOConfig(seed=12, target_kl=float("inf")))
+    sppo.updates = 4
+    buffer = SharedRolloutBuffer(BufferConfig(capacity=5, base_priority={"positive_rating": 0.4}))
+    buffer.extend(
+        [
+            _transition(0, Source.AUTONOMY, rating=1),
+            _transition(1, Source.OVERRIDDEN, rating=-1, proposed_by=Source.SHFT),
+            _transition(2, Source.SHFT, goal=(2, 3), prior=np.full(4, 0.25), likelihood=np.ones(4)),
+            _transition(3, Source.HUMAN, direct_action=1),
+        ]
+    )
+    buffer.commit(np.array([1.5, -0.25, 0.0, 3.0]))
+    buffer.add(_transition(9, Source.NEXT_BEST))
+    return RunState(policy, sppo, buffer)
+
+
+def _fields(t: Transition) -> dict[str, object]:
+    return {
+        k: (v.tolist(), v.dtype.str) if isinstance(v, np.ndarray) else (v, type(v))
+        for k, v in vars(t).items()
+    }
+
+
+def test_a_run_state_round_trips_exactly() -> None:
+    state = _filled_state()
+    data = state.to_bytes()
+    assert data == state.to_bytes()  # the same state, the same bytes
+    again = RunState.from_bytes(data)
+    assert again.policy.weights_sha256() == state.policy.weights_sha256()
+    assert again.policy.metadata == {"seed": 3} and again.policy.config == state.policy.config
+    assert again.sppo.config == state.sppo.config and again.sppo.updates == 4
+    assert again.buffer.config == state.buffer.config
+    assert again.buffer.counter == state.buffer.counter == 3
+    assert len(again.buffer.retained) == 3 and len(again.buffer.episode) == 1
+    for a, b in zip(again.buffer.retained, state.buffer.retained, strict=True):
+        assert (a.target, a.base, a.age, a.order, a.signal) == (
+            b.target,
+            b.base,
+            b.age,
+            b.order,
+            b.signal,
+        )
+        assert _fields(a.transition) == _fields(b.transition)
+    assert _fields(again.buffer.episode[0]) == _fields(state.buffer.episode[0])
+    np.testing.assert_array_equal(again.buffer.priority_weights(), state.buffer.priority_weights())
+
+
+def test_the_resumed_update_equals_the_uninterrupted_one() -> None:
+    state = _filled_state()
+    state.buffer.commit(np.zeros(1))
+    again = RunState.from_bytes(state.to_bytes())
+    episode = [_transition(k, Source.AUTONOMY, rating=(-1) ** k) for k in range(8)]
+    stats = [s.sppo.update(s.policy, s.buffer, [*episode]).as_dict() for s in (state, again)]
+    for s in stats:
+        s.pop("duration_s")
+    assert stats[0] == stats[1]
+    assert again.policy.weights_sha256() == state.policy.weights_sha256()
+
+
+def test_the_state_is_an_archive_of_arrays_and_a_versioned_json_header() -> None:
+    import io
+
+    with np.load(io.BytesIO(_filled_state().to_bytes()), allow_pickle=False) as archive:
+        assert all(archive[name].dtype != object for name in archive.files)
+        header = json.loads(bytes(archive["__header__"]).decode())
+    assert header["format"] == "shared-autonomy-run-state"
+    assert header["format_version"] == RUN_STATE_VERSION
+    future = RunState(Policy(47, seed=0), SharedPPO(), SharedRolloutBuffer())
+    from shared_autonomy.policy.archive import read_archive, write_archive
+
+    head, arrays = read_archive(future.to_bytes(), "test")
+    head["format_version"] = RUN_STATE_VERSION + 1
+    with pytest.raises(CheckpointError, match="format_version"):
+        RunState.from_bytes(write_archive(head, arrays))
+
+
+class _WritesOnUnpickle:
+    """A pickle payload that writes a file when it is unpickled."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def __reduce__(self) -> tuple[object, tuple[Path, str]]:
+        return (Path.write_text, (self.path, "unpickled: code ran"))
+
+
+@pytest.fixture(scope="module")
+def policy_path(tmp_path_factory: pytest.TempPathFactory) -> str:
+    tables = WorldTables.of(load_layout("paper"))
+    policy = Policy(get_encoder("paper").size(tables), seed=7)
+    return str(policy.save(tmp_path_factory.mktemp("policy") / "pi0.pt"))
+
+
+def test_resuming_a_tampered_checkpoint_refuses_it_and_runs_nothing(
+    policy_path: str, tmp_path: Path
+) -> None:
+    canary = tmp_path / "canary.txt"
+    pickle.loads(pickle.dumps(_WritesOnUnpickle(canary)))
+    assert canary.read_text() == "unpickled: code ran"  # the payload does what it says
+
+    db = tmp_path / "study.sqlite"
+    config = StudyConfig(participants=1, episodes=2, experiments=("EXP-3",), policy=policy_path)
+    run_study(config, db)
+    target = tmp_path / "written-by-the-payload.txt"
+    payload = pickle.dumps(_WritesOnUnpickle(target))
+    with closing(sqlite3.connect(db)) as con:
+        # The run stopped after its first episode, and someone replaced its resume state.
+        con.execute("DELETE FROM questionnaire")
+        con.execute("DELETE FROM episode WHERE lh_step = 1")
+        con.execute("UPDATE run SET status = 'running'")
+        con.execute("UPDATE checkpoint SET state = ?", (payload,))
+        con.commit()
+    before = StudyStore(db).counts()
+    with pytest.raises(CheckpointError, match=r"Python pickle, which is never loaded") as error:
+        run_study(config, db)
+    assert "new database (another --db)" in str(error.value)
+    assert not target.exists()
+    assert StudyStore(db).counts() == before
+
+
+def test_the_command_line_refuses_a_pickled_state_with_exit_2(
+    policy_path: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from shared_autonomy.cli import main
+
+    db = tmp_path / "old.sqlite"
+    args = ["study", "--participants", "1", "--episodes", "2", "--experiments", "1"]
+    args += ["--policy", policy_path, "--db", str(db), "--out", str(tmp_path), "--no-analysis"]
+    assert main([*args, "--quiet"]) == 0
+    with closing(sqlite3.connect(db)) as con:  # as an earlier version wrote it: a pickle
+        con.execute("DELETE FROM questionnaire")
+        con.execute("DELETE FROM episode WHERE lh_step = 1")
+        con.execute("UPDATE run SET status = 'running'")
+        con.execute("UPDATE checkpoint SET state = ?", (pickle.dumps((1, 2, 3)),))
+        con.commit()
+    assert main([*args, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "earlier shared-autonomy" in err and "new database" in err
