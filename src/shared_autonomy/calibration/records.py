@@ -36,8 +36,7 @@ from shared_autonomy.env.actions import N_ACTIONS
 from shared_autonomy.env.feller_buncher import FellerBuncherEnv
 from shared_autonomy.env.layout import Cell, Layout
 from shared_autonomy.errors import ConfigError
-from shared_autonomy.operators.scripted import ScriptedOperator
-from shared_autonomy.session import Session, UniformPolicy
+from shared_autonomy.session.records import world_view_of
 from shared_autonomy.transitions import Source, Transition
 
 
@@ -150,49 +149,20 @@ def episode_answers(
     """
     env = FellerBuncherEnv(layout=layout)
     env.reset()
-    view = Session(env, UniformPolicy(), ScriptedOperator(), experiment).world_view
     proposals: list[ProposalAnswer] = []
     windows: list[DirectWindow] = []
     plan_start = True
     plan: tuple[int, int] = (-1, -1)
     seen: set[tuple[Cell, int]] = set()
     for records_of_step in _protocol_steps(records, where):
-        world = view()
+        world = world_view_of(env)
         if (len(world.standing), world.carried) != plan:  # a grab or an unload: a new plan
             plan, seen = (len(world.standing), world.carried), set()
-        for record in records_of_step:
-            if record.cell != world.cell:
-                raise ConfigError(
-                    f"{where}: a record at cell {list(record.cell)} where the replay in layout "
-                    f"{layout.name!r} is at {list(world.cell)}: pass the study's layout with "
-                    "--layout"
-                )
+        _check_cells(records_of_step, world, layout, where)
         if plan_start and experiment.direct_after_unload:
             given = _plan_start_action(records_of_step[0].obs, layout, where)
             windows.append(DirectWindow(world, (), given))
-        overridden: list[int] = []
-        for index, record in enumerate(records_of_step):
-            if record.source == Source.HUMAN.value:
-                break
-            left = [a for a in range(N_ACTIONS) if world.mask[a] and a not in overridden]
-            shown = (world.cell, record.action)
-            proposals.append(
-                ProposalAnswer(
-                    world,
-                    record.action,
-                    record.satisfaction,
-                    record.override,
-                    len(left) > 1,
-                    shown in seen,
-                )
-            )
-            seen.add(shown)
-            if record.override:
-                overridden.append(record.action)
-                if experiment.direct_after_override:
-                    after = records_of_step[index + 1]
-                    given = after.action if after.source == Source.HUMAN.value else None
-                    windows.append(DirectWindow(world, tuple(overridden), given))
+        _read_step(records_of_step, world, experiment, seen, proposals, windows)
         move = records_of_step[-1].action
         if not world.mask[move]:
             raise ConfigError(
@@ -208,3 +178,50 @@ def episode_answers(
             "metrics; the records are incomplete or were written by another protocol"
         )
     return EpisodeAnswers(experiment.name, tuple(proposals), tuple(windows))
+
+
+def _check_cells(
+    records_of_step: Sequence[StepRecord], world: WorldView, layout: Layout, where: str
+) -> None:
+    for record in records_of_step:
+        if record.cell != world.cell:
+            raise ConfigError(
+                f"{where}: a record at cell {list(record.cell)} where the replay in layout "
+                f"{layout.name!r} is at {list(world.cell)}: pass the study's layout with "
+                "--layout"
+            )
+
+
+def _read_step(
+    records_of_step: Sequence[StepRecord],
+    world: WorldView,
+    experiment: ExperimentConfig,
+    seen: set[tuple[Cell, int]],
+    proposals: list[ProposalAnswer],
+    windows: list[DirectWindow],
+) -> None:
+    """Append the answers of one protocol step: each proposal shown, and the direct-action
+    window after each override where the experiment opens one."""
+    overridden: list[int] = []
+    for index, record in enumerate(records_of_step):
+        if record.source == Source.HUMAN.value:
+            break
+        left = [a for a in range(N_ACTIONS) if world.mask[a] and a not in overridden]
+        shown = (world.cell, record.action)
+        proposals.append(
+            ProposalAnswer(
+                world,
+                record.action,
+                record.satisfaction,
+                record.override,
+                len(left) > 1,
+                shown in seen,
+            )
+        )
+        seen.add(shown)
+        if record.override:
+            overridden.append(record.action)
+            if experiment.direct_after_override:
+                after = records_of_step[index + 1]
+                given = after.action if after.source == Source.HUMAN.value else None
+                windows.append(DirectWindow(world, tuple(overridden), given))

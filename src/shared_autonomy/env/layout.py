@@ -182,6 +182,17 @@ def _validate(layout: Layout) -> None:
             )
     if not layout.objects:
         raise LayoutError(f"{where}: field 'task.objects' is empty: give at least one object cell")
+    _validate_objects(layout, where, band)
+    if layout.capacity < 1:
+        raise LayoutError(f"{where}: field 'task.capacity' = {layout.capacity} must be at least 1")
+    if layout.max_steps < 1:
+        raise LayoutError(
+            f"{where}: field 'task.max_steps' = {layout.max_steps} must be at least 1"
+        )
+    _validate_numbers(layout, where)
+
+
+def _validate_objects(layout: Layout, where: str, band: str) -> None:
     seen: set[Cell] = set()
     for k, cell in enumerate(layout.objects):
         field_name = f"task.objects[{k}]"
@@ -204,12 +215,9 @@ def _validate(layout: Layout) -> None:
                 "objects are grabbed on arrival, so none may sit where the episode starts"
             )
         seen.add(cell)
-    if layout.capacity < 1:
-        raise LayoutError(f"{where}: field 'task.capacity' = {layout.capacity} must be at least 1")
-    if layout.max_steps < 1:
-        raise LayoutError(
-            f"{where}: field 'task.max_steps' = {layout.max_steps} must be at least 1"
-        )
+
+
+def _validate_numbers(layout: Layout, where: str) -> None:
     for section, values in (("geometry", layout.geometry), ("durations", layout.durations)):
         for f in fields(values):
             value = getattr(values, f.name)
@@ -268,10 +276,10 @@ def _section(
     return cls(**values)
 
 
-def layout_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Layout:
-    """Build a :class:`Layout` from the parsed contents of a layout file."""
-    name = data.get("name", Path(source).stem)
-    where = f"layout {name!r} ({source})"
+def _grid_and_task(
+    data: Mapping[str, Any], where: str
+) -> tuple[Mapping[str, Any], Mapping[str, Any]]:
+    """The [grid] and [task] tables, after checking the file's fields are known and complete."""
     allowed_top = {"name", "description", "grid", "task", "geometry", "durations", "reward"}
     unknown = sorted(set(data) - allowed_top)
     if unknown:
@@ -301,6 +309,14 @@ def layout_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Layout:
         for item in required:
             if item not in table:
                 raise LayoutError(f"{where}: field '{key}.{item}' is missing")
+    return grid, task
+
+
+def layout_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Layout:
+    """Build a :class:`Layout` from the parsed contents of a layout file."""
+    name = data.get("name", Path(source).stem)
+    where = f"layout {name!r} ({source})"
+    grid, task = _grid_and_task(data, where)
     rings = grid["rings"]
     if not isinstance(rings, int) or isinstance(rings, bool):
         raise LayoutError(f"{where}: field 'grid.rings' = {rings!r} must be an integer")
