@@ -44,6 +44,7 @@ examples:
 
 
 def add_parser(commands: Any) -> None:
+    # Longer than ~60 lines: one declaration per flag, read top to bottom like --help.
     parser = commands.add_parser(
         "explain",
         help="show the short-horizon fine-tuning (goal inference and posterior) of one state",
