@@ -27,7 +27,7 @@ from shared_autonomy.env import FellerBuncherEnv
 from shared_autonomy.env.greedy import greedy_actions
 from shared_autonomy.robot import GridBackend, MoveOutcome
 from shared_autonomy.robot.backend import CellBackend
-from shared_autonomy.robot.mujoco_jaco import JacoSettings, MujocoJacoBackend
+from shared_autonomy.robot.mujoco_jaco import JacoConfig, MujocoJacoBackend
 
 TARGET_RTF = 10.0
 
@@ -100,7 +100,7 @@ def main() -> None:
         runs["mujoco"] += play(jaco, layout, undo_every)
         runs["grid"] += play(GridBackend(layout), layout, undo_every)
         if (layout, undo_every) == episodes[0]:
-            settings = JacoSettings(image_width=320, image_height=240)
+            settings = JacoConfig(image_width=320, image_height=240)
             shown = MujocoJacoBackend(
                 layout,
                 settings=settings,

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from shared_autonomy.calibration import PAPER_EXP1, SearchSettings, Target, parse_target
+from shared_autonomy.calibration import PAPER_EXP1, SearchConfig, Target, parse_target
 from shared_autonomy.cli import main
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.study import StudyConfig, run_study
@@ -86,24 +86,24 @@ def test_targets_parse_into_experiment_metric_and_value() -> None:
         "EXP-5", "overrides_per_length", 0.007
     )
     assert str(parse_target("EXP-1:satisfaction=0.423")) == "EXP-1:satisfaction=0.423"
-    assert SearchSettings().targets == PAPER_EXP1
+    assert SearchConfig().targets == PAPER_EXP1
     assert [str(t) for t in PAPER_EXP1] == ["EXP-1:satisfaction=0.423", "EXP-1:overrides=0.073"]
 
 
 def test_the_targets_decide_which_centres_are_searched() -> None:
-    assert SearchSettings().searched == ("leniency", "override_propensity")
-    only_overrides = SearchSettings(targets=(parse_target("EXP-5:overrides=0.007"),))
+    assert SearchConfig().searched == ("leniency", "override_propensity")
+    only_overrides = SearchConfig(targets=(parse_target("EXP-5:overrides=0.007"),))
     assert only_overrides.searched == ("override_propensity",)
     assert only_overrides.study(only_overrides.base.population, 3).experiments == ("EXP-5",)
     assert only_overrides.study(only_overrides.base.population, 3).episodes == 2
     # A centre moves the range, keeping its half-width, clipped to [0, 1] and rounded.
-    base = SearchSettings().base.population
+    base = SearchConfig().base.population
     half = [(high - low) / 2 for low, high in (base.leniency, base.override_propensity)]
-    moved = SearchSettings().population([0.9, 0.04])
+    moved = SearchConfig().population([0.9, 0.04])
     assert moved.leniency == (round(0.9 - half[0], 3), 1.0)
     assert moved.override_propensity == (0.0, round(0.04 + half[1], 3))
     with pytest.raises(ConfigError, match="targets is empty"):
-        SearchSettings(targets=())
+        SearchConfig(targets=())
 
 
 def test_a_target_made_in_code_is_checked_too() -> None:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from shared_autonomy.calibration import SearchSettings, Target, calibrate_to_targets
+from shared_autonomy.calibration import SearchConfig, Target, calibrate_to_targets
 from shared_autonomy.calibration.targets import simulate_seed
 from shared_autonomy.cli import main
 from shared_autonomy.study import load_study_config
@@ -15,10 +15,10 @@ from shared_autonomy.study import load_study_config
 BUDGET = 7
 
 
-def tiny(value: float) -> SearchSettings:
+def tiny(value: float) -> SearchConfig:
     """A search on EXP-1's satisfaction with 2 people, one seed and a few evaluations."""
     target = Target("EXP-1", "satisfaction", value)
-    return SearchSettings(targets=(target,), participants=2, seeds=(0,), max_evaluations=BUDGET)
+    return SearchConfig(targets=(target,), participants=2, seeds=(0,), max_evaluations=BUDGET)
 
 
 def test_the_search_recovers_the_leniency_behind_a_satisfaction() -> None:

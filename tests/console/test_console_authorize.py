@@ -7,13 +7,13 @@ from starlette.requests import HTTPConnection
 
 from shared_autonomy.console.security import (
     LOOPBACK,
-    ConsoleSettings,
+    ConsoleConfig,
     Refusal,
     authorize,
 )
 
 TOKEN = "0123456789abcdef-token"
-SETTINGS = ConsoleSettings(port=8765, token=TOKEN)
+SETTINGS = ConsoleConfig(port=8765, token=TOKEN)
 OWN = "http://127.0.0.1:8765"
 
 

@@ -130,7 +130,7 @@ def parse_target(text: str) -> Target:
 
 
 @dataclass(frozen=True)
-class SearchSettings:
+class SearchConfig:
     """What to match and how much simulation each evaluation may use."""
 
     targets: tuple[Target, ...] = PAPER_EXP1
@@ -214,7 +214,7 @@ class Evaluation:
 
 @dataclass(frozen=True)
 class SearchResult:
-    settings: SearchSettings
+    settings: SearchConfig
     best: Evaluation
     evaluations: tuple[Evaluation, ...]
     message: str
@@ -255,7 +255,7 @@ def episode_means(db: str | Path, lh_step: int) -> dict[tuple[str, str], float]:
     }
 
 
-def simulate_seed(settings: SearchSettings, population: PopulationConfig, seed: int) -> list[float]:
+def simulate_seed(settings: SearchConfig, population: PopulationConfig, seed: int) -> list[float]:
     """The targets' figures in one simulated study (a temporary database, removed after)."""
     from shared_autonomy.study.runner import run_study
 
@@ -270,7 +270,7 @@ def simulate_seed(settings: SearchSettings, population: PopulationConfig, seed: 
 
 
 def calibrate_to_targets(
-    settings: SearchSettings, on_evaluation: Callable[[Evaluation], None] | None = None
+    settings: SearchConfig, on_evaluation: Callable[[Evaluation], None] | None = None
 ) -> SearchResult:
     """Search the searched ranges' centres (see the module); ``on_evaluation`` sees each point."""
     settings.study(settings.base.population, settings.seeds[0])  # a bad base fails before work

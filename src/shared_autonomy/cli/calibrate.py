@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 from shared_autonomy.errors import ConfigError
 
 if TYPE_CHECKING:
-    from shared_autonomy.calibration import Evaluation, SearchSettings
+    from shared_autonomy.calibration import Evaluation, SearchConfig
 
 _SEARCH_FLAGS = ("target", "lh_step", "participants", "seeds", "maxfev", "study")
 
@@ -78,8 +78,8 @@ def _seeds(text: str) -> tuple[int, ...]:
         ) from None
 
 
-def settings_from_args(args: argparse.Namespace) -> SearchSettings:
-    from shared_autonomy.calibration import PAPER_EXP1, SearchSettings, parse_target
+def settings_from_args(args: argparse.Namespace) -> SearchConfig:
+    from shared_autonomy.calibration import PAPER_EXP1, SearchConfig, parse_target
     from shared_autonomy.study.config import StudyConfig, load_study_config
 
     targets = tuple(parse_target(t) for t in args.target) if args.target else PAPER_EXP1
@@ -91,10 +91,10 @@ def settings_from_args(args: argparse.Namespace) -> SearchSettings:
     }
     base = load_study_config(args.study) if args.study else StudyConfig()
     given = {k: v for k, v in values.items() if v is not None}
-    return SearchSettings(targets=targets, workers=args.workers, base=base, **given)
+    return SearchConfig(targets=targets, workers=args.workers, base=base, **given)
 
 
-def search_command(args: argparse.Namespace, settings: SearchSettings) -> str:
+def search_command(args: argparse.Namespace, settings: SearchConfig) -> str:
     """The command that remakes the file, every setting spelled out (``--workers`` aside)."""
     words = ["shared-autonomy", "calibrate", "--out", args.out]
     for target in settings.targets:
@@ -130,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     return _search(args, settings)
 
 
-def _search(args: argparse.Namespace, settings: SearchSettings) -> int:
+def _search(args: argparse.Namespace, settings: SearchConfig) -> int:
     from shared_autonomy.calibration import (
         calibrate_to_targets,
         python_defaults,
@@ -165,7 +165,7 @@ def _search(args: argparse.Namespace, settings: SearchSettings) -> int:
     return 0
 
 
-def _describe(settings: SearchSettings, point: Evaluation) -> str:
+def _describe(settings: SearchConfig, point: Evaluation) -> str:
     ranges = point.population.ranges()
     moved = " ".join(f"{p} {list(ranges[p])}" for p in settings.searched)
     figures = " ".join(
@@ -174,7 +174,7 @@ def _describe(settings: SearchSettings, point: Evaluation) -> str:
     return f"#{point.index}: {moved} -> {figures} (objective {point.objective:.2e})"
 
 
-def _with_progress(settings: SearchSettings, search: Any) -> Any:
+def _with_progress(settings: SearchConfig, search: Any) -> Any:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     with Progress(

@@ -121,7 +121,7 @@ def _autonomy(args: argparse.Namespace) -> tuple[Decide, str, str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from shared_autonomy.robot.mujoco_jaco import JacoSettings, MujocoJacoBackend
+    from shared_autonomy.robot.mujoco_jaco import JacoConfig, MujocoJacoBackend
 
     width, height = _size(args.size)
     if args.frame_period < 0:
@@ -130,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     env = FellerBuncherEnv(layout=args.layout, encoder=encoder, max_steps=args.max_steps)
     env.reset(seed=args.seed)
     frames: list[NDArray[np.uint8]] = []
-    settings = JacoSettings(image_width=width, image_height=height)
+    settings = JacoConfig(image_width=width, image_height=height)
     robot = MujocoJacoBackend(
         env.layout,
         settings=settings,

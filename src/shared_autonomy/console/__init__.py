@@ -9,7 +9,7 @@ bars when SHFT is active) and carries the controller of the paper's Figure 5c: `
   from the page, validated against the open prompt (:mod:`.web_operator`; the records and
   JSON the page is shown are made in :mod:`.page_state`);
 - :func:`create_app` — the web app (:mod:`.app`), put together from :mod:`.security`
-  (:class:`ConsoleSettings`, the token, Host and Origin checks in one ``authorize``, the rate
+  (:class:`ConsoleConfig`, the token, Host and Origin checks in one ``authorize``, the rate
   limit), :mod:`.hub` (the sockets, who holds control, the socket protocol) and
   :mod:`.routes` (the page, the state API, the report, the WebSocket);
 - :class:`ConsoleServer` — uvicorn on a bound socket (:mod:`.server`);
@@ -39,7 +39,7 @@ Left / Right; button 0 (A, ✕) = Good; 1 (B, ○) = Bad; 2 (X, □) = Override;
 from shared_autonomy.console.app import create_app
 from shared_autonomy.console.launch import Console, build_console
 from shared_autonomy.console.protocol import BUTTONS, ButtonState, button_states, parse_message
-from shared_autonomy.console.security import ConsoleSettings, TokenBucket
+from shared_autonomy.console.security import ConsoleConfig, TokenBucket
 from shared_autonomy.console.server import ConsoleServer
 from shared_autonomy.console.web_operator import ConsoleClosed, Counters, RunInfo, WebOperator
 from shared_autonomy.console.worker import ParticipantWorker
@@ -49,8 +49,8 @@ __all__ = [
     "ButtonState",
     "Console",
     "ConsoleClosed",
+    "ConsoleConfig",
     "ConsoleServer",
-    "ConsoleSettings",
     "Counters",
     "ParticipantWorker",
     "RunInfo",

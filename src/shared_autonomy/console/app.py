@@ -1,12 +1,12 @@
 """The console's web app: :func:`create_app` puts the security, the hub and the routes together.
 
-- :mod:`.security` — :class:`ConsoleSettings`, the token, Host and Origin checks in one
+- :mod:`.security` — :class:`ConsoleConfig`, the token, Host and Origin checks in one
   :func:`~shared_autonomy.console.security.authorize`, the security headers, the rate limit;
 - :mod:`.hub` — the open sockets, who holds control, the socket protocol;
 - :mod:`.routes` — the page, ``GET /api/state``, the report and the WebSocket;
 - :mod:`.server` — :func:`bind` and :class:`ConsoleServer` (uvicorn on a bound socket).
 
-The names the console's users import from here (``create_app``, ``ConsoleSettings``,
+The names the console's users import from here (``create_app``, ``ConsoleConfig``,
 ``ConsoleServer``, ``TokenBucket``, ``bind``, ``POLICY_VIOLATION``) stay importable from it.
 """
 
@@ -22,14 +22,14 @@ from fastapi.responses import Response
 
 from .hub import Hub
 from .routes import page_routes, refuse, socket_route
-from .security import POLICY_VIOLATION, ConsoleSettings, TokenBucket, authorize, harden
+from .security import POLICY_VIOLATION, ConsoleConfig, TokenBucket, authorize, harden
 from .server import ConsoleServer, bind
 from .web_operator import WebOperator
 
 __all__ = [
     "POLICY_VIOLATION",
+    "ConsoleConfig",
     "ConsoleServer",
-    "ConsoleSettings",
     "TokenBucket",
     "bind",
     "create_app",
@@ -38,7 +38,7 @@ __all__ = [
 
 def create_app(
     operator: WebOperator,
-    settings: ConsoleSettings,
+    settings: ConsoleConfig,
     worker: threading.Thread | None = None,
 ) -> FastAPI:
     """The console app for ``operator``; ``worker`` (the participant's runs) starts with it."""

@@ -15,7 +15,7 @@ from shared_autonomy.study.config import StudyConfig
 from shared_autonomy.study.runner import RunSpec, prepare_human
 
 from .app import create_app
-from .security import ConsoleSettings
+from .security import ConsoleConfig
 from .server import ConsoleServer, bind
 from .web_operator import WebOperator
 from .worker import REPORT_URL, ParticipantWorker
@@ -34,7 +34,7 @@ def default_report_dir(db: str | Path) -> Path:
 class Console:
     """A ready console: start it in the background (tests) or serve in the foreground."""
 
-    settings: ConsoleSettings
+    settings: ConsoleConfig
     operator: WebOperator
     worker: ParticipantWorker
     server: ConsoleServer
@@ -85,7 +85,7 @@ def build_console(
     operator = WebOperator(layout, participant=participant.strip())
     report = report_dir if report_dir is not None else default_report_dir(db)
     sock = bind(host, port)
-    settings = ConsoleSettings(host=host, port=int(sock.getsockname()[1]), report_dir=report)
+    settings = ConsoleConfig(host=host, port=int(sock.getsockname()[1]), report_dir=report)
     if token is not None:
         settings = replace(settings, token=token)
     if (report / "report.html").is_file():

@@ -16,7 +16,7 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from fastapi.responses import FileResponse, JSONResponse, Response
 
 from .hub import Connection, Hub
-from .security import POLICY_VIOLATION, ConsoleSettings, TokenBucket, authorize
+from .security import POLICY_VIOLATION, ConsoleConfig, TokenBucket, authorize
 
 _STATIC = {"app.js": "text/javascript", "style.css": "text/css"}
 
@@ -31,7 +31,7 @@ def refuse(status: int, reason: str) -> JSONResponse:
     return JSONResponse({"error": reason}, status_code=status)
 
 
-def page_routes(settings: ConsoleSettings, hub: Hub) -> APIRouter:
+def page_routes(settings: ConsoleConfig, hub: Hub) -> APIRouter:
     """``/``, ``/static/{name}``, ``/api/state`` and ``/report/{path}``."""
     router = APIRouter()
 
@@ -56,7 +56,7 @@ def page_routes(settings: ConsoleSettings, hub: Hub) -> APIRouter:
     return router
 
 
-def socket_route(settings: ConsoleSettings, hub: Hub) -> APIRouter:
+def socket_route(settings: ConsoleConfig, hub: Hub) -> APIRouter:
     """``/ws``: authorize, join the hub, then read frames until the page goes away."""
     router = APIRouter()
 

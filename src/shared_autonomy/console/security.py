@@ -13,7 +13,7 @@ The console drives a robot and writes a study, so:
 :func:`authorize` makes the token, Host and Origin checks, once, for every HTTP request and
 every WebSocket; :func:`harden` adds the security headers to an HTTP answer.
 
->>> settings = ConsoleSettings(port=8765, token="0123456789abcdef")
+>>> settings = ConsoleConfig(port=8765, token="0123456789abcdef")
 >>> settings.host_allowed("localhost:8765"), settings.host_allowed("evil.example:8765")
 (True, False)
 >>> settings.url
@@ -43,7 +43,7 @@ _ANY = ("0.0.0.0", "::", "")
 
 
 @dataclass(frozen=True)
-class ConsoleSettings:
+class ConsoleConfig:
     """How the console serves (defaults: loopback only, a fresh token)."""
 
     host: str = "127.0.0.1"
@@ -144,7 +144,7 @@ _TOKEN_REFUSAL = Refusal(
 )
 
 
-def authorize(settings: ConsoleSettings, connection: HTTPConnection) -> Refusal | None:
+def authorize(settings: ConsoleConfig, connection: HTTPConnection) -> Refusal | None:
     """Check ``connection`` (an HTTP request or a WebSocket) against ``settings``.
 
     Returns ``None`` when the Host is the console's, the Origin its own (required of a
@@ -165,7 +165,7 @@ def authorize(settings: ConsoleSettings, connection: HTTPConnection) -> Refusal 
     return None
 
 
-def _token_of(settings: ConsoleSettings, connection: HTTPConnection) -> str | None:
+def _token_of(settings: ConsoleConfig, connection: HTTPConnection) -> str | None:
     headers = connection.headers
     auth = headers.get("authorization", "")
     bearer = auth[7:].strip() if auth.lower().startswith("bearer ") else None
@@ -178,13 +178,13 @@ def _token_of(settings: ConsoleSettings, connection: HTTPConnection) -> str | No
     return token
 
 
-def _token_ok(settings: ConsoleSettings, token: str | None) -> bool:
+def _token_ok(settings: ConsoleConfig, token: str | None) -> bool:
     return token is not None and secrets.compare_digest(
         token.encode("utf-8", "replace"), settings.token.encode("utf-8")
     )
 
 
-def harden(response: Response, settings: ConsoleSettings, connection: HTTPConnection) -> None:
+def harden(response: Response, settings: ConsoleConfig, connection: HTTPConnection) -> None:
     """Add the security headers to an authorized request's ``response``.
 
     The page's own Content-Security-Policy unless the route set one (the report does); the

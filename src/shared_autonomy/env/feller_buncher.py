@@ -51,7 +51,7 @@ class MaskedDiscrete(spaces.Discrete):
         return state
 
 
-class WorldSettings(NamedTuple):
+class WorldConfig(NamedTuple):
     """The constructor arguments every form of the environment shares, checked."""
 
     layout: Layout
@@ -66,7 +66,7 @@ def world_settings(
     max_steps: int | None,
     render_mode: str | None,
     render_modes: list[str],
-) -> WorldSettings:
+) -> WorldConfig:
     """Load and check the layout, encoder, step limit and render mode of an environment."""
     loaded = load_layout(layout)
     limit = loaded.max_steps if max_steps is None else int(max_steps)
@@ -74,7 +74,7 @@ def world_settings(
         raise ConfigError(f"max_steps = {max_steps} must be at least 1 (or None: the layout's)")
     if render_mode is not None and render_mode not in render_modes:
         raise ConfigError(f"render_mode = {render_mode!r} is not one of {render_modes}")
-    return WorldSettings(loaded, WorldTables.of(loaded), get_encoder(encoder), limit)
+    return WorldConfig(loaded, WorldTables.of(loaded), get_encoder(encoder), limit)
 
 
 def random_starts(tables: WorldTables, rng: np.random.Generator, n: int) -> NDArray[np.int64]:

@@ -24,7 +24,7 @@ control, rendering). The session calls ``move`` after each executed action, ``gr
 (0, 0)
 
 The package, one idea per module: ``backend`` (the protocol and shared books), ``grid``,
-``poses`` (cells to Cartesian poses), ``ik``, ``trajectory``, and for the arm ``jaco_settings``,
+``poses`` (cells to Cartesian poses), ``ik``, ``trajectory``, and for the arm ``jaco_config``,
 ``scene`` (the MJCF), ``grasp`` (the weld), ``gl`` (offscreen OpenGL) and ``mujoco_jaco``
 (the backend).
 

@@ -126,7 +126,7 @@ class OffscreenRenderer:
         if not (0 < width <= limit.offwidth and 0 < height <= limit.offheight):
             raise ConfigError(
                 f"render({width}, {height}): the offscreen buffer holds at most "
-                f"{limit.offwidth}x{limit.offheight}; raise JacoSettings.image_width/height"
+                f"{limit.offwidth}x{limit.offheight}; raise JacoConfig.image_width/height"
             )
         choose_gl()
         renderer = self._renderer

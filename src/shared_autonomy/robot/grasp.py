@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from shared_autonomy.robot.jaco_settings import JacoSettings
+from shared_autonomy.robot.jaco_config import JacoConfig
 from shared_autonomy.robot.scene import OBJECT_BITS, SceneIds
 
 
@@ -30,9 +30,7 @@ class WeldGrasp:
         settings: ``grasp_radius`` and ``object_height`` are read.
     """
 
-    def __init__(
-        self, mj: Any, model: Any, data: Any, ids: SceneIds, settings: JacoSettings
-    ) -> None:
+    def __init__(self, mj: Any, model: Any, data: Any, ids: SceneIds, settings: JacoConfig) -> None:
         self._mj, self.model, self.data = mj, model, data
         self.ids, self.settings = ids, settings
 

@@ -30,7 +30,7 @@ Vector = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
-class IkSettings:
+class IkConfig:
     """Settings of the damped-least-squares solver."""
 
     damping: float = 0.02
@@ -90,11 +90,11 @@ class ArmKinematics:
         site: str,
         joints: Sequence[str],
         clearance_bodies: Sequence[str],
-        settings: IkSettings | None = None,
+        settings: IkConfig | None = None,
     ) -> None:
         self._mj = require("mujoco")
         self.model = model
-        self.settings = settings or IkSettings()
+        self.settings = settings or IkConfig()
         self.data = self._mj.MjData(model)
         self.site = int(model.site(site).id)
         ids = [model.joint(name) for name in joints]

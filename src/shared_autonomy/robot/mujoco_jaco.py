@@ -6,7 +6,7 @@ that chain in simulation:
 
 * **Scene** — the Jaco arm and hand from the installed ``dm-control`` wheel, the cell band,
   the objects and a storage pad (:mod:`~shared_autonomy.robot.scene`); settings in
-  :class:`~shared_autonomy.robot.jaco_settings.JacoSettings`.
+  :class:`~shared_autonomy.robot.jaco_config.JacoConfig`.
 * **Cells to poses** — :class:`~shared_autonomy.robot.poses.CellPoses` maps each cell to a
   key point of the arm's workspace; the hand points down with its x axis radial.
 * **Planning** — option O1 moves along a ring follow the envelope arc, radial moves go
@@ -30,7 +30,7 @@ A grab whose weld could not engage (nothing between the fingers) returns ``reach
 A pose the arm cannot reach raises :class:`~shared_autonomy.errors.UnreachablePose`; a
 missing ``robot`` extra, :class:`~shared_autonomy.errors.DependencyNotInstalled`.
 
->>> settings = JacoSettings()
+>>> settings = JacoConfig()
 >>> settings.substeps, settings.reach_tolerance       # 5 physics steps per servo update
 (5, 0.005)
 """
@@ -51,7 +51,7 @@ from shared_autonomy.robot.backend import CellBackend, Motion, MoveOutcome, Spot
 from shared_autonomy.robot.gl import OffscreenRenderer, choose_gl
 from shared_autonomy.robot.grasp import WeldGrasp
 from shared_autonomy.robot.ik import ArmKinematics
-from shared_autonomy.robot.jaco_settings import JacoSettings
+from shared_autonomy.robot.jaco_config import JacoConfig
 from shared_autonomy.robot.poses import CellPoses, Workspace
 from shared_autonomy.robot.scene import (
     ARM_JOINTS,
@@ -78,7 +78,7 @@ __all__ = [
     "FINGER_JOINTS",
     "GRIP_SITE",
     "HAND_BODY",
-    "JacoSettings",
+    "JacoConfig",
     "MujocoJacoBackend",
     "build_scene",
     "choose_gl",
@@ -107,7 +107,7 @@ class MujocoJacoBackend(CellBackend):
         self,
         layout: Layout | str,
         workspace: Workspace | None = None,
-        settings: JacoSettings | None = None,
+        settings: JacoConfig | None = None,
         on_frame: Callable[[Frame], None] | None = None,
         frame_period: float = 0.25,
     ) -> None:
@@ -115,7 +115,7 @@ class MujocoJacoBackend(CellBackend):
         choose_gl()
         self._mj = require("mujoco")
         require("ruckig")
-        self.settings = settings or JacoSettings()
+        self.settings = settings or JacoConfig()
         self.poses = CellPoses(self.layout, workspace or Workspace())
         self.spec = build_scene(self.poses, self.settings)
         self.model = self.spec.compile()

@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 
 from shared_autonomy.errors import DependencyNotInstalled
 from shared_autonomy.robot._optional import require
-from shared_autonomy.robot.jaco_settings import JacoSettings
+from shared_autonomy.robot.jaco_config import JacoConfig
 from shared_autonomy.robot.poses import CellPoses
 
 Vector = NDArray[np.float64]
@@ -78,7 +78,7 @@ def kinova_assets() -> Path:
     return folder
 
 
-def build_scene(poses: CellPoses, settings: JacoSettings) -> Any:
+def build_scene(poses: CellPoses, settings: JacoConfig) -> Any:
     """The ``mujoco.MjSpec`` of the scene: arm and hand, floor, band, objects, storage.
 
     Raises:
@@ -104,7 +104,7 @@ def build_scene(poses: CellPoses, settings: JacoSettings) -> Any:
     return spec
 
 
-def _arm_and_hand(mj: Any, poses: CellPoses, settings: JacoSettings) -> Any:
+def _arm_and_hand(mj: Any, poses: CellPoses, settings: JacoConfig) -> Any:
     """The spec of the arm with the hand on its wrist, and the physics and visual options."""
     folder = kinova_assets()
     spec = mj.MjSpec.from_file(str(folder / "jaco_arm.xml"))
@@ -143,7 +143,7 @@ def _add_storage(mj: Any, world: Any, poses: CellPoses) -> None:
     pad.contype = pad.conaffinity = 0
 
 
-def _add_objects(mj: Any, spec: Any, poses: CellPoses, settings: JacoSettings) -> None:
+def _add_objects(mj: Any, spec: Any, poses: CellPoses, settings: JacoConfig) -> None:
     """A free cylinder standing on every object cell, and its (inactive) weld to the hand."""
     world = spec.worldbody
     half = 0.5 * settings.object_height
@@ -236,7 +236,7 @@ def _line(mj: Any, world: Any, p: Vector, q: Vector, rgba: list[float]) -> None:
     geom.group = 1
 
 
-def _add_servos(mj: Any, spec: Any, settings: JacoSettings) -> None:
+def _add_servos(mj: Any, spec: Any, settings: JacoConfig) -> None:
     """A position and a velocity servo per arm joint; a position servo per finger."""
     gains = [(settings.kp_large, settings.kv_large)] * 3 + [
         (settings.kp_small, settings.kv_small)

@@ -1,18 +1,18 @@
 """Simulation, control and grasping settings of the simulated Kinova Jaco.
 
-One frozen dataclass, :class:`JacoSettings`, read by the scene builder
+One frozen dataclass, :class:`JacoConfig`, read by the scene builder
 (:mod:`~shared_autonomy.robot.scene`: time step, servo gains, object size, frame size) and
 by the backend (:mod:`~shared_autonomy.robot.mujoco_jaco`: speed and joint limits,
 settling, reach and grasp tolerances). Defaults are those the backend's tests reach every
 cell of the paper's layout with.
 
->>> settings = JacoSettings()
+>>> settings = JacoConfig()
 >>> settings.substeps, settings.reach_tolerance       # 5 physics steps per servo update
 (5, 0.005)
->>> JacoSettings(control_period=0.003)  # doctest: +ELLIPSIS
+>>> JacoConfig(control_period=0.003)  # doctest: +ELLIPSIS
 Traceback (most recent call last):
     ...
-shared_autonomy.errors.ConfigError: JacoSettings: control_period = 0.003 must be a positive ...
+shared_autonomy.errors.ConfigError: JacoConfig: control_period = 0.003 must be a positive ...
 """
 
 from __future__ import annotations
@@ -20,12 +20,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from shared_autonomy.errors import ConfigError
-from shared_autonomy.robot.ik import IkSettings
+from shared_autonomy.robot.ik import IkConfig
 from shared_autonomy.robot.trajectory import JointLimits
 
 
 @dataclass(frozen=True)
-class JacoSettings:
+class JacoConfig:
     """Simulation, control and grasping settings of :class:`MujocoJacoBackend`."""
 
     timestep: float = 0.002
@@ -76,24 +76,24 @@ class JacoSettings:
     """Default height of rendered frames, px."""
     shadows: bool = False
     """Render shadows and multisampling (about 10× slower with software OpenGL)."""
-    ik: IkSettings = field(default_factory=IkSettings)
+    ik: IkConfig = field(default_factory=IkConfig)
     """Inverse-kinematics solver settings."""
 
     def __post_init__(self) -> None:
         ratio = self.control_period / self.timestep
         if self.timestep <= 0 or ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
             raise ConfigError(
-                f"JacoSettings: control_period = {self.control_period} must be a positive "
+                f"JacoConfig: control_period = {self.control_period} must be a positive "
                 f"whole multiple of timestep = {self.timestep}"
             )
         if not 0.15 <= self.finger_open < self.finger_closed <= 1.35:
             raise ConfigError(
-                f"JacoSettings: need 0.15 <= finger_open ({self.finger_open}) < finger_closed "
+                f"JacoConfig: need 0.15 <= finger_open ({self.finger_open}) < finger_closed "
                 f"({self.finger_closed}) <= 1.35, the finger joints' range"
             )
         for name in ("max_speed", "acceleration", "jerk", "reach_tolerance", "object_height"):
             if not getattr(self, name) > 0:
-                raise ConfigError(f"JacoSettings: {name} = {getattr(self, name)} must be positive")
+                raise ConfigError(f"JacoConfig: {name} = {getattr(self, name)} must be positive")
 
     @property
     def substeps(self) -> int:
