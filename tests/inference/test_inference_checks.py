@@ -1,0 +1,48 @@
+"""The inference's input checks: every refusal names the argument, the value and the fix."""
+
+from __future__ import annotations
+
+import pytest
+from inference_kit import PAPER, PAPER_G, PAPER_PRIOR
+
+from shared_autonomy.errors import ConfigError, InvalidActionError, LayoutError
+from shared_autonomy.inference import InferenceConfig, align, explain_step, likelihoods
+
+
+def test_errors_name_the_argument() -> None:
+    with pytest.raises(LayoutError, match=r"cell = \[4, 0\] is outside the band"):
+        explain_step(PAPER, (4, 0), "L", PAPER_G, PAPER_PRIOR)
+    with pytest.raises(InvalidActionError, match="human action B is impermissible at cell"):
+        explain_step(PAPER, (0, 0), "B", PAPER_G, PAPER_PRIOR)
+    with pytest.raises(InvalidActionError, match="not one of L, R, F, B"):
+        explain_step(PAPER, (0, 0), "X", PAPER_G, PAPER_PRIOR)
+    with pytest.raises(ConfigError, match="prior has 3 entries"):
+        explain_step(PAPER, (0, 0), "L", PAPER_G, [0.5, 0.25, 0.25])
+    with pytest.raises(ConfigError, match="non-negative"):
+        explain_step(PAPER, (0, 0), "L", PAPER_G, [1.5, -0.5, 0.0, 0.0])
+    with pytest.raises(LayoutError, match=r"goals\[1\] = \[1, 9\]"):
+        explain_step(PAPER, (0, 0), "L", [(1, 1), (1, 9)], PAPER_PRIOR)
+    with pytest.raises(ConfigError, match="goals is empty"):
+        explain_step(PAPER, (0, 0), "L", [], PAPER_PRIOR)
+    with pytest.raises(ConfigError, match="twice"):
+        explain_step(PAPER, (0, 0), "L", [(1, 1), (1, 1)], PAPER_PRIOR)
+    with pytest.raises(InvalidActionError, match="impermissible at cell"):
+        align(PAPER, [(0, 0), (0, 6)], [0, 0], PAPER_G, PAPER_PRIOR)
+    with pytest.raises(LayoutError, match=r"cells\[1\]"):
+        likelihoods(PAPER, [(0, 0), (0, 7)], (1, 1))
+    with pytest.raises(ConfigError, match="goal space of state"):
+        align(PAPER, [(0, 0)], [0], PAPER_G, PAPER_PRIOR, goal_mask=[[False, False, False]])
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"beta": 1.0}, "beta = 1.0 must be <= 0"),
+        ({"beta": float("nan")}, "finite"),
+        ({"mode": "mean"}, "mode = 'mean'"),
+        ({"hazard": 1.5}, "hazard = 1.5"),
+    ],
+)
+def test_config_validation(kwargs: dict[str, object], match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        InferenceConfig(**kwargs)  # type: ignore[arg-type]
