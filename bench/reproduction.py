@@ -46,13 +46,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from shared_autonomy.analysis import analyze, load_study
+from shared_autonomy.analysis import Analysis, StudyStats, analyze, load_study
 from shared_autonomy.analysis.reference import (
     PAPER_CONCLUSIONS,
     PAPER_CRONBACH_ALPHA,
     PAPER_EXPERIMENTS,
     PAPER_MEANS,
 )
+from shared_autonomy.analysis.reproduction import Reproduction
 from shared_autonomy.study import StudyConfig, run_study
 
 SEEDS = (0, 1, 2)
@@ -78,35 +79,34 @@ class SeedFigures:
     analysis_s: float
 
 
-def _mean(stats: Mapping[str, Any], step: int, metric: str, experiment: str) -> float | None:
-    entry = stats["results"].get(str(step), {}).get(metric)
-    return None if entry is None else entry["means"].get(experiment)
+def _mean(stats: StudyStats, step: int, metric: str, experiment: str) -> float | None:
+    entry = stats.results.get(step, {}).get(metric)
+    return None if entry is None else entry.means.get(experiment)
 
 
 def _difference(a: float | None, b: float | None) -> float | None:
     return None if a is None or b is None else b - a
 
 
-def figures_of(
-    seed: int, stats: Mapping[str, Any], study_s: float, analysis_s: float
-) -> SeedFigures:
-    """The benchmark's figures from one study's ``stats.json`` content."""
+def figures_of(seed: int, analysis: Analysis, study_s: float, analysis_s: float) -> SeedFigures:
+    """The benchmark's figures from one study's analysis (what its ``stats.json`` holds)."""
+    stats = analysis.stats
     rise = {
         e: _difference(_mean(stats, 1, "satisfaction", e), _mean(stats, 9, "satisfaction", e))
         for e in PAPER_EXPERIMENTS
     }
-    likert = stats.get("likert") or {"cronbach_alpha": {}}
-    alpha = {e: likert["cronbach_alpha"].get(e, {}).get("alpha") for e in PAPER_EXPERIMENTS}
-    reproduction = stats["reproduction"]
-    h1a = reproduction["hypotheses"]["H1a"] if reproduction["available"] else None
+    alphas = {} if stats.likert is None else stats.likert.cronbach_alpha
+    alpha = {e: alphas[e].alpha if e in alphas else None for e in PAPER_EXPERIMENTS}
+    reproduction = analysis.reproduction
+    h1a = reproduction.hypotheses["H1a"] if isinstance(reproduction, Reproduction) else None
     return SeedFigures(
         seed=seed,
         lh1={e: {m: _mean(stats, 1, m, e) for m in RATES} for e in SHOWN},
         rise=rise,
         alpha=alpha,
-        agree=reproduction["agree"] if reproduction["available"] else None,
-        h1a=None if h1a is None else h1a["verdict"],
-        h1a_satisfaction=None if h1a is None else bool(h1a["detail"]["satisfaction"]),
+        agree=reproduction.agree if isinstance(reproduction, Reproduction) else None,
+        h1a=None if h1a is None else h1a.verdict,
+        h1a_satisfaction=None if h1a is None else bool(h1a.detail["satisfaction"]),
         study_s=study_s,
         analysis_s=analysis_s,
     )
@@ -117,8 +117,8 @@ def one_seed(seed: int, workers: int, folder: Path) -> SeedFigures:
     start = time.perf_counter()
     run_study(StudyConfig(seed=seed), db, workers=workers)
     studied = time.perf_counter()
-    stats = analyze(load_study(str(db)), folder / f"analysis-seed{seed}")
-    return figures_of(seed, stats, studied - start, time.perf_counter() - studied)
+    analysis = analyze(load_study(str(db)), folder / f"analysis-seed{seed}")
+    return figures_of(seed, analysis, studied - start, time.perf_counter() - studied)
 
 
 # --------------------------------------------------------------------------- aggregates

@@ -15,11 +15,13 @@ import pytest
 
 from shared_autonomy.analysis import (
     METRICS,
+    Analysis,
     AnalysisSettings,
     StudyData,
     analyze,
     compute_stats,
     load_study,
+    stats_json,
 )
 from shared_autonomy.analysis.hypotheses import assess
 
@@ -28,7 +30,7 @@ PNG = b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Analysis]:
     out = tmp_path_factory.mktemp("analysis")
     return out, analyze(load_study(STUDY), out, lh_steps=(1, 9), pairs="paper")
 
@@ -56,8 +58,8 @@ class PageParser(HTMLParser):
         self.text.append(data)
 
 
-def test_writes_every_listed_file(run: tuple[Path, dict]) -> None:
-    out, stats = run
+def test_writes_every_listed_file(run: tuple[Path, Analysis]) -> None:
+    out, analysis = run
     expected = {
         "stats.json", "tables.md", "report.html", "anova.csv", "posthoc.csv",
         "table_lh_step_1.csv", "table_lh_step_9.csv", "interaction.csv", "metric_summary.csv",
@@ -66,17 +68,17 @@ def test_writes_every_listed_file(run: tuple[Path, dict]) -> None:
         "shft_step.png", "cohen_d.png", "likert_items.png",
         *(f"{m}_by_lh_step.png" for m in METRICS),
     }  # fmt: skip
-    assert set(stats["files"]) == expected
+    assert set(analysis.files) == expected
     assert {p.name for p in out.iterdir()} == expected
     for name in expected:
         if name.endswith(".png"):
             assert (out / name).read_bytes().startswith(PNG)
 
 
-def test_stats_json_shape(run: tuple[Path, dict]) -> None:
-    out, stats = run
+def test_stats_json_shape(run: tuple[Path, Analysis]) -> None:
+    out, analysis = run
     on_disk = json.loads((out / "stats.json").read_text())
-    assert on_disk == stats
+    assert on_disk == stats_json(analysis)
     for step in ("1", "9"):
         for metric in METRICS:
             entry = on_disk["results"][step][metric]
@@ -89,26 +91,27 @@ def test_stats_json_shape(run: tuple[Path, dict]) -> None:
     assert set(on_disk["likert"]["cronbach_alpha"]) == {f"EXP-{k}" for k in range(1, 6)}
 
 
-def test_tables_md_follows_the_stats(run: tuple[Path, dict]) -> None:
-    out, stats = run
+def test_tables_md_follows_the_stats(run: tuple[Path, Analysis]) -> None:
+    out, analysis = run
+    stats = analysis.stats
     text = (out / "tables.md").read_text()
     assert "## LH step 1 (paper Table 4)" in text and "## LH step 9 (paper Table 5)" in text
     table = pd.read_csv(out / "table_lh_step_9.csv").set_index("metric")
     for metric, label in (("satisfaction", "User satisfaction"), ("task_return", "Task return")):
-        entry = stats["results"]["9"][metric]
-        for key, test in entry["posthoc"].items():
+        entry = stats.results[9][metric]
+        for key, test in entry.posthoc.items():
             cell = table.loc[label, key]
-            if test["significant"]:
-                assert cell.endswith(f"({test['mean_a']:.3f}, {test['mean_b']:.3f})")
+            if test.significant:
+                assert cell.endswith(f"({test.mean_a:.3f}, {test.mean_b:.3f})")
             else:
                 assert cell == "NS"
     # Episode length at LH step 9 is not significant in this data: no post-hoc, "-" cells.
-    assert not stats["results"]["9"]["episode_length"]["significant"]
+    assert not stats.results[9]["episode_length"].significant
     assert set(table.loc["Episode length"]) == {"-"}
 
 
-def test_report_is_self_contained_and_embeds_every_figure(run: tuple[Path, dict]) -> None:
-    out, stats = run
+def test_report_is_self_contained_and_embeds_every_figure(run: tuple[Path, Analysis]) -> None:
+    out, analysis = run
     page = PageParser()
     page.feed((out / "report.html").read_text(encoding="utf-8"))
     page.close()
@@ -123,9 +126,9 @@ def test_report_is_self_contained_and_embeds_every_figure(run: tuple[Path, dict]
     assert all(r.startswith(("data:", "#")) for r in page.references)
     assert "script" not in page.tags and "link" not in page.tags
     text = " ".join(page.text)
-    for name, entry in stats["hypotheses"].items():
-        assert name in text and entry["verdict"] in text
-        assert entry["evidence"][0] in text
+    for name, entry in analysis.hypotheses.items():
+        assert name in text and entry.verdict in text
+        assert entry.evidence[0] in text
     assert "(0.423, 0.778)" in text  # the paper's Table 4 mean, beside ours
     assert "synthetic" in text
 
@@ -133,11 +136,11 @@ def test_report_is_self_contained_and_embeds_every_figure(run: tuple[Path, dict]
 def test_figure_9_is_skipped_with_a_note_without_shft_steps(tmp_path: Path) -> None:
     data = load_study(STUDY)
     steps = data.steps.assign(source="autonomy")
-    stats = analyze(
+    analysis = analyze(
         StudyData.from_frames(data.episodes, data.questionnaire, steps), tmp_path, lh_steps=(1,)
     )
-    assert "shft_step.png" not in stats["files"] and not (tmp_path / "shft_step.png").exists()
-    assert any(m.startswith("Figure 9 skipped") for m in stats["messages"])
+    assert "shft_step.png" not in analysis.files and not (tmp_path / "shft_step.png").exists()
+    assert any(m.startswith("Figure 9 skipped") for m in analysis.stats.messages)
     assert "Figure 9 skipped" in (tmp_path / "report.html").read_text()
 
 
@@ -145,16 +148,16 @@ def test_experiment_without_data_shows_no_data_cells(tmp_path: Path) -> None:
     data = load_study(STUDY / "episodes.csv")
     episodes = data.episodes
     keep = ~((episodes["experiment"] == "EXP-3") & (episodes["lh_step"] == 9))
-    stats = analyze(StudyData.from_frames(episodes[keep]), tmp_path)
-    assert stats["results"]["9"]["satisfaction"]["significant"]
+    analysis = analyze(StudyData.from_frames(episodes[keep]), tmp_path)
+    assert analysis.stats.results[9]["satisfaction"].significant
     table = pd.read_csv(tmp_path / "table_lh_step_9.csv").set_index("metric")
     assert table.loc["User satisfaction", "EXP-3 vs EXP-5"] == "no data"
     assert table.loc["User satisfaction", "EXP-2 vs EXP-5"] != "no data"
 
 
 def test_episode_csv_only_still_reports(tmp_path: Path) -> None:
-    stats = analyze(load_study(STUDY / "episodes.csv"), tmp_path)
-    assert stats["likert"] is None
+    analysis = analyze(load_study(STUDY / "episodes.csv"), tmp_path)
+    assert analysis.stats.likert is None
     assert sorted(p.name for p in tmp_path.glob("*.png")) == sorted(
         f"{m}_by_lh_step.png" for m in METRICS
     )
@@ -170,10 +173,10 @@ def test_per_length_rates_are_analysed_beside_the_four_metrics(tmp_path: Path) -
     )
     data = StudyData.from_frames(episodes)
     assert data.metrics == (*METRICS, "satisfaction_per_length", "overrides_per_length")
-    stats = analyze(data, tmp_path)
-    for step in ("1", "9"):
-        literal = stats["results"][step]["satisfaction_per_length"]["means"]
-        ours = stats["results"][step]["satisfaction"]["means"]
+    stats = analyze(data, tmp_path).stats
+    for step in (1, 9):
+        literal = stats.results[step]["satisfaction_per_length"].means
+        ours = stats.results[step]["satisfaction"].means
         assert literal == pytest.approx({e: 2 / 3 * v for e, v in ours.items()})
     summary = pd.read_csv(tmp_path / "metric_summary.csv")
     assert set(summary["metric"]) == {*METRICS, "satisfaction_per_length", "overrides_per_length"}
@@ -210,16 +213,16 @@ def effect_study(sign: float, seed: int = 3) -> StudyData:
 
 def test_verdicts_when_the_reference_is_clearly_better() -> None:
     verdicts = assess(compute_stats(effect_study(+1.0)))
-    assert verdicts["H1a"]["verdict"] == "supported"
-    assert verdicts["H1b"]["verdict"] == "supported"
-    assert verdicts["H2"]["verdict"] == "supported"  # the experiments differ at LH step 9
+    assert verdicts["H1a"].verdict == "supported"
+    assert verdicts["H1b"].verdict == "supported"
+    assert verdicts["H2"].verdict == "supported"  # the experiments differ at LH step 9
 
 
 def test_verdicts_when_the_reference_is_clearly_worse() -> None:
     verdicts = assess(compute_stats(effect_study(-1.0)))
-    assert verdicts["H1a"]["verdict"] == "not supported"
-    assert verdicts["H1b"]["verdict"] == "not supported"
-    assert "significantly worse than" in verdicts["H1b"]["evidence"][0]
+    assert verdicts["H1a"].verdict == "not supported"
+    assert verdicts["H1b"].verdict == "not supported"
+    assert "significantly worse than" in verdicts["H1b"].evidence[0]
 
 
 def null_study() -> StudyData:
@@ -243,21 +246,21 @@ def null_study() -> StudyData:
 def test_verdicts_without_any_difference() -> None:
     stats = compute_stats(null_study())
     assert all(
-        stats["results"][s][m]["anova"]["F"] == pytest.approx(0.0, abs=1e-12)
-        for s in ("1", "9")
+        pytest.approx(0.0, abs=1e-12) == stats.results[s][m].anova.F
+        for s in (1, 9)
         for m in METRICS
     )
-    assert not any(stats["results"][s][m]["significant"] for s in ("1", "9") for m in METRICS)
+    assert not any(stats.results[s][m].significant for s in (1, 9) for m in METRICS)
     verdicts = assess(stats)
-    assert verdicts["H1a"]["verdict"] == "not supported"
-    assert verdicts["H1b"]["verdict"] == "supported"  # nothing is degraded
-    assert verdicts["H2"]["verdict"] == "not supported"
+    assert verdicts["H1a"].verdict == "not supported"
+    assert verdicts["H1b"].verdict == "supported"  # nothing is degraded
+    assert verdicts["H2"].verdict == "not supported"
 
 
 def test_one_lh_step_leaves_h1b_untestable() -> None:
     one = assess(compute_stats(effect_study(+1.0), AnalysisSettings(lh_steps=(1,))))
-    assert one["H1a"]["verdict"] == "supported"
-    assert one["H1b"]["verdict"] == "not testable"
+    assert one["H1a"].verdict == "supported"
+    assert one["H1b"].verdict == "not testable"
 
 
 def chromium_console(page: Path) -> tuple[str, list[str]]:
@@ -277,7 +280,7 @@ def chromium_console(page: Path) -> tuple[str, list[str]]:
     reason="headless Chromium is not installed (the console issue adds it to `make test`)",
 )
 def test_report_opens_in_headless_chromium_without_console_messages(
-    run: tuple[Path, dict], tmp_path: Path
+    run: tuple[Path, Analysis], tmp_path: Path
 ) -> None:
     broken = tmp_path / "broken.html"
     broken.write_text('<html><body><script>console.error("boom")</script></body></html>')

@@ -3,13 +3,23 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 import pytest
 
-from shared_autonomy.analysis import METRICS, StudyData, analyze, load_study
+from shared_autonomy.analysis import (
+    METRICS,
+    AnalysisSettings,
+    StudyData,
+    StudyStats,
+    analyze,
+    load_study,
+    stats_json,
+)
 from shared_autonomy.analysis.reference import PAPER_CONCLUSIONS, PAPER_MEANS, PAPER_VERDICTS
 from shared_autonomy.analysis.reproduction import (
     OTHERS,
@@ -21,6 +31,7 @@ from shared_autonomy.analysis.reproduction import (
     paper_grid,
     reproduce,
 )
+from shared_autonomy.analysis.results import AnovaResult, MetricResult, PairTest
 from shared_autonomy.analysis.stats import HIGHER_IS_BETTER, pair_key
 
 STUDY = Path(__file__).resolve().parents[1] / "data" / "synthetic_study"
@@ -28,37 +39,43 @@ EXPERIMENTS = ["EXP-1", "EXP-2", "EXP-3", "EXP-4", "EXP-5"]
 PAPER_S = sum(v == "S" for row in PAPER_VERDICTS.values() for v in row.values())
 
 
-def _entry(metric: str, verdicts: dict[str, str], anova: bool | None) -> dict[str, Any]:
+def _entry(metric: str, verdicts: dict[str, str], anova: bool | None) -> MetricResult:
     """One metric at one LH step whose pairs come out as ``verdicts`` (S, worse or NS)."""
-    means: dict[str, float] = {"EXP-5": 0.5}
+    means: dict[str, float | None] = {"EXP-5": 0.5}
     posthoc = {}
     for other in OTHERS:
         verdict = verdicts.get(other, "NS")
         reference_better = verdict != WORSE
-        means[other] = 0.4 if reference_better == HIGHER_IS_BETTER[metric] else 0.6
-        posthoc[pair_key(other, "EXP-5")] = {
-            "a": other,
-            "b": "EXP-5",
-            "mean_a": means[other],
-            "mean_b": 0.5,
-            "p_holm": 0.01 if verdict in ("S", WORSE) else 0.4,
-            "significant": verdict in ("S", WORSE),
-        }
+        mean = 0.4 if reference_better == HIGHER_IS_BETTER[metric] else 0.6
+        means[other] = mean
+        significant = verdict in ("S", WORSE)
+        posthoc[pair_key(other, "EXP-5")] = PairTest(
+            a=other, b="EXP-5", mean_a=mean, mean_b=0.5, t=None, dof=9, p_unc=None,
+            p_holm=0.01 if significant else 0.4, significant=significant, testable=True,
+        )  # fmt: skip
     significant = any(v in ("S", WORSE) for v in verdicts.values()) if anova is None else anova
-    return {
-        "experiments": EXPERIMENTS,
-        "means": means,
-        "significant": significant,
-        "posthoc": posthoc if significant else {},
-    }
+    return MetricResult(
+        n=10,
+        participants=(),
+        experiments=tuple(EXPERIMENTS),
+        excluded=(),
+        means=means,
+        anova=AnovaResult(None, 4, 36, None, None, None, 10, True),
+        significant=significant,
+        posthoc=posthoc if significant else {},
+    )
 
 
 def hand_stats(
-    grid: dict[tuple[int, str, str], str], steps: tuple[int, ...] = (1, 9), **settings: Any
-) -> dict[str, Any]:
-    """A stats dict with just what the reproduction reads, its cells set by ``grid``."""
+    grid: dict[tuple[int, str, str], str],
+    steps: tuple[int, ...] = (1, 9),
+    experiments: Sequence[str] = EXPERIMENTS,
+    reference: str = "EXP-5",
+    **settings: Any,
+) -> StudyStats:
+    """Statistics with just what the reproduction reads, its cells set by ``grid``."""
     results = {
-        str(step): {
+        step: {
             metric: _entry(
                 metric, {e: grid.get((step, metric, e), "NS") for e in OTHERS}, anova=None
             )
@@ -66,15 +83,21 @@ def hand_stats(
         }
         for step in steps
     }
-    base = {"reference": "EXP-5", "alpha": 0.05, "anova_gate": "p", "pairs": "paper"}
-    return {
-        "experiments": settings.pop("experiments", EXPERIMENTS),
-        "settings": {**base, **settings},
-        "results": results,
-    }
+    return StudyStats(
+        source="",
+        settings=AnalysisSettings(**settings),
+        lh_steps=steps,
+        reference=reference,
+        experiments=tuple(experiments),
+        participants=(),
+        results=results,
+        interaction={},
+        likert=None,
+        messages=(),
+    )
 
 
-def _result(stats: dict[str, Any]) -> Reproduction:
+def _result(stats: StudyStats) -> Reproduction:
     result = reproduce(stats)
     assert isinstance(result, Reproduction)
     return result
@@ -122,8 +145,10 @@ def test_significant_with_exp5_worse_is_not_an_s() -> None:
 def test_a_post_hoc_s_without_a_significant_anova_is_ns() -> None:
     stats = hand_stats({})
     entry = _entry("satisfaction", {e: "S" for e in OTHERS}, anova=False)
-    entry["posthoc"] = _entry("satisfaction", {e: "S" for e in OTHERS}, anova=True)["posthoc"]
-    stats["results"]["1"]["satisfaction"] = entry
+    posthoc = _entry("satisfaction", {e: "S" for e in OTHERS}, anova=True).posthoc
+    results = {step: dict(metrics) for step, metrics in stats.results.items()}
+    results[1]["satisfaction"] = replace(entry, posthoc=posthoc)
+    stats = replace(stats, results=results)
     cells = [c for c in _result(stats).cells if (c.lh_step, c.metric) == (1, "satisfaction")]
     assert [c.ours for c in cells] == ["NS"] * 4 and not any(c.agree for c in cells)
 
@@ -157,7 +182,7 @@ def test_one_count_by_hand() -> None:
         (hand_stats({}, reference="EXP-4"), "reference experiment is EXP-4"),
     ],
 )
-def test_unavailable_says_why(stats: dict[str, Any], reason: str) -> None:
+def test_unavailable_says_why(stats: StudyStats, reason: str) -> None:
     result = reproduce(stats)
     assert isinstance(result, ReproductionUnavailable) and reason in result.reason
     assert as_json(result) == {"available": False, "reason": result.reason}
@@ -169,9 +194,11 @@ def test_settings_unlike_the_paper_s_are_noted() -> None:
 
 
 def test_the_synthetic_study_in_stats_json_tables_and_report(tmp_path: Path) -> None:
-    stats = analyze(load_study(STUDY), tmp_path)
+    analysis = analyze(load_study(STUDY), tmp_path)
     on_disk = json.loads((tmp_path / "stats.json").read_text())["reproduction"]
-    assert on_disk == stats["reproduction"]
+    assert on_disk == stats_json(analysis)["reproduction"]
+    assert isinstance(analysis.reproduction, Reproduction)
+    assert analysis.reproduction.agree == on_disk["agree"]
     assert on_disk["available"] and on_disk["cells"] == len(on_disk["per_cell"]) == 32
     assert on_disk["agree"] == sum(c["agree"] for c in on_disk["per_cell"])
     # The generator makes EXP-1/EXP-2 episodes longer than EXP-5's at LH step 1 (the paper:
@@ -185,11 +212,11 @@ def test_the_synthetic_study_in_stats_json_tables_and_report(tmp_path: Path) -> 
     first = on_disk["per_cell"][0]
     assert set(first) >= {"lh_step", "metric", "pair", "paper", "ours", "agree", "paper_means"}
     assert first["paper_means"] == list(PAPER_MEANS[("first", "satisfaction")]["EXP-1"])
-    means = stats["results"]["1"]["satisfaction"]["means"]
+    means = analysis.stats.results[1]["satisfaction"].means
     assert first["our_means"] == [means["EXP-1"], means["EXP-5"]]
     assert on_disk["hypotheses"]["H1a"]["verdict"] == "supported"
     assert on_disk["hypotheses"]["H1a"]["detail"]["satisfaction"] is True
-    assert "reproduction.csv" in stats["files"]
+    assert "reproduction.csv" in analysis.files
     assert len(pd.read_csv(tmp_path / "reproduction.csv")) == 32
     assert "## Reproduction of the paper" in (tmp_path / "tables.md").read_text()
     page = (tmp_path / "report.html").read_text()
@@ -199,8 +226,9 @@ def test_the_synthetic_study_in_stats_json_tables_and_report(tmp_path: Path) -> 
 def test_a_study_of_two_experiments_says_why_in_every_output(tmp_path: Path) -> None:
     episodes = load_study(STUDY).episodes
     two = episodes[episodes["experiment"].isin(["EXP-1", "EXP-5"])]
-    stats = analyze(StudyData.from_frames(two), tmp_path)
-    assert stats["reproduction"]["available"] is False
-    assert "EXP-2" in stats["reproduction"]["reason"]
-    assert "reproduction.csv" not in stats["files"]
+    analysis = analyze(StudyData.from_frames(two), tmp_path)
+    assert isinstance(analysis.reproduction, ReproductionUnavailable)
+    assert "EXP-2" in analysis.reproduction.reason
+    assert stats_json(analysis)["reproduction"]["available"] is False
+    assert "reproduction.csv" not in analysis.files
     assert "Not available" in (tmp_path / "report.html").read_text()

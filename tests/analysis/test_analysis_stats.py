@@ -21,6 +21,7 @@ from scipy import stats as scipy_stats
 from statsmodels.stats.anova import AnovaRM
 
 from shared_autonomy.analysis import METRICS, AnalysisSettings, StudyData, compute_stats, load_study
+from shared_autonomy.analysis.results import Exclusion, MetricResult, StudyStats
 from shared_autonomy.errors import ConfigError
 
 DATA = Path(__file__).resolve().parents[1] / "data"
@@ -33,7 +34,7 @@ def study() -> StudyData:
 
 
 @pytest.fixture(scope="module")
-def stats(study: StudyData) -> dict:
+def stats(study: StudyData) -> StudyStats:
     return compute_stats(study, AnalysisSettings(lh_steps=(1, 9), pairs="paper"))
 
 
@@ -63,17 +64,21 @@ def test_holm_helper_on_a_hand_case() -> None:
 
 @pytest.mark.parametrize("lh_step", [1, 9])
 @pytest.mark.parametrize("metric", METRICS)
-def test_anova_equals_statsmodels(study: StudyData, stats: dict, lh_step: int, metric: str) -> None:
-    anova = stats["results"][str(lh_step)][metric]["anova"]
+def test_anova_equals_statsmodels(
+    study: StudyData, stats: StudyStats, lh_step: int, metric: str
+) -> None:
+    anova = stats.results[lh_step][metric].anova
     f_value, p = statsmodels_anova(study.episodes, lh_step, metric)
-    assert anova["testable"]
-    assert anova["F"] == pytest.approx(f_value, rel=1e-9)
-    assert anova["p"] == pytest.approx(p, rel=1e-9)
-    assert (anova["df1"], anova["df2"]) == (4, 36)
+    assert anova.testable
+    assert pytest.approx(f_value, rel=1e-9) == anova.F
+    assert anova.p == pytest.approx(p, rel=1e-9)
+    assert (anova.df1, anova.df2) == (4, 36)
 
 
 @pytest.mark.parametrize("metric", METRICS)
-def test_greenhouse_geisser_equals_hand_epsilon(study: StudyData, stats: dict, metric: str) -> None:
+def test_greenhouse_geisser_equals_hand_epsilon(
+    study: StudyData, stats: StudyStats, metric: str
+) -> None:
     rows = study.episodes[study.episodes["lh_step"] == 1]
     wide = rows.pivot(index="participant", columns="experiment", values=metric).to_numpy()
     k = wide.shape[1]
@@ -81,34 +86,36 @@ def test_greenhouse_geisser_equals_hand_epsilon(study: StudyData, stats: dict, m
     centre = np.eye(k) - np.ones((k, k)) / k
     double_centred = centre @ covariance @ centre
     epsilon = np.trace(double_centred) ** 2 / ((k - 1) * np.sum(double_centred**2))
-    anova = stats["results"]["1"][metric]["anova"]
-    assert anova["eps"] == pytest.approx(epsilon, rel=1e-9)
-    p_gg = scipy_stats.f.sf(anova["F"], epsilon * anova["df1"], epsilon * anova["df2"])
-    assert anova["p_gg"] == pytest.approx(p_gg, rel=1e-9)
+    anova = stats.results[1][metric].anova
+    assert anova.eps == pytest.approx(epsilon, rel=1e-9)
+    p_gg = scipy_stats.f.sf(anova.F, epsilon * anova.df1, epsilon * anova.df2)
+    assert anova.p_gg == pytest.approx(p_gg, rel=1e-9)
 
 
-def check_posthoc(study: StudyData, entry: dict, lh_step: int, metric: str, pairs: list) -> None:
+def check_posthoc(
+    study: StudyData, entry: MetricResult, lh_step: int, metric: str, pairs: list
+) -> None:
     rows = study.episodes[study.episodes["lh_step"] == lh_step]
     wide = rows.pivot(index="participant", columns="experiment", values=metric)
     p_unc = [scipy_stats.ttest_rel(wide[a], wide[b]).pvalue for a, b in pairs]
     for (a, b), p, p_holm in zip(pairs, p_unc, holm(p_unc), strict=True):
-        test = entry["posthoc"][f"{a} vs {b}"]
-        assert test["p_unc"] == pytest.approx(p, rel=1e-9)
-        assert test["p_holm"] == pytest.approx(p_holm, rel=1e-9)
-        assert test["mean_a"] == pytest.approx(wide[a].mean())
-        assert test["mean_b"] == pytest.approx(wide[b].mean())
-        assert test["significant"] == (p_holm < 0.05)
+        test = entry.posthoc[f"{a} vs {b}"]
+        assert test.p_unc == pytest.approx(p, rel=1e-9)
+        assert test.p_holm == pytest.approx(p_holm, rel=1e-9)
+        assert test.mean_a == pytest.approx(wide[a].mean())
+        assert test.mean_b == pytest.approx(wide[b].mean())
+        assert test.significant == (p_holm < 0.05)
 
 
-def test_posthoc_equals_scipy_with_holm(study: StudyData, stats: dict) -> None:
+def test_posthoc_equals_scipy_with_holm(study: StudyData, stats: StudyStats) -> None:
     checked = 0
     for lh_step, metric in itertools.product((1, 9), METRICS):
-        entry = stats["results"][str(lh_step)][metric]
-        if not entry["significant"]:
-            assert entry["posthoc"] == {}
+        entry = stats.results[lh_step][metric]
+        if not entry.significant:
+            assert entry.posthoc == {}
             continue
         pairs = [(e, "EXP-5") for e in ("EXP-1", "EXP-2", "EXP-3", "EXP-4")]
-        assert list(entry["posthoc"]) == [f"{a} vs {b}" for a, b in pairs]
+        assert list(entry.posthoc) == [f"{a} vs {b}" for a, b in pairs]
         check_posthoc(study, entry, lh_step, metric, pairs)
         checked += 1
     assert checked >= 6  # the synthetic study is significant in most cells
@@ -116,23 +123,23 @@ def test_posthoc_equals_scipy_with_holm(study: StudyData, stats: dict) -> None:
 
 def test_posthoc_all_pairs_holm_across_ten(study: StudyData) -> None:
     result = compute_stats(study, AnalysisSettings(lh_steps=(1,), pairs="all"))
-    entry = result["results"]["1"]["satisfaction"]
+    entry = result.results[1]["satisfaction"]
     pairs = list(itertools.combinations(study.experiments, 2))
-    assert len(entry["posthoc"]) == 10
+    assert len(entry.posthoc) == 10
     check_posthoc(study, entry, 1, "satisfaction", pairs)
 
 
-def test_posthoc_skipped_when_anova_not_significant(stats: dict) -> None:
-    entry = stats["results"]["9"]["episode_length"]
-    assert entry["anova"]["p"] >= 0.05 and not entry["significant"]
-    assert entry["posthoc"] == {}
+def test_posthoc_skipped_when_anova_not_significant(stats: StudyStats) -> None:
+    entry = stats.results[9]["episode_length"]
+    assert entry.anova.p >= 0.05 and not entry.significant
+    assert entry.posthoc == {}
 
 
 def test_anova_gate_on_greenhouse_geisser(study: StudyData) -> None:
     result = compute_stats(study, AnalysisSettings(anova_gate="p_gg"))
-    for step, metric in itertools.product(("1", "9"), METRICS):
-        entry = result["results"][step][metric]
-        assert entry["significant"] == (entry["anova"]["p_gg"] < 0.05)
+    for step, metric in itertools.product((1, 9), METRICS):
+        entry = result.results[step][metric]
+        assert entry.significant == (entry.anova.p_gg < 0.05)
 
 
 def small_questionnaire() -> pd.DataFrame:
@@ -165,17 +172,18 @@ def small_episodes(participants: list[str]) -> pd.DataFrame:
 
 def test_cronbach_alpha_and_cohen_d_by_hand() -> None:
     data = StudyData.from_frames(small_episodes(["A", "B", "C", "D"]), small_questionnaire())
-    likert = compute_stats(data, AnalysisSettings(lh_steps=(1,)))["likert"]
-    alpha = likert["cronbach_alpha"]["EXP-1"]
-    assert alpha["alpha"] == pytest.approx(95.25 / 97, rel=1e-12)
-    assert alpha["reliable"] is True and alpha["n"] == 4 and alpha["items"] == 3
+    likert = compute_stats(data, AnalysisSettings(lh_steps=(1,))).likert
+    assert likert is not None
+    alpha = likert.cronbach_alpha["EXP-1"]
+    assert alpha.alpha == pytest.approx(95.25 / 97, rel=1e-12)
+    assert alpha.reliable is True and alpha.n == 4 and alpha.items == 3
     # EXP-2's three items are equal per participant (variance v each, total 9v): 3/2·(1 − 3/9).
-    assert likert["cronbach_alpha"]["EXP-2"]["alpha"] == pytest.approx(1.0)
+    assert likert.cronbach_alpha["EXP-2"].alpha == pytest.approx(1.0)
     d = 0.5 / math.sqrt((97 / 27 + 2 / 3) / 2)
-    assert likert["cohen_d"]["EXP-1"]["EXP-2"] == pytest.approx(d, rel=1e-12)
-    assert likert["cohen_d"]["EXP-2"]["EXP-1"] == pytest.approx(-d, rel=1e-12)
-    assert likert["cohen_d"]["EXP-1"]["EXP-1"] == 0.0
-    assert likert["composite_means"] == pytest.approx({"EXP-1": 3.5, "EXP-2": 3.0})
+    assert likert.cohen_d["EXP-1"]["EXP-2"] == pytest.approx(d, rel=1e-12)
+    assert likert.cohen_d["EXP-2"]["EXP-1"] == pytest.approx(-d, rel=1e-12)
+    assert likert.cohen_d["EXP-1"]["EXP-1"] == 0.0
+    assert likert.composite_means == pytest.approx({"EXP-1": 3.5, "EXP-2": 3.0})
 
 
 def test_low_alpha_is_flagged_unreliable() -> None:
@@ -184,8 +192,10 @@ def test_low_alpha_is_flagged_unreliable() -> None:
     flip = (answers["experiment"] == "EXP-1") & (answers["item"] == 3)
     answers.loc[flip, "score"] = 8 - answers.loc[flip, "score"]
     data = StudyData.from_frames(small_episodes(["A", "B", "C", "D"]), answers)
-    alpha = compute_stats(data, AnalysisSettings(lh_steps=(1,)))["likert"]["cronbach_alpha"]
-    assert alpha["EXP-1"]["alpha"] < 0.7 and alpha["EXP-1"]["reliable"] is False
+    likert = compute_stats(data, AnalysisSettings(lh_steps=(1,))).likert
+    assert likert is not None
+    alpha = likert.cronbach_alpha
+    assert alpha["EXP-1"].alpha < 0.7 and alpha["EXP-1"].reliable is False
 
 
 def test_missing_participant_is_reported_and_left_out(study: StudyData) -> None:
@@ -196,17 +206,17 @@ def test_missing_participant_is_reported_and_left_out(study: StudyData) -> None:
         episodes[~drop], study.questionnaire, experiments=study.experiments
     )
     result = compute_stats(data)
-    entry = result["results"]["1"]["satisfaction"]
-    assert entry["n"] == 9 and "P03" not in entry["participants"]
-    assert entry["excluded"] == [{"participant": "P03", "missing": ["EXP-2"]}]
+    entry = result.results[1]["satisfaction"]
+    assert entry.n == 9 and "P03" not in entry.participants
+    assert entry.excluded == (Exclusion("P03", ("EXP-2",)),)
     message = "LH step 1, satisfaction: participant P03 left out (no value for EXP-2)"
-    assert any(m.startswith(message) and "the other 9" in m for m in result["messages"])
+    assert any(m.startswith(message) and "the other 9" in m for m in result.messages)
     rest = episodes[episodes["participant"] != "P03"]
     f_value, p = statsmodels_anova(rest, 1, "satisfaction")
-    assert entry["anova"]["F"] == pytest.approx(f_value, rel=1e-9)
-    assert entry["anova"]["p"] == pytest.approx(p, rel=1e-9)
-    assert result["results"]["9"]["satisfaction"]["n"] == 10
-    assert result["interaction"]["satisfaction"]["n"] == 9
+    assert pytest.approx(f_value, rel=1e-9) == entry.anova.F
+    assert entry.anova.p == pytest.approx(p, rel=1e-9)
+    assert result.results[9]["satisfaction"].n == 10
+    assert result.interaction["satisfaction"].n == 9
 
 
 def test_experiment_without_data_at_a_step_is_left_out(study: StudyData, tmp_path: Path) -> None:
@@ -214,16 +224,16 @@ def test_experiment_without_data_at_a_step_is_left_out(study: StudyData, tmp_pat
     keep = ~((episodes["experiment"] == "EXP-3") & (episodes["lh_step"] == 9))
     data = StudyData.from_frames(episodes[keep], study.questionnaire)
     result = compute_stats(data)
-    entry = result["results"]["9"]["satisfaction"]
-    assert entry["experiments"] == ["EXP-1", "EXP-2", "EXP-4", "EXP-5"] and entry["n"] == 10
-    assert entry["excluded"] == [] and entry["means"]["EXP-3"] is None
-    assert any("LH step 9, satisfaction: no values for EXP-3" in m for m in result["messages"])
+    entry = result.results[9]["satisfaction"]
+    assert entry.experiments == ("EXP-1", "EXP-2", "EXP-4", "EXP-5") and entry.n == 10
+    assert entry.excluded == () and entry.means["EXP-3"] is None
+    assert any("LH step 9, satisfaction: no values for EXP-3" in m for m in result.messages)
     f_value, p = statsmodels_anova(episodes[keep], 9, "satisfaction")
-    assert entry["anova"]["F"] == pytest.approx(f_value, rel=1e-9)
-    assert entry["anova"]["p"] == pytest.approx(p, rel=1e-9)
-    assert "EXP-3 vs EXP-5" not in entry["posthoc"]
-    assert result["results"]["1"]["satisfaction"]["experiments"] == list(study.experiments)
-    assert result["interaction"]["satisfaction"]["df1"] == 3
+    assert pytest.approx(f_value, rel=1e-9) == entry.anova.F
+    assert entry.anova.p == pytest.approx(p, rel=1e-9)
+    assert "EXP-3 vs EXP-5" not in entry.posthoc
+    assert result.results[1]["satisfaction"].experiments == study.experiments
+    assert result.interaction["satisfaction"].df1 == 3
 
 
 def test_nan_metric_counts_as_missing(study: StudyData) -> None:
@@ -232,20 +242,20 @@ def test_nan_metric_counts_as_missing(study: StudyData) -> None:
         np.nan
     )
     result = compute_stats(StudyData.from_frames(episodes, study.questionnaire))
-    assert result["results"]["9"]["task_return"]["n"] == 9
-    assert result["results"]["9"]["satisfaction"]["n"] == 10
+    assert result.results[9]["task_return"].n == 9
+    assert result.results[9]["satisfaction"].n == 10
 
 
 def test_constant_metric_is_not_testable(study: StudyData) -> None:
     episodes = study.episodes.copy()
     episodes["overrides"] = 0.0
     result = compute_stats(StudyData.from_frames(episodes, study.questionnaire))
-    for step in ("1", "9"):
-        entry = result["results"][step]["overrides"]
-        assert not entry["anova"]["testable"] and not entry["significant"]
-        assert entry["anova"]["F"] is None and "constant" in entry["anova"]["note"]
-    assert not result["interaction"]["overrides"]["testable"]
-    assert any("overrides: not testable" in m for m in result["messages"])
+    for step in (1, 9):
+        entry = result.results[step]["overrides"]
+        assert not entry.anova.testable and not entry.significant
+        assert entry.anova.F is None and "constant" in entry.anova.note
+    assert not result.interaction["overrides"].testable
+    assert any("overrides: not testable" in m for m in result.messages)
 
 
 def test_pair_without_variance_is_not_testable(study: StudyData) -> None:
@@ -254,34 +264,34 @@ def test_pair_without_variance_is_not_testable(study: StudyData) -> None:
     other = (episodes["experiment"] == "EXP-4") & (episodes["lh_step"] == 1)
     episodes.loc[other, "satisfaction"] = ref["satisfaction"].to_numpy() - 0.25
     data = StudyData.from_frames(episodes, study.questionnaire)
-    entry = compute_stats(data)["results"]["1"]["satisfaction"]
-    pair = entry["posthoc"]["EXP-4 vs EXP-5"]
-    assert not pair["testable"] and pair["p_holm"] is None and "no variance" in pair["note"]
+    entry = compute_stats(data).results[1]["satisfaction"]
+    pair = entry.posthoc["EXP-4 vs EXP-5"]
+    assert not pair.testable and pair.p_holm is None and "no variance" in pair.note
     # Holm then runs over the three testable pairs only.
     check_posthoc(data, entry, 1, "satisfaction", [(f"EXP-{k}", "EXP-5") for k in (1, 2, 3)])
 
 
-def test_interaction_equals_statsmodels(study: StudyData, stats: dict) -> None:
+def test_interaction_equals_statsmodels(study: StudyData, stats: StudyStats) -> None:
     rows = study.episodes[study.episodes["lh_step"].isin([1, 9])]
     for metric in METRICS:
         table = AnovaRM(rows, metric, "participant", within=["experiment", "lh_step"]).fit()
         row = table.anova_table.loc["experiment:lh_step"]
-        entry = stats["interaction"][metric]
-        assert entry["F"] == pytest.approx(row["F Value"], rel=1e-9)
-        assert entry["p"] == pytest.approx(row["Pr > F"], rel=1e-9)
-        assert (entry["df1"], entry["df2"]) == (4, 36)
+        entry = stats.interaction[metric]
+        assert pytest.approx(row["F Value"], rel=1e-9) == entry.F
+        assert entry.p == pytest.approx(row["Pr > F"], rel=1e-9)
+        assert (entry.df1, entry.df2) == (4, 36)
 
 
 def test_missing_lh_step_is_skipped_with_a_message(study: StudyData) -> None:
     result = compute_stats(study, AnalysisSettings(lh_steps=(1, 12)))
-    assert list(result["results"]) == ["1"]
-    assert any("LH step 12 has no episodes" in m for m in result["messages"])
+    assert list(result.results) == [1]
+    assert any("LH step 12 has no episodes" in m for m in result.messages)
 
 
 def test_no_questionnaire_gives_no_likert(study: StudyData) -> None:
     result = compute_stats(StudyData.from_frames(study.episodes))
-    assert result["likert"] is None
-    assert any("no questionnaire answers" in m for m in result["messages"])
+    assert result.likert is None
+    assert any("no questionnaire answers" in m for m in result.messages)
 
 
 @pytest.mark.parametrize(

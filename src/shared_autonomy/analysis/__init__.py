@@ -4,7 +4,21 @@ Load any study with :func:`load_study` (an episode CSV, an export directory or a
 database) or build a :class:`StudyData` from DataFrames, then call :func:`analyze`::
 
     from shared_autonomy.analysis import analyze, load_study
-    stats = analyze(load_study("study_export/"), "analysis/", lh_steps=(1, 9), pairs="paper")
+    analysis = analyze(load_study("study_export/"), "analysis/", lh_steps=(1, 9), pairs="paper")
+    analysis.stats.results[1]["satisfaction"].anova.p      # typed records, not dicts
+    analysis.hypotheses["H1a"].verdict
+
+The results are frozen dataclasses (:mod:`~shared_autonomy.analysis.results`:
+:class:`StudyStats`, ``MetricResult``, ``AnovaResult``, ``PairTest`` …; :class:`Analysis`);
+tidy DataFrames of them come from :mod:`~shared_autonomy.analysis.tables` (``anova_frame``,
+``posthoc_frame``). They become JSON only where ``stats.json`` is written
+(:mod:`~shared_autonomy.analysis.stats_json`), with the records' field names as its keys.
+
+Where each idea lives: ``data`` (:class:`StudyData`, its columns) and ``load``
+(:func:`load_study`); ``metrics`` and ``settings``; ``anova`` and ``likert`` (the tests),
+``stats`` (:func:`compute_stats`), ``results`` (the records); ``hypotheses`` and
+``reproduction`` (the verdicts); ``formatting``, ``summary``, ``tables``, ``figures``,
+``report`` (HTML), ``stats_json``; ``pipeline`` (:func:`analyze`).
 
 The command line does the same: ``shared-autonomy analyze INPUT --out DIR``.
 
@@ -97,8 +111,23 @@ testable``; :mod:`shared_autonomy.analysis.hypotheses` gives the rules. Under
 
 from __future__ import annotations
 
-from shared_autonomy.analysis.load import METRICS, StudyData, load_study
-from shared_autonomy.analysis.pipeline import analyze
-from shared_autonomy.analysis.stats import AnalysisSettings, compute_stats
+from shared_autonomy.analysis.data import StudyData
+from shared_autonomy.analysis.load import load_study
+from shared_autonomy.analysis.metrics import METRICS
+from shared_autonomy.analysis.pipeline import Analysis, analyze
+from shared_autonomy.analysis.results import StudyStats
+from shared_autonomy.analysis.settings import AnalysisSettings
+from shared_autonomy.analysis.stats import compute_stats
+from shared_autonomy.analysis.stats_json import stats_json
 
-__all__ = ["METRICS", "AnalysisSettings", "StudyData", "analyze", "compute_stats", "load_study"]
+__all__ = [
+    "METRICS",
+    "Analysis",
+    "AnalysisSettings",
+    "StudyData",
+    "StudyStats",
+    "analyze",
+    "compute_stats",
+    "load_study",
+    "stats_json",
+]

@@ -14,17 +14,17 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from shared_autonomy.analysis.load import ACTIONS, METRICS, StudyData, natural_key
+from shared_autonomy.analysis.data import ACTIONS, StudyData, natural_key
+from shared_autonomy.analysis.metrics import METRIC_LABELS, METRICS
 from shared_autonomy.analysis.reference import LIKERT_ITEMS
-from shared_autonomy.analysis.stats import METRIC_LABELS
-from shared_autonomy.analysis.tables import metric_summary
+from shared_autonomy.analysis.results import StudyStats
+from shared_autonomy.analysis.summary import metric_summary
 
 DPI = 110
 """Resolution of the PNG files."""
@@ -179,13 +179,13 @@ def likert_figure(answers: pd.DataFrame, experiments: Sequence[str], synthetic: 
 
 
 def write_figures(
-    data: StudyData, stats: Mapping[str, Any], out_dir: Path
+    data: StudyData, stats: StudyStats, out_dir: Path
 ) -> tuple[list[Path], list[str]]:
     """Draw every figure the data allow into ``out_dir``; return the paths and skip notes."""
     written: list[Path] = []
     notes: list[str] = []
     summary = metric_summary(data)
-    marked = [int(s) for s in stats["results"]]
+    marked = list(stats.results)
     for metric in METRICS:
         figure = metric_figure(summary, metric, data.experiments, marked)
         written.append(_save(figure, out_dir / f"{metric}_by_lh_step.png"))
@@ -198,12 +198,12 @@ def write_figures(
         )
     else:
         written.append(_save(shft_figure(row), out_dir / "shft_step.png"))
-    likert = stats.get("likert")
+    likert = stats.likert
     if likert is None:
         notes.append("Figures 10 and 11 skipped: no questionnaire answers")
     else:
-        figure = cohen_figure(likert["cohen_d"], data.experiments, data.reference)
+        figure = cohen_figure(likert.cohen_d, data.experiments, data.reference)
         written.append(_save(figure, out_dir / "cohen_d.png"))
-        figure = likert_figure(data.questionnaire, data.experiments, likert["synthetic"])
+        figure = likert_figure(data.questionnaire, data.experiments, likert.synthetic)
         written.append(_save(figure, out_dir / "likert_items.png"))
     return written, notes

@@ -23,12 +23,11 @@ subjective evidence, with the paper's size names (0.2 small, 0.5 medium, 0.8 lar
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import Any
+from dataclasses import dataclass
 
-from shared_autonomy.analysis.load import METRICS
-from shared_autonomy.analysis.stats import HIGHER_IS_BETTER, METRIC_LABELS
-from shared_autonomy.analysis.tables import format_mean, p_text
+from shared_autonomy.analysis.formatting import format_mean, p_text
+from shared_autonomy.analysis.metrics import HIGHER_IS_BETTER, METRIC_LABELS, METRICS
+from shared_autonomy.analysis.results import StudyStats
 
 STATEMENTS: dict[str, str] = {
     "H1a": (
@@ -45,6 +44,20 @@ STATEMENTS: dict[str, str] = {
 """The hypotheses in the paper's words (§6.5), shortened."""
 
 
+@dataclass(frozen=True)
+class HypothesisVerdict:
+    """What the computed tests say about one hypothesis."""
+
+    statement: str
+    """The hypothesis in the paper's words (:data:`STATEMENTS`)."""
+    verdict: str
+    """``supported``, ``partially supported``, ``not supported`` or ``not testable``."""
+    lh_step: int | None
+    """The LH step the verdict is judged at (None when nothing could be judged)."""
+    evidence: tuple[str, ...]
+    """Sentences naming the tests behind the verdict."""
+
+
 def effect_size_name(d: float) -> str:
     """Cohen's name for the size of ``d`` (paper §7.3 thresholds 0.2, 0.5, 0.8)."""
     size = abs(d)
@@ -56,38 +69,37 @@ def effect_size_name(d: float) -> str:
 
 
 def _comparisons(
-    stats: Mapping[str, Any], step: str
+    stats: StudyStats, step: int
 ) -> tuple[dict[str, list[str]], list[str], list[str], int]:
     """At one LH step: experiments the reference beats (metric list), losses, notes, #tested."""
-    reference = stats["settings"]["reference"]
+    reference = stats.reference
     better: dict[str, list[str]] = {}
     worse: list[str] = []
     notes: list[str] = []
     tested = 0
     for metric in METRICS:
-        entry = stats["results"][step][metric]
+        entry = stats.results[step][metric]
         label = METRIC_LABELS[metric]
-        if not entry["anova"]["testable"]:
-            notes.append(f"{label}: not testable ({entry['anova']['note']}).")
+        if not entry.anova.testable:
+            notes.append(f"{label}: not testable ({entry.anova.note}).")
             continue
         tested += 1
-        if not entry["significant"]:
+        if not entry.significant:
             notes.append(
                 f"{label}: the experiments do not differ significantly "
-                f"(ANOVA {p_text(entry['anova']['p'])})."
+                f"(ANOVA {p_text(entry.anova.p)})."
             )
             continue
         wins, losses = [], []
-        for test in entry["posthoc"].values():
-            if reference not in (test["a"], test["b"]) or not test["significant"]:
+        for test in entry.posthoc.values():
+            if reference not in (test.a, test.b) or not test.significant:
                 continue
-            other = test["b"] if test["a"] == reference else test["a"]
-            ours = test["mean_a"] if test["a"] == reference else test["mean_b"]
-            theirs = test["mean_b"] if test["a"] == reference else test["mean_a"]
+            other = test.other(reference)
+            ours, theirs = test.mean_of(reference), test.mean_of(other)
             good = (ours > theirs) == HIGHER_IS_BETTER[metric]
             text = (
                 f"{other} ({format_mean(theirs, metric)} vs {format_mean(ours, metric)} for "
-                f"{reference}, {p_text(test['p_holm'], 'p_holm')})"
+                f"{reference}, {p_text(test.p_holm, 'p_holm')})"
             )
             if good:
                 better.setdefault(other, []).append(label)
@@ -95,7 +107,7 @@ def _comparisons(
             else:
                 worse.append(f"{label}: {text}")
                 losses.append(text)
-        summary = f"{label} (ANOVA {p_text(entry['anova']['p'])}): "
+        summary = f"{label} (ANOVA {p_text(entry.anova.p)}): "
         summary += f"{reference} significantly better than {', '.join(wins)}" if wins else ""
         summary += "; " if wins and losses else ""
         summary += f"significantly worse than {', '.join(losses)}" if losses else ""
@@ -105,46 +117,40 @@ def _comparisons(
     return better, worse, notes, tested
 
 
-def _likert_evidence(stats: Mapping[str, Any], consecutive: bool) -> list[str]:
-    likert = stats.get("likert")
-    if not likert:
+def _likert_evidence(stats: StudyStats, consecutive: bool) -> list[str]:
+    likert = stats.likert
+    if likert is None:
         return []
-    matrix = likert["cohen_d"]
-    reference = stats["settings"]["reference"]
-    names = [e for e in stats["experiments"] if e in matrix]
+    matrix = likert.cohen_d
+    reference = stats.reference
+    names = [e for e in stats.experiments if e in matrix]
     pairs = (
         list(zip(names[1:], names[:-1], strict=False))
         if consecutive
         else [(reference, e) for e in names if e != reference and reference in matrix]
     )
+    sizes = [(a, b, matrix[a][b]) for a, b in pairs]
     parts = [
-        f"{a} vs {b} d = {matrix[a][b]:.2f} ({effect_size_name(matrix[a][b])})"
-        for a, b in pairs
-        if matrix[a][b] is not None
+        f"{a} vs {b} d = {d:.2f} ({effect_size_name(d)})" for a, b, d in sizes if d is not None
     ]
     if not parts:
         return []
-    kind = " (synthetic answers)" if likert["synthetic"] else ""
+    kind = " (synthetic answers)" if likert.synthetic else ""
     return [f"Likert composite{kind}, Cohen's d: " + "; ".join(parts) + "."]
 
 
-def _verdict(name: str, verdict: str, step: str | None, evidence: list[str]) -> dict[str, Any]:
-    return {
-        "statement": STATEMENTS[name],
-        "verdict": verdict,
-        "lh_step": None if step is None else int(step),
-        "evidence": evidence,
-    }
+def _verdict(name: str, verdict: str, step: int | None, evidence: list[str]) -> HypothesisVerdict:
+    return HypothesisVerdict(STATEMENTS[name], verdict, step, tuple(evidence))
 
 
-def h1a(stats: Mapping[str, Any]) -> dict[str, Any]:
+def h1a(stats: StudyStats) -> HypothesisVerdict:
     """H1a at the first analysed LH step."""
-    steps = list(stats["results"])
+    steps = list(stats.results)
     if not steps:
         return _verdict("H1a", "not testable", None, ["No LH step was analysed."])
     step = steps[0]
-    reference = stats["settings"]["reference"]
-    others = [e for e in stats["experiments"] if e != reference]
+    reference = stats.reference
+    others = [e for e in stats.experiments if e != reference]
     better, worse, notes, tested = _comparisons(stats, step)
     if tested == 0:
         verdict = "not testable"
@@ -163,15 +169,15 @@ def h1a(stats: Mapping[str, Any]) -> dict[str, Any]:
     return _verdict("H1a", verdict, step, [lead, *notes, *_likert_evidence(stats, False)])
 
 
-def h1b(stats: Mapping[str, Any]) -> dict[str, Any]:
+def h1b(stats: StudyStats) -> HypothesisVerdict:
     """H1b at the last analysed LH step (needs two analysed LH steps)."""
-    steps = list(stats["results"])
+    steps = list(stats.results)
     if len(steps) < 2:
         return _verdict(
             "H1b", "not testable", None, ["Needs a later LH step besides the first one."]
         )
     step = steps[-1]
-    reference = stats["settings"]["reference"]
+    reference = stats.reference
     better, worse, notes, tested = _comparisons(stats, step)
     if tested == 0:
         verdict = "not testable"
@@ -188,10 +194,10 @@ def h1b(stats: Mapping[str, Any]) -> dict[str, Any]:
         "metric."
     )
     drift = []
-    first = stats["results"][steps[0]]
+    first = stats.results[steps[0]]
     for metric in METRICS:
-        a = first[metric]["means"].get(reference)
-        b = stats["results"][step][metric]["means"].get(reference)
+        a = first[metric].means.get(reference)
+        b = stats.results[step][metric].means.get(reference)
         if a is not None and b is not None:
             drift.append(
                 f"{METRIC_LABELS[metric]} {format_mean(a, metric)} → {format_mean(b, metric)}"
@@ -201,36 +207,35 @@ def h1b(stats: Mapping[str, Any]) -> dict[str, Any]:
     return _verdict("H1b", verdict, step, [lead, *notes])
 
 
-def h2(stats: Mapping[str, Any]) -> dict[str, Any]:
+def h2(stats: StudyStats) -> HypothesisVerdict:
     """H2 from the last LH step's differences and the experiment × LH-step interaction."""
-    steps = list(stats["results"])
+    steps = list(stats.results)
     if not steps:
         return _verdict("H2", "not testable", None, ["No LH step was analysed."])
     step = steps[-1]
-    gate = stats["settings"]["anova_gate"]
-    alpha = stats["settings"]["alpha"]
+    alpha = stats.settings.alpha
     evidence, found, testable = [], False, False
     for metric in METRICS:
-        entry = stats["results"][step][metric]
+        entry = stats.results[step][metric]
         label = METRIC_LABELS[metric]
-        if entry["anova"]["testable"]:
+        if entry.anova.testable:
             testable = True
-        pairs = [k for k, t in entry["posthoc"].items() if t["significant"]]
-        if entry["significant"] and pairs:
+        pairs = [k for k, t in entry.posthoc.items() if t.significant]
+        if entry.significant and pairs:
             found = True
             evidence.append(
                 f"LH step {step}, {label}: the experiments differ (ANOVA "
-                f"{p_text(entry['anova']['p'])}); significant pairs: {', '.join(pairs)}."
+                f"{p_text(entry.anova.p)}); significant pairs: {', '.join(pairs)}."
             )
-        interaction = stats["interaction"].get(metric)
-        if interaction and interaction["testable"]:
+        interaction = stats.interaction.get(metric)
+        if interaction and interaction.testable:
             testable = True
-            p = interaction[gate]
+            p = interaction.p_gg if stats.settings.anova_gate == "p_gg" else interaction.p
             if p is not None and p < alpha:
                 found = True
                 evidence.append(
-                    f"{label}: experiment × LH step interaction F({interaction['df1']}, "
-                    f"{interaction['df2']}) = {interaction['F']:.2f}, {p_text(p)}: the "
+                    f"{label}: experiment × LH step interaction F({interaction.df1}, "
+                    f"{interaction.df2}) = {interaction.F:.2f}, {p_text(p)}: the "
                     "experiments change this metric differently over fine-tuning."
                 )
     if not found:
@@ -238,7 +243,7 @@ def h2(stats: Mapping[str, Any]) -> dict[str, Any]:
             f"No metric differs between the experiments at LH step {step}"
             + (
                 ", and no experiment × LH step interaction is significant."
-                if stats["interaction"]
+                if stats.interaction
                 else "."
             )
         )
@@ -246,6 +251,6 @@ def h2(stats: Mapping[str, Any]) -> dict[str, Any]:
     return _verdict("H2", verdict, step, [*evidence, *_likert_evidence(stats, True)])
 
 
-def assess(stats: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+def assess(stats: StudyStats) -> dict[str, HypothesisVerdict]:
     """The three verdicts with their evidence, keyed ``H1a``, ``H1b``, ``H2``."""
     return {"H1a": h1a(stats), "H1b": h1b(stats), "H2": h2(stats)}

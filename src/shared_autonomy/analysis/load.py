@@ -17,257 +17,51 @@ or of objects ``{"name": ..., "description": ...}``), ``reference`` (the experim
 other is compared with; default the last one) and ``settings`` (shown in the report as they
 are; without it, every other top-level key is taken as a setting).
 
->>> import pandas as pd
->>> episodes = pd.DataFrame({
-...     "participant": ["P1", "P1"], "experiment": ["EXP-2", "EXP-10"], "lh_step": [1, 1],
-...     "satisfaction": [0.5, 0.7], "overrides": [0.1, 0.0], "task_return": [0.05, 0.09],
-...     "episode_length": [14, 12]})
->>> data = StudyData.from_frames(episodes)
->>> data.experiments, data.reference, data.participants
-(('EXP-2', 'EXP-10'), 'EXP-10', ('P1',))
+The study's columns and :class:`~.data.StudyData` itself live in :mod:`~.data` (and
+:mod:`~.metrics`); they stay importable from here.
+
+>>> DATABASE_SUFFIXES
+('.sqlite', '.sqlite3', '.db')
 """
 
 from __future__ import annotations
 
 import importlib
 import json
-import math
-import re
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
+from shared_autonomy.analysis.data import (
+    ACTIONS,
+    EPISODE_COLUMNS,
+    QUESTIONNAIRE_COLUMNS,
+    SHFT_COLUMNS,
+    STEP_COLUMNS,
+    StudyData,
+    natural_key,
+    normalise_questionnaire,
+)
+from shared_autonomy.analysis.metrics import METRICS, PER_LENGTH_METRICS
 from shared_autonomy.errors import ConfigError
 
-METRICS: tuple[str, ...] = ("satisfaction", "overrides", "task_return", "episode_length")
-"""The four objective metrics of paper §6.3, in the order of Tables 4 and 5."""
-
-PER_LENGTH_METRICS: tuple[str, ...] = ("satisfaction_per_length", "overrides_per_length")
-"""Optional columns: the paper's literal satisfaction and overrides, per episode length (its
-§6.3 wording), beside ``satisfaction`` and ``overrides``, which are per autonomous action shown
-to the person. Analysed like the others when present; Tables 4/5 and the hypotheses use
-:data:`METRICS`."""
-
-EPISODE_COLUMNS: tuple[str, ...] = ("participant", "experiment", "lh_step", *METRICS)
-"""Required columns of the episode metrics (``success`` and :data:`PER_LENGTH_METRICS` are
-optional)."""
-
-QUESTIONNAIRE_COLUMNS: tuple[str, ...] = ("participant", "experiment", "item", "score")
-"""Required columns of the questionnaire answers (``synthetic`` is optional)."""
-
-ACTIONS = 4
-"""Number of discrete actions (L, R, F, B) in the prior/likelihood/posterior columns."""
-
-STEP_COLUMNS: tuple[str, ...] = ("participant", "experiment", "lh_step", "step", "source", "action")
-"""Required columns of the step records; SHFT steps add ``prior_0..3``, ``likelihood_0..3``,
-``posterior_0..3``, ``goal_r`` and ``goal_theta``."""
-
-SHFT_COLUMNS: tuple[str, ...] = tuple(
-    f"{kind}_{a}" for kind in ("prior", "likelihood", "posterior") for a in range(ACTIONS)
-)
-"""The probability columns a SHFT step carries (Figure 9)."""
+__all__ = [
+    "ACTIONS",
+    "DATABASE_SUFFIXES",
+    "EPISODE_COLUMNS",
+    "METRICS",
+    "PER_LENGTH_METRICS",
+    "QUESTIONNAIRE_COLUMNS",
+    "SHFT_COLUMNS",
+    "STEP_COLUMNS",
+    "StudyData",
+    "load_study",
+    "natural_key",
+]
 
 DATABASE_SUFFIXES = (".sqlite", ".sqlite3", ".db")
-
-
-def natural_key(text: str) -> tuple[object, ...]:
-    """Sort key that orders ``EXP-2`` before ``EXP-10``.
-
-    >>> sorted(["EXP-10", "EXP-2", "EXP-1"], key=natural_key)
-    ['EXP-1', 'EXP-2', 'EXP-10']
-    """
-    return tuple(
-        (0, int(part), "") if part.isdigit() else (1, 0, part)
-        for part in re.split(r"(\d+)", text)
-        if part
-    )
-
-
-@dataclass(frozen=True)
-class StudyData:
-    """Everything the analysis reads from one study, as validated DataFrames.
-
-    Build it with :meth:`from_frames` (which checks columns and types) or :func:`load_study`.
-    """
-
-    episodes: pd.DataFrame
-    """One row per episode: :data:`EPISODE_COLUMNS`, optionally ``success``."""
-    questionnaire: pd.DataFrame
-    """One row per answer: :data:`QUESTIONNAIRE_COLUMNS`, optionally ``synthetic`` (may be
-    empty)."""
-    steps: pd.DataFrame | None
-    """Per-step records (:data:`STEP_COLUMNS` and, for SHFT steps, :data:`SHFT_COLUMNS`), or
-    None when the source has none."""
-    settings: Mapping[str, object]
-    """Study settings shown in the report as they are."""
-    experiments: tuple[str, ...]
-    """Experiment order (the within-subject factor's levels), e.g. ``EXP-1`` … ``EXP-5``."""
-    reference: str
-    """The experiment compared with every other (the paper's EXP-5: LHFT + SHFT)."""
-    descriptions: Mapping[str, str] = field(default_factory=dict)
-    """Optional one-line description per experiment."""
-    source: str = ""
-    """Where the data came from (shown in the report)."""
-
-    @property
-    def participants(self) -> tuple[str, ...]:
-        """Participant ids in natural order."""
-        ids = {str(p) for p in self.episodes["participant"]}
-        ids.update(str(p) for p in self.questionnaire["participant"])
-        return tuple(sorted(ids, key=natural_key))
-
-    @property
-    def metrics(self) -> tuple[str, ...]:
-        """:data:`METRICS`, then those of :data:`PER_LENGTH_METRICS` the episodes carry."""
-        extra = [m for m in PER_LENGTH_METRICS if m in self.episodes.columns]
-        return (*METRICS, *extra)
-
-    @property
-    def lh_steps(self) -> tuple[int, ...]:
-        """The LH steps present in the episodes, ascending."""
-        return tuple(sorted({int(s) for s in self.episodes["lh_step"]}))
-
-    @classmethod
-    def from_frames(
-        cls,
-        episodes: pd.DataFrame,
-        questionnaire: pd.DataFrame | None = None,
-        steps: pd.DataFrame | None = None,
-        settings: Mapping[str, object] | None = None,
-        experiments: Sequence[str] | None = None,
-        reference: str | None = None,
-        descriptions: Mapping[str, str] | None = None,
-        source: str = "",
-    ) -> StudyData:
-        """Validate and normalise the frames (copies them) into a :class:`StudyData`."""
-        episodes = _normalise_episodes(episodes, source)
-        questionnaire = _normalise_questionnaire(questionnaire, source)
-        steps = _normalise_steps(steps, source)
-        seen = set(episodes["experiment"]) | set(questionnaire["experiment"])
-        if experiments:
-            order = tuple(str(e) for e in experiments)
-            unknown = sorted(seen - set(order), key=natural_key)
-            if unknown:
-                raise ConfigError(
-                    f"experiments {unknown} appear in the data of {source or 'the study'} but "
-                    f"not in its experiment order {list(order)}: add them to 'experiments' in "
-                    "study.json or remove their rows"
-                )
-        else:
-            order = tuple(sorted(seen, key=natural_key))
-        if not order:
-            raise ConfigError(f"episodes of {source or 'the study'} are empty: nothing to analyse")
-        ref = order[-1] if reference is None else str(reference)
-        if ref not in order:
-            raise ConfigError(
-                f"reference experiment {ref!r} is not one of {list(order)}: pick one of them"
-            )
-        return cls(
-            episodes=episodes,
-            questionnaire=questionnaire,
-            steps=steps,
-            settings=dict(settings or {}),
-            experiments=order,
-            reference=ref,
-            descriptions=dict(descriptions or {}),
-            source=source,
-        )
-
-    def with_reference(self, reference: str) -> StudyData:
-        """The same data with another reference experiment (checked)."""
-        return StudyData.from_frames(
-            self.episodes,
-            self.questionnaire,
-            self.steps,
-            self.settings,
-            self.experiments,
-            reference,
-            self.descriptions,
-            self.source,
-        )
-
-
-def _require(frame: pd.DataFrame, columns: Sequence[str], what: str, source: str) -> None:
-    missing = [c for c in columns if c not in frame.columns]
-    if missing:
-        raise ConfigError(
-            f"{what} of {source or 'the study'} lack the column(s) {missing} (have "
-            f"{list(frame.columns)}): the required columns are {', '.join(columns)}"
-        )
-
-
-def _numeric(frame: pd.DataFrame, column: str, what: str, source: str) -> pd.Series:
-    values = pd.to_numeric(frame[column], errors="coerce")
-    bad = frame[column][values.isna() & frame[column].notna()]
-    if len(bad):
-        raise ConfigError(
-            f"{what} of {source or 'the study'}: column {column!r} must be numeric, got "
-            f"{bad.iloc[0]!r} in row {bad.index[0]}; fix or remove that row"
-        )
-    return values
-
-
-def _normalise_episodes(frame: pd.DataFrame, source: str) -> pd.DataFrame:
-    _require(frame, EPISODE_COLUMNS, "episode metrics", source)
-    out = frame.copy()
-    out["participant"] = out["participant"].astype(str)
-    out["experiment"] = out["experiment"].astype(str)
-    steps = _numeric(out, "lh_step", "episode metrics", source)
-    if steps.isna().any() or (steps != steps.round()).any():
-        raise ConfigError(
-            f"episode metrics of {source or 'the study'}: every lh_step must be an integer "
-            "(0 is the warm-up episode); fix the empty or fractional values"
-        )
-    out["lh_step"] = steps.astype(int)
-    for metric in (*METRICS, *(m for m in PER_LENGTH_METRICS if m in out.columns)):
-        out[metric] = _numeric(out, metric, "episode metrics", source).astype(float)
-    if "success" in out.columns:
-        out["success"] = out["success"].map(_as_bool)
-    keys = ["participant", "experiment", "lh_step"]
-    duplicated = out[out.duplicated(keys, keep=False)]
-    if len(duplicated):
-        row = duplicated.iloc[0]
-        raise ConfigError(
-            f"episode metrics of {source or 'the study'} have {len(duplicated)} rows for the same "
-            f"(participant, experiment, lh_step), e.g. ({row['participant']}, "
-            f"{row['experiment']}, {row['lh_step']}): keep one episode per cell"
-        )
-    return out.reset_index(drop=True)
-
-
-def _as_bool(value: object) -> bool:
-    if isinstance(value, str):
-        return value.strip().lower() in {"1", "true", "yes", "t", "y"}
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return False
-    return bool(value)
-
-
-def _normalise_questionnaire(frame: pd.DataFrame | None, source: str) -> pd.DataFrame:
-    if frame is None:
-        return pd.DataFrame({c: pd.Series(dtype=object) for c in QUESTIONNAIRE_COLUMNS})
-    _require(frame, QUESTIONNAIRE_COLUMNS, "questionnaire answers", source)
-    out = frame.copy()
-    for column in ("participant", "experiment", "item"):
-        out[column] = out[column].astype(str)
-    out["score"] = _numeric(out, "score", "questionnaire answers", source).astype(float)
-    if "synthetic" in out.columns:
-        out["synthetic"] = out["synthetic"].map(_as_bool)
-    return out.reset_index(drop=True)
-
-
-def _normalise_steps(frame: pd.DataFrame | None, source: str) -> pd.DataFrame | None:
-    if frame is None:
-        return None
-    _require(frame, STEP_COLUMNS, "step records", source)
-    out = frame.copy()
-    out["participant"] = out["participant"].astype(str)
-    out["experiment"] = out["experiment"].astype(str)
-    out["source"] = out["source"].astype(str).str.strip().str.lower().str.replace("-", "_")
-    return out.reset_index(drop=True)
 
 
 def load_study(input: str | Path, questionnaire_csv: str | Path | None = None) -> StudyData:
@@ -297,7 +91,7 @@ def load_study(input: str | Path, questionnaire_csv: str | Path | None = None) -
             )
     if questionnaire_csv is not None:
         # Checked against its own file name first, so that an error names the CSV.
-        answers = _normalise_questionnaire(
+        answers = normalise_questionnaire(
             _read_csv(Path(questionnaire_csv)), str(questionnaire_csv)
         )
         data = StudyData.from_frames(

@@ -20,7 +20,8 @@ from typing import Any
 import pandas as pd
 
 from shared_autonomy import __version__
-from shared_autonomy.analysis.load import StudyData
+from shared_autonomy.analysis.data import StudyData
+from shared_autonomy.analysis.hypotheses import HypothesisVerdict
 from shared_autonomy.analysis.reproduction import (
     Reproduction,
     ReproductionUnavailable,
@@ -28,6 +29,8 @@ from shared_autonomy.analysis.reproduction import (
     hypothesis_table,
     summary_line,
 )
+from shared_autonomy.analysis.results import StudyStats
+from shared_autonomy.analysis.stats_json import settings_entry
 from shared_autonomy.analysis.tables import (
     PER_LENGTH_NOTE,
     alpha_table,
@@ -92,7 +95,7 @@ def _flatten(settings: Mapping[str, Any], prefix: str = "") -> list[tuple[str, s
     return rows
 
 
-def _settings_section(data: StudyData, stats: Mapping[str, Any]) -> str:
+def _settings_section(data: StudyData, stats: StudyStats) -> str:
     counts = [
         ("source", data.source or "in-memory data"),
         ("participants", f"{len(data.participants)}: {', '.join(data.participants)}"),
@@ -103,7 +106,7 @@ def _settings_section(data: StudyData, stats: Mapping[str, Any]) -> str:
         ("questionnaire answers", str(len(data.questionnaire))),
         ("step records", "none" if data.steps is None else str(len(data.steps))),
     ]
-    analysis = [(f"analysis.{k}", str(v)) for k, v in stats["settings"].items()]
+    analysis = [(f"analysis.{k}", str(v)) for k, v in settings_entry(stats).items()]
     study = [(f"study.{k}", v) for k, v in _flatten(data.settings)]
     descriptions = [(f"experiment {k}", v) for k, v in data.descriptions.items()]
     frame = pd.DataFrame(counts + descriptions + study + analysis, columns=["setting", "value"])
@@ -120,15 +123,15 @@ def _notes_section(messages: Sequence[str]) -> str:
     return f'<section id="notes"><h2>Notes</h2><ul>{items}</ul></section>'
 
 
-def _hypotheses_section(hypotheses: Mapping[str, Mapping[str, Any]]) -> str:
+def _hypotheses_section(hypotheses: Mapping[str, HypothesisVerdict]) -> str:
     parts = ['<section id="hypotheses"><h2>Hypotheses: what the data say</h2>']
     for name, entry in hypotheses.items():
-        verdict = str(entry["verdict"])
+        verdict = entry.verdict
         css = verdict.replace(" ", "-")
-        evidence = "".join(f"<li>{html.escape(e)}</li>" for e in entry["evidence"])
+        evidence = "".join(f"<li>{html.escape(e)}</li>" for e in entry.evidence)
         parts.append(
             f'<h3>{html.escape(name)} <span class="verdict {css}">{html.escape(verdict)}'
-            f"</span></h3><p><em>{html.escape(entry['statement'])}</em></p><ul>{evidence}</ul>"
+            f"</span></h3><p><em>{html.escape(entry.statement)}</em></p><ul>{evidence}</ul>"
         )
     parts.append(
         "<p>Verdicts are computed from the tests above (significance after Holm correction at "
@@ -138,10 +141,9 @@ def _hypotheses_section(hypotheses: Mapping[str, Mapping[str, Any]]) -> str:
     return "".join(parts)
 
 
-def _objective_section(stats: Mapping[str, Any]) -> str:
+def _objective_section(stats: StudyStats) -> str:
     parts = ['<section id="objective"><h2>Objective metrics (paper §7.2)</h2>']
-    for step_text in stats["results"]:
-        step = int(step_text)
+    for step in stats.results:
         label = {"first": " — paper Table 4", "last": " — paper Table 5"}.get(
             paper_step_label(stats, step) or "", ""
         )
@@ -157,13 +159,12 @@ def _objective_section(stats: Mapping[str, Any]) -> str:
         parts.append(
             f"<h3>The paper's literal rates, per episode length</h3><p>{PER_LENGTH_NOTE}</p>"
         )
-        for step_text in stats["results"]:
-            step = int(step_text)
+        for step in stats.results:
             parts.append(
                 f"<p>LH step {step}:</p>{_table(anova_table(stats, step, per_length))}"
                 f"{_table(posthoc_table(stats, step, per_length))}"
             )
-    if stats["interaction"]:
+    if stats.interaction:
         parts.append(
             "<h3>Experiment × LH step interaction</h3><p>Two-way repeated-measures ANOVA over "
             "the analysed LH steps: does the metric move differently between them per "
@@ -173,7 +174,7 @@ def _objective_section(stats: Mapping[str, Any]) -> str:
     return "".join(parts)
 
 
-def _reference_section(stats: Mapping[str, Any]) -> str:
+def _reference_section(stats: StudyStats) -> str:
     frame = reference_table(stats)
     if frame.empty:
         body = (
@@ -209,19 +210,19 @@ def _reproduction_section(result: Reproduction | ReproductionUnavailable | None)
     )
 
 
-def _subjective_section(stats: Mapping[str, Any]) -> str:
-    likert = stats.get("likert")
+def _subjective_section(stats: StudyStats) -> str:
+    likert = stats.likert
     if likert is None:
         body = "<p>No questionnaire answers were given.</p>"
     else:
         marker = (
             "<p><strong>These answers are synthetic</strong> (simulated participants).</p>"
-            if likert["synthetic"]
+            if likert.synthetic
             else ""
         )
         body = (
             f"{marker}<p>Cronbach's alpha per experiment; a composite score is justified at "
-            f"alpha ≥ {likert['threshold']} (paper §6.3).</p>{_table(alpha_table(stats))}"
+            f"alpha ≥ {likert.threshold} (paper §6.3).</p>{_table(alpha_table(stats))}"
             "<p>Cohen's d on the Likert composite (row − column; 0.2 small, 0.5 medium, "
             f"0.8 large):</p>{_table(cohen_table(stats))}"
         )
@@ -243,7 +244,8 @@ def _figures_section(figures: Sequence[Path]) -> str:
 
 def render_report(
     data: StudyData,
-    stats: Mapping[str, Any],
+    stats: StudyStats,
+    hypotheses: Mapping[str, HypothesisVerdict],
     figures: Sequence[Path],
     reproduction: Reproduction | ReproductionUnavailable | None = None,
 ) -> str:
@@ -263,8 +265,8 @@ def render_report(
     )
     sections = [
         _settings_section(data, stats),
-        _notes_section(stats["messages"]),
-        _hypotheses_section(stats["hypotheses"]),
+        _notes_section(stats.messages),
+        _hypotheses_section(hypotheses),
         _objective_section(stats),
         _reference_section(stats),
         _reproduction_section(reproduction),
@@ -284,12 +286,14 @@ def render_report(
 
 def write_report(
     data: StudyData,
-    stats: Mapping[str, Any],
+    stats: StudyStats,
+    hypotheses: Mapping[str, HypothesisVerdict],
     figures: Sequence[Path],
     out_dir: Path,
     reproduction: Reproduction | ReproductionUnavailable | None = None,
 ) -> Path:
     """Write ``report.html`` into ``out_dir`` and return its path."""
     path = out_dir / "report.html"
-    path.write_text(render_report(data, stats, figures, reproduction), encoding="utf-8")
+    page = render_report(data, stats, hypotheses, figures, reproduction)
+    path.write_text(page, encoding="utf-8")
     return path

@@ -50,15 +50,16 @@ from typing import Any
 
 import pandas as pd
 
-from shared_autonomy.analysis.load import METRICS
+from shared_autonomy.analysis.formatting import format_mean, format_p, markdown
+from shared_autonomy.analysis.metrics import HIGHER_IS_BETTER, METRIC_LABELS, METRICS
 from shared_autonomy.analysis.reference import (
     PAPER_CONCLUSIONS,
     PAPER_EXPERIMENTS,
     PAPER_MEANS,
     PAPER_VERDICTS,
 )
-from shared_autonomy.analysis.stats import HIGHER_IS_BETTER, METRIC_LABELS, pair_key
-from shared_autonomy.analysis.tables import format_mean, format_p, markdown
+from shared_autonomy.analysis.results import MetricResult, StudyStats
+from shared_autonomy.analysis.settings import pair_key
 
 REFERENCE = "EXP-5"
 """The experiment every pair of Tables 4 and 5 compares with."""
@@ -144,19 +145,19 @@ class ReproductionUnavailable:
     reason: str
 
 
-def reproduce(stats: Mapping[str, Any]) -> Reproduction | ReproductionUnavailable:
+def reproduce(stats: StudyStats) -> Reproduction | ReproductionUnavailable:
     """The reproduction score of computed statistics (:func:`~.stats.compute_stats`)."""
-    missing = [e for e in PAPER_EXPERIMENTS if e not in stats["experiments"]]
+    missing = [e for e in PAPER_EXPERIMENTS if e not in stats.experiments]
     if missing:
         return ReproductionUnavailable(
             f"the study lacks {', '.join(missing)}: Tables 4 and 5 compare EXP-1..EXP-4 with EXP-5"
         )
-    if stats["settings"]["reference"] != REFERENCE:
+    if stats.reference != REFERENCE:
         return ReproductionUnavailable(
-            f"the reference experiment is {stats['settings']['reference']}, not {REFERENCE}: "
+            f"the reference experiment is {stats.reference}, not {REFERENCE}: "
             "analyse with the reference EXP-5 to compare with Tables 4 and 5"
         )
-    absent = [s for s in LH_STEPS if str(s) not in stats["results"]]
+    absent = [s for s in LH_STEPS if s not in stats.results]
     if absent:
         return ReproductionUnavailable(
             f"LH step(s) {', '.join(map(str, absent))} were not analysed: Tables 4 and 5 are LH "
@@ -172,12 +173,12 @@ def reproduce(stats: Mapping[str, Any]) -> Reproduction | ReproductionUnavailabl
     return Reproduction(tuple(cells.values()), paper_criteria(grid), _notes(stats))
 
 
-def _cell(stats: Mapping[str, Any], step: int, metric: str, other: str) -> CellVerdict:
-    entry = stats["results"][str(step)][metric]
+def _cell(stats: StudyStats, step: int, metric: str, other: str) -> CellVerdict:
+    entry = stats.results[step][metric]
     key = pair_key(other, REFERENCE)
     ours, p_holm = _our_verdict(entry, metric, other)
     paper = PAPER_VERDICTS[(LH_STEPS[step], metric)][other]
-    means = entry["means"]
+    means = entry.means
     return CellVerdict(
         lh_step=step,
         metric=metric,
@@ -191,26 +192,26 @@ def _cell(stats: Mapping[str, Any], step: int, metric: str, other: str) -> CellV
     )
 
 
-def _our_verdict(entry: Mapping[str, Any], metric: str, other: str) -> tuple[str, float | None]:
-    if other not in entry["experiments"] or REFERENCE not in entry["experiments"]:
+def _our_verdict(entry: MetricResult, metric: str, other: str) -> tuple[str, float | None]:
+    if other not in entry.experiments or REFERENCE not in entry.experiments:
         return "no data", None
-    test = entry["posthoc"].get(pair_key(other, REFERENCE)) if entry["significant"] else None
-    if test is None or not test["significant"]:
-        return "NS", None if test is None else test["p_holm"]
-    better = (test["mean_b"] > test["mean_a"]) == HIGHER_IS_BETTER[metric]
-    return ("S" if better else WORSE), test["p_holm"]
+    test = entry.posthoc.get(pair_key(other, REFERENCE)) if entry.significant else None
+    if test is None or not test.significant:
+        return "NS", None if test is None else test.p_holm
+    better = (test.mean_b > test.mean_a) == HIGHER_IS_BETTER[metric]
+    return ("S" if better else WORSE), test.p_holm
 
 
-def _notes(stats: Mapping[str, Any]) -> tuple[str, ...]:
-    settings = stats["settings"]
+def _notes(stats: StudyStats) -> tuple[str, ...]:
+    settings = stats.settings
     notes = []
-    if settings["alpha"] != 0.05:
-        notes.append(f"significance at alpha = {settings['alpha']}; the paper used 0.05")
-    if settings["anova_gate"] != "p":
+    if settings.alpha != 0.05:
+        notes.append(f"significance at alpha = {settings.alpha}; the paper used 0.05")
+    if settings.anova_gate != "p":
         notes.append("post-hoc tests gated on the Greenhouse–Geisser p; the paper's on p")
-    if settings["pairs"] != "paper":
+    if settings.pairs != "paper":
         notes.append("Holm correction across all pairs; the paper's across the four (EXP-k, EXP-5)")
-    extra = [e for e in stats["experiments"] if e not in PAPER_EXPERIMENTS]
+    extra = [e for e in stats.experiments if e not in PAPER_EXPERIMENTS]
     if extra:
         notes.append(f"the ANOVAs include {', '.join(extra)} besides the paper's five")
     return tuple(notes)

@@ -84,14 +84,15 @@ def run(args: argparse.Namespace) -> int:
     settings = AnalysisSettings(
         lh_steps=args.lh_steps, pairs=args.pairs, alpha=args.alpha, anova_gate=args.gate
     )
-    stats = analyze(data, args.out, settings=settings)
+    analysis = analyze(data, args.out, settings=settings)
+    stats = analysis.stats
     print(
-        f"analysed {len(stats['participants'])} participants × {len(stats['experiments'])} "
-        f"experiments at LH steps {', '.join(str(s) for s in stats['settings']['lh_steps'])}"
+        f"analysed {len(stats.participants)} participants × {len(stats.experiments)} "
+        f"experiments at LH steps {', '.join(str(s) for s in stats.lh_steps)}"
     )
-    for name, entry in stats["hypotheses"].items():
-        print(f"  {name}: {entry['verdict']}")
-    for message in stats["messages"]:
+    for name, entry in analysis.hypotheses.items():
+        print(f"  {name}: {entry.verdict}")
+    for message in stats.messages:
         print(f"  note: {message}")
     print(f"report: {(args.out / 'report.html').resolve()}")
     return 0

@@ -1,0 +1,64 @@
+"""Helpers the statistical tests share: pingouin on first use, quiet numerics, complete cases.
+
+pingouin is imported on first use: it takes seconds to import and the study command only
+needs it at its very end.
+
+>>> finite(float("nan")) is None, finite(2)
+(True, 2.0)
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import warnings
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from shared_autonomy.analysis.results import Exclusion
+
+
+def pingouin() -> Any:
+    """The pingouin module, imported on first use."""
+    return importlib.import_module("pingouin")
+
+
+@contextmanager
+def quiet() -> Iterator[None]:
+    """Silence warnings and floating-point errors inside a pingouin call."""
+    # pingouin 0.7 calls pandas APIs that pandas 3 deprecates, and divides by zero on
+    # degenerate data (which we detect and report ourselves).
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore")
+        yield
+
+
+def finite(value: object) -> float | None:
+    """``value`` as a float, None when it is NaN or infinite."""
+    number = float(value)  # type: ignore[arg-type]
+    return number if math.isfinite(number) else None
+
+
+def is_constant(values: np.ndarray[Any, Any]) -> bool:
+    """Whether every value is the same (up to rounding at the values' scale)."""
+    scale = max(1.0, float(np.max(np.abs(values)))) if values.size else 1.0
+    spread = float(np.ptp(values)) if values.size else 0.0
+    return spread <= 1e-12 * scale
+
+
+def complete_cases(
+    wide: pd.DataFrame, everyone: Sequence[str]
+) -> tuple[pd.DataFrame, tuple[Exclusion, ...]]:
+    """Rows of ``wide`` without a missing cell, and who was left out for lacking which cells."""
+    wide = wide.reindex(list(everyone))
+    missing = wide.isna()
+    excluded = tuple(
+        Exclusion(str(p), tuple(str(c) for c in wide.columns[missing.loc[p]]))
+        for p in wide.index
+        if missing.loc[p].any()
+    )
+    return wide.dropna(), excluded
