@@ -250,6 +250,30 @@ def test_buffer_pickles() -> None:
     np.testing.assert_array_equal(copy.priority_weights(), buffer.priority_weights())
 
 
+def test_settings_round_trip_through_json_and_a_restored_buffer_continues_the_same() -> None:
+    import json
+
+    config = BufferConfig(capacity=2, ageing=0.25, base_priority={"positive_rating": 0.5})
+    assert BufferConfig.from_dict(json.loads(json.dumps(config.to_dict()))) == config
+    buffer = SharedRolloutBuffer(config)
+    buffer.commit([0.0, 1.0], [sample(Source.HUMAN, 0), sample(Source.SHFT, 1, rating=1)])
+    buffer.add(sample(Source.AUTONOMY, 2))
+    copy = SharedRolloutBuffer.restore(
+        config,
+        buffer.episode,
+        [replace(r) for r in buffer.retained],
+        buffer.counter,
+    )
+    assert copy.counter == buffer.counter == 2 and copy.episode == buffer.episode
+    later = [sample(Source.OVERRIDDEN, 3, override=True), sample(Source.HUMAN, 4)]
+    for b in (buffer, copy):
+        b.commit([2.0, 3.0], later)
+    assert [(r.order, r.age, r.target) for r in copy.retained] == [
+        (r.order, r.age, r.target) for r in buffer.retained
+    ]
+    np.testing.assert_array_equal(copy.priority_weights(), buffer.priority_weights())
+
+
 def test_config_errors_name_the_field() -> None:
     with pytest.raises(ConfigError, match="ageing"):
         BufferConfig(ageing=0.0)

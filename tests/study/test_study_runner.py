@@ -274,6 +274,31 @@ def test_ray_backend_equals_serial(serial_db: str, policy_path: str, tmp_path: P
     assert_same_study(db, serial_db)
 
 
+def test_the_ray_backend_without_ray_names_the_extra_and_exits_2(
+    policy_path: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from shared_autonomy.cli import main
+    from shared_autonomy.errors import DependencyNotInstalled
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray fails as if not installed
+    with pytest.raises(DependencyNotInstalled, match=r"shared-autonomy\[ray\]"):
+        run_study(small(policy_path), str(tmp_path / "a.sqlite"), backend="ray")
+    args = ["study", "--participants", "1", "--episodes", "1", "--experiments", "1"]
+    args += ["--policy", policy_path, "--db", str(tmp_path / "b.sqlite"), "--backend", "ray"]
+    assert main([*args, "--out", str(tmp_path), "--no-analysis", "--quiet"]) == 2
+
+
+def test_a_study_that_stops_early_raises_study_incomplete(
+    policy_path: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from shared_autonomy.errors import StudyIncomplete
+    from shared_autonomy.study import runner
+
+    monkeypatch.setattr(runner, "_run_serial", lambda specs, store, progress: [])
+    with pytest.raises(StudyIncomplete, match="rerun to resume it"):
+        run_study(small(policy_path), str(tmp_path / "a.sqlite"))
+
+
 def test_postgresql_store_equals_sqlite(
     serial_db: str, policy_path: str, postgres_url: str
 ) -> None:

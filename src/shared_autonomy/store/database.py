@@ -2,7 +2,8 @@
 
 SQLite by default (a path; WAL journal, so readers never block the writer and a killed
 process loses nothing committed), PostgreSQL through a URL (``postgresql://…``; the
-``psycopg`` driver is used).
+``psycopg`` driver is used), see :mod:`~shared_autonomy.store.url`. A database written by an
+earlier version is brought to today's tables on opening (:mod:`~shared_autonomy.store.upgrade`).
 
 >>> import tempfile, pathlib
 >>> folder = pathlib.Path(tempfile.mkdtemp())
@@ -26,9 +27,6 @@ from typing import Any
 import numpy as np
 from sqlalchemy import (
     Engine,
-    Float,
-    case,
-    cast,
     create_engine,
     delete,
     event,
@@ -36,63 +34,18 @@ from sqlalchemy import (
     insert,
     inspect,
     select,
-    text,
     update,
 )
-from sqlalchemy.engine import URL, make_url
-from sqlalchemy.exc import ArgumentError, OperationalError
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.store import schema
-from shared_autonomy.transitions import Source, Transition
-
-
-def database_url(target: str | Path, create: bool = True) -> URL:
-    """A SQLAlchemy URL from a path (SQLite) or a URL; ``postgresql://`` uses psycopg 3.
-
-    With ``create=False`` a SQLite path must name an existing file (reading never makes one).
-    """
-    text = str(target)
-    if "://" not in text:
-        path = Path(text).expanduser()
-        if not create and not path.is_file():
-            raise ConfigError(
-                f"study database {text!r} does not exist: give the path of a database that "
-                "`shared-autonomy study` wrote (or a database URL)"
-            )
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as error:
-            raise ConfigError(
-                f"--db {text!r}: cannot create the folder {str(path.parent)!r} ({error})"
-            ) from None
-        return URL.create("sqlite", database=str(path))
-    try:
-        url = make_url(text)
-    except ArgumentError:
-        raise ConfigError(
-            f"--db {text!r} is neither a file path nor a database URL "
-            "(sqlite:///study.sqlite, postgresql://user@host/db)"
-        ) from None
-    if url.drivername in {"postgresql", "postgres"}:
-        url = url.set(drivername="postgresql+psycopg")
-    if not url.drivername.startswith(("sqlite", "postgresql")):
-        raise ConfigError(
-            f"--db {text!r}: database {url.drivername!r} is not supported; use a SQLite path "
-            "or a postgresql:// URL"
-        )
-    return url
-
-
-def _sqlite_pragmas(dbapi_connection: Any, _record: Any) -> None:
-    cursor = dbapi_connection.cursor()
-    cursor.execute("PRAGMA journal_mode=WAL")
-    # NORMAL in WAL mode: a commit survives the process being killed (not a power cut).
-    cursor.execute("PRAGMA synchronous=NORMAL")
-    cursor.execute("PRAGMA foreign_keys=ON")
-    cursor.execute("PRAGMA busy_timeout=60000")
-    cursor.close()
+from shared_autonomy.store.upgrade import ADDED_EPISODE_COLUMNS as ADDED_EPISODE_COLUMNS
+from shared_autonomy.store.upgrade import add_rates_per_shown
+from shared_autonomy.store.url import database_url as database_url
+from shared_autonomy.store.url import sqlite_pragmas
+from shared_autonomy.transitions import Transition
 
 
 @dataclass(frozen=True)
@@ -144,12 +97,12 @@ class StudyStore:
         self.url = database_url(target, create=create)
         self.engine: Engine = create_engine(self.url, future=True)
         if self.url.drivername.startswith("sqlite"):
-            event.listen(self.engine, "connect", _sqlite_pragmas)
+            event.listen(self.engine, "connect", sqlite_pragmas)
         shown = self.url.render_as_string(hide_password=True)
         try:
             if create:
                 schema.Base.metadata.create_all(self.engine)
-                _add_rates_per_shown(self.engine)
+                add_rates_per_shown(self.engine)
             elif not inspect(self.engine).has_table(schema.Study.__tablename__):
                 self.engine.dispose()
                 raise ConfigError(f"the database {shown} holds no study: run a study into it first")
@@ -361,48 +314,6 @@ class StudyStore:
                 name: int(s.scalar(select(func.count()).select_from(table)) or 0)
                 for name, table in tables.items()
             }
-
-
-ADDED_EPISODE_COLUMNS = ("shown", "satisfaction_per_length", "overrides_per_length")
-"""Columns of ``episode`` that databases written before them lack (``create_all`` adds no
-column to an existing table)."""
-
-
-def _add_rates_per_shown(engine: Engine) -> None:
-    """Bring an older ``episode`` table to today's metrics before anything is written to it.
-
-    The missing columns are added (nullable), the stored per-length rates move to the
-    ``*_per_length`` columns, and ``shown``, ``satisfaction`` and ``overrides`` are recomputed
-    from the episode's steps, so that a resumed study holds one definition throughout.
-    """
-    name = schema.Episode.__tablename__
-    columns = schema.Episode.__table__.columns
-    stored = {c["name"] for c in inspect(engine).get_columns(name)}
-    missing = [name for name in ADDED_EPISODE_COLUMNS if name not in stored]
-    if not missing:
-        return
-    episode, step = schema.Episode, schema.Step
-    shown = (
-        select(func.count())
-        .where(step.episode_id == episode.id, step.source != Source.HUMAN.value)
-        .scalar_subquery()
-    )
-    denominator = case((shown > 0, shown), else_=1)
-    with engine.begin() as connection:
-        for column in missing:
-            kind = columns[column].type.compile(engine.dialect)
-            connection.execute(text(f"ALTER TABLE {name} ADD COLUMN {column} {kind}"))
-        connection.execute(
-            update(episode)
-            .where(episode.status == "complete")
-            .values(
-                shown=shown,
-                satisfaction_per_length=episode.satisfaction,
-                overrides_per_length=episode.overrides,
-                satisfaction=cast(episode.positives, Float) / denominator,
-                overrides=cast(episode.overrides_count, Float) / denominator,
-            )
-        )
 
 
 def _canonical(value: Any) -> str:

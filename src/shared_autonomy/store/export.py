@@ -61,6 +61,38 @@ def study_frames(store: StudyStore) -> dict[str, Any]:
     )
     keyed = episodes[["episode_id", "participant", "experiment", "lh_step"]]
 
+    steps = _steps(store, keyed)
+    if "shown" not in stored:
+        episodes = with_rates_per_shown(episodes, steps)
+
+    updates = keyed.merge(
+        _frame(store, select(schema.Update)).rename(columns={"id": "update_id"}), on="episode_id"
+    )
+    checkpoints = keyed.merge(
+        _frame(store, select(schema.Checkpoint.episode_id, schema.Checkpoint.sha256)),
+        on="episode_id",
+    )
+    questionnaire = runs[keys].merge(
+        _frame(store, select(schema.Questionnaire)).drop(columns=["id"]), on="run_id"
+    )
+    participants = _frame(store, select(schema.Participant))
+    study_rows = _frame(store, select(schema.Study))
+    study = _study(study_rows)
+    return {
+        "study": study,
+        "study_table": study_rows,
+        "participants": participants,
+        "runs": runs,
+        "episodes": episodes.reset_index(drop=True),
+        "steps": steps.reset_index(drop=True),
+        "updates": updates,
+        "checkpoints": checkpoints,
+        "questionnaire": questionnaire.sort_values(["participant", "experiment", "item"]),
+    }
+
+
+def _steps(store: StudyStore, keyed: pd.DataFrame) -> pd.DataFrame:
+    """The steps of the complete episodes ``keyed`` lists, one column per action's value."""
     step_cols = [
         c
         for c in schema.Step.__table__.columns
@@ -83,49 +115,28 @@ def study_frames(store: StudyStore) -> dict[str, Any]:
     steps["direct_action"] = steps["direct_action"].astype("Int64")
     steps["goal_r"] = steps["goal_r"].astype("Int64")
     steps["goal_theta"] = steps["goal_theta"].astype("Int64")
-    if "shown" not in stored:
-        episodes = with_rates_per_shown(episodes, steps)
+    return steps
 
-    updates = keyed.merge(
-        _frame(store, select(schema.Update)).rename(columns={"id": "update_id"}), on="episode_id"
-    )
-    checkpoints = keyed.merge(
-        _frame(store, select(schema.Checkpoint.episode_id, schema.Checkpoint.sha256)),
-        on="episode_id",
-    )
-    questionnaire = runs[keys].merge(
-        _frame(store, select(schema.Questionnaire)).drop(columns=["id"]), on="run_id"
-    )
-    participants = _frame(store, select(schema.Participant))
-    study_rows = _frame(store, select(schema.Study))
-    study: dict[str, Any] = {}
-    if len(study_rows):
-        row = study_rows.iloc[0].to_dict()
-        experiments = _as_list(row["experiments"]) or []
-        settings = _as_dict(row["settings"]) or {}
-        study = {
-            "experiments": list(experiments),
-            "settings": {
-                "study": row["name"],
-                "seed": int(row["seed"]),
-                "layout": row["layout"],
-                "policy": row["policy"],
-                "policy sha256": row["policy_sha256"],
-                "participants": int(row["participants"]),
-                "episodes per experiment": int(row["episodes"]),
-                **settings,
-            },
-        }
+
+def _study(study_rows: pd.DataFrame) -> dict[str, Any]:
+    """The study row as the report shows it: its experiments and every setting."""
+    if not len(study_rows):
+        return {}
+    row = study_rows.iloc[0].to_dict()
+    experiments = _as_list(row["experiments"]) or []
+    settings = _as_dict(row["settings"]) or {}
     return {
-        "study": study,
-        "study_table": study_rows,
-        "participants": participants,
-        "runs": runs,
-        "episodes": episodes.reset_index(drop=True),
-        "steps": steps.reset_index(drop=True),
-        "updates": updates,
-        "checkpoints": checkpoints,
-        "questionnaire": questionnaire.sort_values(["participant", "experiment", "item"]),
+        "experiments": list(experiments),
+        "settings": {
+            "study": row["name"],
+            "seed": int(row["seed"]),
+            "layout": row["layout"],
+            "policy": row["policy"],
+            "policy sha256": row["policy_sha256"],
+            "participants": int(row["participants"]),
+            "episodes per experiment": int(row["episodes"]),
+            **settings,
+        },
     }
 
 

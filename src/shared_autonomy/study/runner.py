@@ -166,18 +166,10 @@ def execute_run(
         if store.run_status(spec.run_id) == "done":
             return RunSummary(spec.run_id, spec.participant.name, spec.experiment, 0, 0, None)
         replayed = store.discard_incomplete(spec.run_id)
-        saved = store.last_state(spec.run_id)
         keys = (config.seed, spec.participant_index, spec.experiment_index)
-        if saved is None:
-            first, resumed = 0, None
-            policy, _ = resolve_policy(config)
-            sppo = SharedPPO(replace(config.sppo, seed=derive_seed(*keys, 0, "sppo")))
-            buffer = SharedRolloutBuffer(config.buffer)
-        else:
-            resumed = saved[0]
-            first = resumed + 1
-            restored = RunState.from_bytes(saved[1], f"the resume state of run {spec.run_id}")
-            policy, sppo, buffer = restored.policy, restored.sppo, restored.buffer
+        resumed, start = _start_state(store, spec)
+        first = 0 if resumed is None else resumed + 1
+        policy, sppo, buffer = start.policy, start.sppo, start.buffer
         experiment = get_experiment(spec.experiment)
         env = FellerBuncherEnv(layout=config.layout, encoder=policy.encoder_name)
         if operator is None:
@@ -217,6 +209,18 @@ def execute_run(
         )
     finally:
         store.close()
+
+
+def _start_state(store: StudyStore, spec: RunSpec) -> tuple[int | None, RunState]:
+    """The LH step the run resumes after (``None``: a fresh start) and its state then."""
+    saved = store.last_state(spec.run_id)
+    if saved is not None:
+        return saved[0], RunState.from_bytes(saved[1], f"the resume state of run {spec.run_id}")
+    config = spec.config
+    keys = (config.seed, spec.participant_index, spec.experiment_index)
+    policy, _ = resolve_policy(config)
+    sppo = SharedPPO(replace(config.sppo, seed=derive_seed(*keys, 0, "sppo")))
+    return None, RunState(policy, sppo, SharedRolloutBuffer(config.buffer))
 
 
 def _checked_scores(scores: Mapping[int, int]) -> dict[int, int]:

@@ -1,0 +1,62 @@
+"""Where a study database lives: a SQLite path, or a PostgreSQL URL (psycopg 3).
+
+>>> database_url("study.sqlite").drivername, database_url("postgresql://u@h/db").drivername
+('sqlite', 'postgresql+psycopg')
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy.engine import URL, make_url
+from sqlalchemy.exc import ArgumentError
+
+from shared_autonomy.errors import ConfigError
+
+
+def database_url(target: str | Path, create: bool = True) -> URL:
+    """A SQLAlchemy URL from a path (SQLite) or a URL; ``postgresql://`` uses psycopg 3.
+
+    With ``create=False`` a SQLite path must name an existing file (reading never makes one).
+    """
+    text = str(target)
+    if "://" not in text:
+        path = Path(text).expanduser()
+        if not create and not path.is_file():
+            raise ConfigError(
+                f"study database {text!r} does not exist: give the path of a database that "
+                "`shared-autonomy study` wrote (or a database URL)"
+            )
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise ConfigError(
+                f"--db {text!r}: cannot create the folder {str(path.parent)!r} ({error})"
+            ) from None
+        return URL.create("sqlite", database=str(path))
+    try:
+        url = make_url(text)
+    except ArgumentError:
+        raise ConfigError(
+            f"--db {text!r} is neither a file path nor a database URL "
+            "(sqlite:///study.sqlite, postgresql://user@host/db)"
+        ) from None
+    if url.drivername in {"postgresql", "postgres"}:
+        url = url.set(drivername="postgresql+psycopg")
+    if not url.drivername.startswith(("sqlite", "postgresql")):
+        raise ConfigError(
+            f"--db {text!r}: database {url.drivername!r} is not supported; use a SQLite path "
+            "or a postgresql:// URL"
+        )
+    return url
+
+
+def sqlite_pragmas(dbapi_connection: Any, _record: Any) -> None:
+    cursor = dbapi_connection.cursor()
+    cursor.execute("PRAGMA journal_mode=WAL")
+    # NORMAL in WAL mode: a commit survives the process being killed (not a power cut).
+    cursor.execute("PRAGMA synchronous=NORMAL")
+    cursor.execute("PRAGMA foreign_keys=ON")
+    cursor.execute("PRAGMA busy_timeout=60000")
+    cursor.close()
