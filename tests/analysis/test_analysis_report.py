@@ -16,7 +16,7 @@ import pytest
 from shared_autonomy.analysis import (
     METRICS,
     Analysis,
-    AnalysisSettings,
+    AnalysisConfig,
     StudyData,
     analyze,
     compute_stats,
@@ -258,7 +258,7 @@ def test_verdicts_without_any_difference() -> None:
 
 
 def test_one_lh_step_leaves_h1b_untestable() -> None:
-    one = assess(compute_stats(effect_study(+1.0), AnalysisSettings(lh_steps=(1,))))
+    one = assess(compute_stats(effect_study(+1.0), AnalysisConfig(lh_steps=(1,))))
     assert one["H1a"].verdict == "supported"
     assert one["H1b"].verdict == "not testable"
 

@@ -13,7 +13,7 @@ import pytest
 
 from shared_autonomy.analysis import (
     METRICS,
-    AnalysisSettings,
+    AnalysisConfig,
     StudyData,
     StudyStats,
     analyze,
@@ -85,7 +85,7 @@ def hand_stats(
     }
     return StudyStats(
         source="",
-        settings=AnalysisSettings(**settings),
+        settings=AnalysisConfig(**settings),
         lh_steps=steps,
         reference=reference,
         experiments=tuple(experiments),

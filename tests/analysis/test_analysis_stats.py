@@ -20,7 +20,7 @@ import pytest
 from scipy import stats as scipy_stats
 from statsmodels.stats.anova import AnovaRM
 
-from shared_autonomy.analysis import METRICS, AnalysisSettings, StudyData, compute_stats, load_study
+from shared_autonomy.analysis import METRICS, AnalysisConfig, StudyData, compute_stats, load_study
 from shared_autonomy.analysis.results import Exclusion, MetricResult, StudyStats
 from shared_autonomy.errors import ConfigError
 
@@ -35,7 +35,7 @@ def study() -> StudyData:
 
 @pytest.fixture(scope="module")
 def stats(study: StudyData) -> StudyStats:
-    return compute_stats(study, AnalysisSettings(lh_steps=(1, 9), pairs="paper"))
+    return compute_stats(study, AnalysisConfig(lh_steps=(1, 9), pairs="paper"))
 
 
 def statsmodels_anova(episodes: pd.DataFrame, lh_step: int, metric: str) -> tuple[float, float]:
@@ -122,7 +122,7 @@ def test_posthoc_equals_scipy_with_holm(study: StudyData, stats: StudyStats) -> 
 
 
 def test_posthoc_all_pairs_holm_across_ten(study: StudyData) -> None:
-    result = compute_stats(study, AnalysisSettings(lh_steps=(1,), pairs="all"))
+    result = compute_stats(study, AnalysisConfig(lh_steps=(1,), pairs="all"))
     entry = result.results[1]["satisfaction"]
     pairs = list(itertools.combinations(study.experiments, 2))
     assert len(entry.posthoc) == 10
@@ -136,7 +136,7 @@ def test_posthoc_skipped_when_anova_not_significant(stats: StudyStats) -> None:
 
 
 def test_anova_gate_on_greenhouse_geisser(study: StudyData) -> None:
-    result = compute_stats(study, AnalysisSettings(anova_gate="p_gg"))
+    result = compute_stats(study, AnalysisConfig(anova_gate="p_gg"))
     for step, metric in itertools.product((1, 9), METRICS):
         entry = result.results[step][metric]
         assert entry.significant == (entry.anova.p_gg < 0.05)
@@ -172,7 +172,7 @@ def small_episodes(participants: list[str]) -> pd.DataFrame:
 
 def test_cronbach_alpha_and_cohen_d_by_hand() -> None:
     data = StudyData.from_frames(small_episodes(["A", "B", "C", "D"]), small_questionnaire())
-    likert = compute_stats(data, AnalysisSettings(lh_steps=(1,))).likert
+    likert = compute_stats(data, AnalysisConfig(lh_steps=(1,))).likert
     assert likert is not None
     alpha = likert.cronbach_alpha["EXP-1"]
     assert alpha.alpha == pytest.approx(95.25 / 97, rel=1e-12)
@@ -192,7 +192,7 @@ def test_low_alpha_is_flagged_unreliable() -> None:
     flip = (answers["experiment"] == "EXP-1") & (answers["item"] == 3)
     answers.loc[flip, "score"] = 8 - answers.loc[flip, "score"]
     data = StudyData.from_frames(small_episodes(["A", "B", "C", "D"]), answers)
-    likert = compute_stats(data, AnalysisSettings(lh_steps=(1,))).likert
+    likert = compute_stats(data, AnalysisConfig(lh_steps=(1,))).likert
     assert likert is not None
     alpha = likert.cronbach_alpha
     assert alpha["EXP-1"].alpha < 0.7 and alpha["EXP-1"].reliable is False
@@ -283,7 +283,7 @@ def test_interaction_equals_statsmodels(study: StudyData, stats: StudyStats) -> 
 
 
 def test_missing_lh_step_is_skipped_with_a_message(study: StudyData) -> None:
-    result = compute_stats(study, AnalysisSettings(lh_steps=(1, 12)))
+    result = compute_stats(study, AnalysisConfig(lh_steps=(1, 12)))
     assert list(result.results) == [1]
     assert any("LH step 12 has no episodes" in m for m in result.messages)
 
@@ -299,7 +299,7 @@ def test_no_questionnaire_gives_no_likert(study: StudyData) -> None:
 )
 def test_settings_are_checked(kwargs: dict) -> None:
     with pytest.raises(ConfigError):
-        AnalysisSettings(**kwargs)
+        AnalysisConfig(**kwargs)
 
 
 def test_synthetic_study_is_reproducible(tmp_path: Path) -> None:

@@ -23,7 +23,7 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
-from shared_autonomy.analysis import AnalysisSettings, StudyData, analyze, load_study
+from shared_autonomy.analysis import AnalysisConfig, StudyData, analyze, load_study
 
 HERE = Path(__file__).resolve().parent
 STUDY = HERE / "synthetic_study"
@@ -33,16 +33,16 @@ RECORDED = ("stats.json", "tables.md", "*.csv")
 """The files compared (the PNGs and report.html hold matplotlib's and the package's version)."""
 
 
-def _paper() -> tuple[StudyData, AnalysisSettings]:
-    return load_study(STUDY), AnalysisSettings()
+def _paper() -> tuple[StudyData, AnalysisConfig]:
+    return load_study(STUDY), AnalysisConfig()
 
 
-def _all_pairs() -> tuple[StudyData, AnalysisSettings]:
-    settings = AnalysisSettings(lh_steps=(1, 5, 9, 12), pairs="all", alpha=0.01, anova_gate="p_gg")
+def _all_pairs() -> tuple[StudyData, AnalysisConfig]:
+    settings = AnalysisConfig(lh_steps=(1, 5, 9, 12), pairs="all", alpha=0.01, anova_gate="p_gg")
     return load_study(STUDY), settings
 
 
-def _gaps() -> tuple[StudyData, AnalysisSettings]:
+def _gaps() -> tuple[StudyData, AnalysisConfig]:
     data = load_study(STUDY)
     episodes = data.episodes.copy()
     at = episodes["lh_step"]
@@ -65,16 +65,16 @@ def _gaps() -> tuple[StudyData, AnalysisSettings]:
         data.descriptions,
         data.source,
     )
-    return data, AnalysisSettings()
+    return data, AnalysisConfig()
 
 
-def _two_experiments() -> tuple[StudyData, AnalysisSettings]:
+def _two_experiments() -> tuple[StudyData, AnalysisConfig]:
     episodes = load_study(STUDY / "episodes.csv").episodes
     two = episodes[episodes["experiment"].isin(["EXP-1", "EXP-5"])]
-    return StudyData.from_frames(two), AnalysisSettings(lh_steps=(1,))
+    return StudyData.from_frames(two), AnalysisConfig(lh_steps=(1,))
 
 
-CASES: dict[str, Callable[[], tuple[StudyData, AnalysisSettings]]] = {
+CASES: dict[str, Callable[[], tuple[StudyData, AnalysisConfig]]] = {
     "paper": _paper,
     "all_pairs": _all_pairs,
     "gaps": _gaps,

@@ -105,25 +105,25 @@ testable``; :mod:`shared_autonomy.analysis.hypotheses` gives the rules. Under
 ``reproduction``, the same hypotheses are judged by the paper's own criteria, given in
 :mod:`shared_autonomy.analysis.reproduction`.
 
->>> AnalysisSettings().lh_steps, AnalysisSettings().pairs
+>>> AnalysisConfig().lh_steps, AnalysisConfig().pairs
 ((1, 9), 'paper')
 """
 
 from __future__ import annotations
 
+from shared_autonomy.analysis.config import AnalysisConfig
 from shared_autonomy.analysis.data import StudyData
 from shared_autonomy.analysis.load import load_study
 from shared_autonomy.analysis.metrics import METRICS
 from shared_autonomy.analysis.pipeline import Analysis, analyze
 from shared_autonomy.analysis.results import StudyStats
-from shared_autonomy.analysis.settings import AnalysisSettings
 from shared_autonomy.analysis.stats import compute_stats
 from shared_autonomy.analysis.stats_json import stats_json
 
 __all__ = [
     "METRICS",
     "Analysis",
-    "AnalysisSettings",
+    "AnalysisConfig",
     "StudyData",
     "StudyStats",
     "analyze",

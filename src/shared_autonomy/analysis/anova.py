@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from shared_autonomy.analysis.config import pair_key
 from shared_autonomy.analysis.numeric import complete_cases, finite, is_constant, pingouin, quiet
 from shared_autonomy.analysis.results import AnovaResult, InteractionResult, PairTest
-from shared_autonomy.analysis.settings import pair_key
 
 
 def _untestable_anova(n: int, k: int, note: str) -> AnovaResult:

@@ -15,10 +15,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from shared_autonomy.analysis.config import AnalysisConfig
 from shared_autonomy.analysis.data import StudyData, natural_key
 from shared_autonomy.analysis.numeric import complete_cases, finite, is_constant, pingouin, quiet
 from shared_autonomy.analysis.results import AlphaResult, LikertResult
-from shared_autonomy.analysis.settings import AnalysisSettings
 
 
 def cronbach_alpha(answers: pd.DataFrame, threshold: float) -> AlphaResult:
@@ -80,7 +80,7 @@ def _alphas(
 
 
 def likert_stats(
-    data: StudyData, settings: AnalysisSettings, messages: list[str]
+    data: StudyData, settings: AnalysisConfig, messages: list[str]
 ) -> LikertResult | None:
     """Cronbach's alpha per experiment, composite means and the Cohen's d matrix.
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
+from shared_autonomy.analysis.config import AnalysisConfig
 from shared_autonomy.analysis.data import StudyData
 from shared_autonomy.analysis.figures import write_figures
 from shared_autonomy.analysis.hypotheses import HypothesisVerdict, assess
@@ -19,7 +20,6 @@ from shared_autonomy.analysis.reproduction import (
     write_reproduction_csv,
 )
 from shared_autonomy.analysis.results import StudyStats
-from shared_autonomy.analysis.settings import AnalysisSettings
 from shared_autonomy.analysis.stats import compute_stats
 from shared_autonomy.analysis.stats_json import json_ready, write_stats_json
 from shared_autonomy.analysis.tables import write_tables
@@ -47,7 +47,7 @@ def analyze(
     out_dir: str | Path,
     lh_steps: Sequence[int] = (1, 9),
     pairs: Literal["paper", "all"] = "paper",
-    settings: AnalysisSettings | None = None,
+    settings: AnalysisConfig | None = None,
 ) -> Analysis:
     """Analyse ``data`` and write stats.json, tables.md, CSVs, PNGs and report.html.
 
@@ -57,7 +57,7 @@ def analyze(
     ``settings``, when given, overrides ``lh_steps`` and ``pairs``. Returns the records that
     ``stats.json`` holds (:func:`~.stats_json.stats_json` gives its dict).
     """
-    settings = settings or AnalysisSettings(lh_steps=tuple(int(s) for s in lh_steps), pairs=pairs)
+    settings = settings or AnalysisConfig(lh_steps=tuple(int(s) for s in lh_steps), pairs=pairs)
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)

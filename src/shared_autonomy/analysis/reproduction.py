@@ -50,6 +50,7 @@ from typing import Any
 
 import pandas as pd
 
+from shared_autonomy.analysis.config import pair_key
 from shared_autonomy.analysis.formatting import format_mean, format_p, markdown
 from shared_autonomy.analysis.metrics import HIGHER_IS_BETTER, METRIC_LABELS, METRICS
 from shared_autonomy.analysis.reference import (
@@ -59,7 +60,6 @@ from shared_autonomy.analysis.reference import (
     PAPER_VERDICTS,
 )
 from shared_autonomy.analysis.results import MetricResult, StudyStats
-from shared_autonomy.analysis.settings import pair_key
 
 REFERENCE = "EXP-5"
 """The experiment every pair of Tables 4 and 5 compares with."""

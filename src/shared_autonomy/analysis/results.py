@@ -15,7 +15,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from shared_autonomy.analysis.settings import AnalysisSettings, pair_key
+from shared_autonomy.analysis.config import AnalysisConfig, pair_key
 
 
 @dataclass(frozen=True)
@@ -90,7 +90,7 @@ class MetricResult:
     """Per experiment of the study, over the participants in the test."""
     anova: AnovaResult
     significant: bool
-    """The ANOVA's gated p (``AnalysisSettings.anova_gate``) below alpha."""
+    """The ANOVA's gated p (``AnalysisConfig.anova_gate``) below alpha."""
     posthoc: Mapping[str, PairTest]
     """Keyed ``a vs b``; empty unless :attr:`significant`."""
 
@@ -147,7 +147,7 @@ class StudyStats:
     """Every statistic of one study's analysis."""
 
     source: str
-    settings: AnalysisSettings
+    settings: AnalysisConfig
     """As asked (``lh_steps`` may name steps the study lacks: see :attr:`lh_steps`)."""
     lh_steps: tuple[int, ...]
     """The LH steps analysed: those of ``settings.lh_steps`` the study has, in that order."""

@@ -22,17 +22,17 @@ from collections.abc import Mapping, Sequence
 import pandas as pd
 
 from shared_autonomy.analysis.anova import interaction_anova, posthoc, rm_anova
+from shared_autonomy.analysis.config import AnalysisConfig, pair_key, pairs_for
 from shared_autonomy.analysis.data import StudyData, natural_key
 from shared_autonomy.analysis.likert import cohen_d, cronbach_alpha, likert_stats
 from shared_autonomy.analysis.metrics import HIGHER_IS_BETTER, METRIC_LABELS, METRICS
 from shared_autonomy.analysis.numeric import complete_cases, finite, pingouin
 from shared_autonomy.analysis.results import InteractionResult, MetricResult, StudyStats
-from shared_autonomy.analysis.settings import AnalysisSettings, pair_key, pairs_for
 
 __all__ = [
     "HIGHER_IS_BETTER",
     "METRIC_LABELS",
-    "AnalysisSettings",
+    "AnalysisConfig",
     "cell_table",
     "cohen_d",
     "complete_cases",
@@ -67,7 +67,7 @@ def episode_participants(data: StudyData) -> list[str]:
 
 
 def metric_stats(
-    data: StudyData, lh_step: int, metric: str, settings: AnalysisSettings, messages: list[str]
+    data: StudyData, lh_step: int, metric: str, settings: AnalysisConfig, messages: list[str]
 ) -> MetricResult:
     """ANOVA and post-hoc tests of one metric at one LH step (one row of Table 4 or 5)."""
     wide = cell_table(data.episodes, lh_step, metric, data.experiments)
@@ -140,9 +140,9 @@ def _interaction_stats(
     return interaction
 
 
-def compute_stats(data: StudyData, settings: AnalysisSettings | None = None) -> StudyStats:
+def compute_stats(data: StudyData, settings: AnalysisConfig | None = None) -> StudyStats:
     """Every statistic of the report, as a :class:`~.results.StudyStats` record."""
-    settings = settings or AnalysisSettings()
+    settings = settings or AnalysisConfig()
     messages: list[str] = []
     present = set(data.lh_steps)
     steps = [int(s) for s in settings.lh_steps if s in present]

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from shared_autonomy.analysis.config import pair_key, pairs_for
 from shared_autonomy.analysis.data import StudyData
 from shared_autonomy.analysis.formatting import (
     format_mean,
@@ -38,7 +39,6 @@ from shared_autonomy.analysis.reference import (
     PAPER_MEANS,
 )
 from shared_autonomy.analysis.results import LikertResult, StudyStats
-from shared_autonomy.analysis.settings import pair_key, pairs_for
 from shared_autonomy.analysis.summary import likert_summary, metric_summary
 
 __all__ = [

@@ -74,14 +74,14 @@ def add_parser(commands: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from shared_autonomy.analysis import AnalysisSettings, analyze, load_study
+    from shared_autonomy.analysis import AnalysisConfig, analyze, load_study
 
     if not 0.0 < args.alpha < 1.0:
         raise ConfigError(f"--alpha {args.alpha} must lie in (0, 1), e.g. 0.05")
     data = load_study(args.input, args.questionnaire)
     if args.reference:
         data = data.with_reference(args.reference)
-    settings = AnalysisSettings(
+    settings = AnalysisConfig(
         lh_steps=args.lh_steps, pairs=args.pairs, alpha=args.alpha, anova_gate=args.gate
     )
     analysis = analyze(data, args.out, settings=settings)

@@ -1,6 +1,6 @@
-"""What the analysis tests and at which thresholds (:class:`AnalysisSettings`), and its pairs.
+"""What the analysis tests and at which thresholds (:class:`AnalysisConfig`), and its pairs.
 
->>> AnalysisSettings().lh_steps, AnalysisSettings().pairs
+>>> AnalysisConfig().lh_steps, AnalysisConfig().pairs
 ((1, 9), 'paper')
 """
 
@@ -15,7 +15,7 @@ from shared_autonomy.errors import ConfigError
 
 
 @dataclass(frozen=True)
-class AnalysisSettings:
+class AnalysisConfig:
     """What to test and at which thresholds; defaults are the paper's (§6.3, §7.2–7.3)."""
 
     lh_steps: tuple[int, ...] = (1, 9)
