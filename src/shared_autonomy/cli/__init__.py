@@ -1,8 +1,10 @@
 """The ``shared-autonomy`` command: one entry point, a subcommand per job.
 
 Each subcommand lives in its own module here and adds itself with ``add_parser``; its
-``run`` returns the process exit code. Bad arguments exit with code 2 and a message that
-names the argument.
+``run`` returns the process exit code. Bad arguments, and every error the package raises
+on purpose (:class:`~shared_autonomy.errors.SharedAutonomyError`: a setting out of range, a
+missing optional dependency, a study that stopped before every run finished, a refused
+checkpoint), exit with code 2 and a message that names the argument or the fix.
 """
 
 from __future__ import annotations

@@ -21,6 +21,7 @@ from __future__ import annotations
 import io
 import os
 import tempfile
+import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -84,7 +85,7 @@ def policy_from_bytes(data: bytes, what: str = "policy checkpoint") -> Policy:
     Raises:
         CheckpointError: unreadable bytes, another format or version, or a failed hash.
     """
-    if data[:4] == b"PK\x03\x04" and b"data.pkl" in data[:4096]:
+    if _is_torch_file(data):
         return _from_torch(data, what)
     header, arrays = read_archive(data, what)
     return policy_from_parts(header, arrays, what)
@@ -119,6 +120,15 @@ def load_policy(path: str | Path) -> Policy:
     if not path.is_file():
         raise CheckpointError(f"policy checkpoint {str(path)!r} does not exist")
     return policy_from_bytes(path.read_bytes(), f"policy checkpoint {str(path)!r}")
+
+
+def _is_torch_file(data: bytes) -> bool:
+    """A ``torch.save`` zip: its members sit in one folder, beside a ``data.pkl``."""
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as archive:
+            return any(name.endswith("/data.pkl") for name in archive.namelist())
+    except zipfile.BadZipFile:
+        return False
 
 
 def _from_torch(data: bytes, what: str) -> Policy:
