@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
+from typing import NamedTuple
 
 from numpy.typing import ArrayLike
 
@@ -37,6 +38,22 @@ from shared_autonomy.inference.config import (
 )
 from shared_autonomy.inference.explanation import Explanation
 from shared_autonomy.inference.weights import FAR, weight_table
+
+
+class Evidence(NamedTuple):
+    """What a direct human action says about the goals, as the one-state path holds it."""
+
+    goals: tuple[Cell, ...]
+    """The goal space ``G`` (its order breaks ties)."""
+    weights: list[float]
+    """``p(g | aH, s)`` (Eq. 2) or ``p(g | history)``, one per goal."""
+    goal: int
+    """Index of ``g*`` into :attr:`goals`."""
+
+
+def table_for(layout: Layout, beta: float) -> list[float]:
+    """The weights ``exp(β · k)`` for every distance on ``layout``'s band, as a list."""
+    return weight_table(beta, layout.rings + layout.n_sectors + 1)[1]
 
 
 def goal_probs_one(
@@ -121,23 +138,22 @@ def argmax4(values: Sequence[float]) -> int:
 def align_one(
     layout: Layout,
     cell: Cell,
-    goals: tuple[Cell, ...],
-    weights: list[float],
-    goal_index: int,
+    evidence: Evidence,
     prior: list[float],
     config: InferenceConfig,
+    table: list[float],
     mask: list[bool] | None,
     stacklevel: int,
 ) -> tuple[list[float], list[float], bool]:
-    """Eqs. 3 and 1 at ``cell`` given goal weights and ``g*`` (all validated):
-    ``(likelihoods, posterior, degenerate)``. A degenerate posterior warns at the frame
-    ``stacklevel`` levels above the caller of this function (1: that caller)."""
-    _, table = weight_table(config.beta, layout.rings + layout.n_sectors + 1)
+    """Eqs. 3 and 1 at ``cell`` given the evidence (all validated) and the weights of
+    ``config.beta`` (:func:`table_for`): ``(likelihoods, posterior, degenerate)``. A
+    degenerate posterior warns at the frame ``stacklevel`` levels above the caller of this
+    function (1: that caller)."""
     if config.mode == "argmax":
-        lik = likelihoods_one(layout, cell, goals[goal_index], table, mask)
+        lik = likelihoods_one(layout, cell, evidence.goals[evidence.goal], table, mask)
     else:
-        per_goal = [likelihoods_one(layout, cell, g, table, mask) for g in goals]
-        lik = mix_one(weights, per_goal)
+        per_goal = [likelihoods_one(layout, cell, g, table, mask) for g in evidence.goals]
+        lik = mix_one(evidence.weights, per_goal)
     post, degenerate = posterior_one(prior, lik)
     if degenerate:
         warnings.warn(
@@ -154,23 +170,22 @@ def explain_one(
     layout: Layout,
     cell: Cell,
     human_action: int,
-    goals: tuple[Cell, ...],
-    weights: list[float],
-    goal_index: int,
+    evidence: Evidence,
     prior: list[float],
     config: InferenceConfig,
+    table: list[float],
     mask: list[bool] | None,
 ) -> Explanation:
     """:func:`align_one` as the Figure-9 record."""
     lik, post, degenerate = align_one(
-        layout, cell, goals, weights, goal_index, prior, config, mask, stacklevel=3
+        layout, cell, evidence, prior, config, table, mask, stacklevel=3
     )
     return Explanation(
         cell=cell,
         human_action=human_action,
-        goals=goals,
-        goal_probs=tuple(weights),
-        goal=goals[goal_index],
+        goals=evidence.goals,
+        goal_probs=tuple(evidence.weights),
+        goal=evidence.goals[evidence.goal],
         likelihoods=tuple(lik),
         prior=tuple(prior),
         posterior=tuple(post),
@@ -214,8 +229,9 @@ def explain_step(
     here = cell_tuple(layout, cell, "cell")
     code, reached = human_next(layout, here, human_action)
     goal_cells = goal_tuple(layout, goals)
-    _, table = weight_table(config.beta, layout.rings + layout.n_sectors + 1)
+    table = table_for(layout, config.beta)
     weights, best = goal_probs_one(reached, goal_cells, table)
+    evidence = Evidence(goal_cells, weights, best)
     return explain_one(
-        layout, here, code, goal_cells, weights, best, prior_list(prior), config, mask_list(mask)
+        layout, here, code, evidence, prior_list(prior), config, table, mask_list(mask)
     )

@@ -26,8 +26,15 @@ from shared_autonomy.inference.checks import (
 )
 from shared_autonomy.inference.config import DEFAULT_CONFIG, InferenceConfig
 from shared_autonomy.inference.explanation import Explanation
-from shared_autonomy.inference.one_state import align_one, explain_one, goal_probs_one
-from shared_autonomy.inference.weights import weight_table
+from shared_autonomy.inference.one_state import (
+    Evidence,
+    align_one,
+    explain_one,
+    goal_probs_one,
+    table_for,
+)
+
+_NOTHING_HELD = Evidence((), [], 0)
 
 
 class StepAlignment(NamedTuple):
@@ -89,15 +96,13 @@ class ShortHorizonStep:
     def __init__(self, band: Layout | WorldTables, config: InferenceConfig | None = None):
         self.layout = layout_of(band)
         self.config = config or DEFAULT_CONFIG
-        self._table = weight_table(self.config.beta, self.layout.rings + self.layout.n_sectors + 1)[
-            1
-        ]
+        self._table = table_for(self.layout, self.config.beta)
         self._goal: Cell | None = None
         self._human_action = -1
         self._goals: tuple[Cell, ...] = ()
         self._belief: dict[Cell, float] = {}
         self._space_seen: tuple[Cell, ...] | None = None
-        self._held: tuple[tuple[Cell, ...], list[float], int] = ((), [], 0)
+        self._held = _NOTHING_HELD
         self.opened_at: Cell | None = None
         """The cell where the open SH step began (``None`` while closed)."""
         self.close_reason: CloseReason | None = None
@@ -167,16 +172,15 @@ class ShortHorizonStep:
         held = self._held_at(cell, goal_space)
         if held is None:
             return None
-        here, goals, weights, best = held
+        here, evidence = held
         return explain_one(
             self.layout,
             here,
             self._human_action,
-            goals,
-            weights,
-            best,
+            evidence,
             prior_list(prior),
             self.config,
+            self._table,
             mask_list(mask),
         )
 
@@ -200,25 +204,24 @@ class ShortHorizonStep:
         held = self._held_at(cell, goal_space)
         if held is None:
             return None
-        here, goals, weights, best = held
+        here, evidence = held
         lik, post, _ = align_one(
             self.layout,
             here,
-            goals,
-            weights,
-            best,
+            evidence,
             prior_list(prior),
             self.config,
+            self._table,
             mask_list(mask),
             stacklevel=2,
         )
-        return StepAlignment(goals[best], lik, post)
+        return StepAlignment(evidence.goals[evidence.goal], lik, post)
 
     def _held_at(
         self, cell: Cell | Sequence[int], goal_space: Sequence[Cell] | Sequence[Sequence[int]]
-    ) -> tuple[Cell, tuple[Cell, ...], list[float], int] | None:
-        """``(s, goals held, their weights, index of g*)``, or ``None`` (closing the step)
-        when it is closed, ``s`` is ``g*``, or ``g*`` left the goal space."""
+    ) -> tuple[Cell, Evidence] | None:
+        """``(s, what the step holds of the current goal space)``, or ``None`` (closing the
+        step) when it is closed, ``s`` is ``g*``, or ``g*`` left the goal space."""
         if self._goal is None:
             return None
         here = cell_tuple(self.layout, cell, "cell")
@@ -244,13 +247,13 @@ class ShortHorizonStep:
                     total += w
                 weights = [w / total for w in weights]
             self._space_seen = goals
-            self._held = (held, weights, held.index(self._goal))
-        return (here, *self._held)
+            self._held = Evidence(held, weights, held.index(self._goal))
+        return here, self._held
 
     def _forget_space(self) -> None:
         """Drop the goal space last seen, and what the open step held of it."""
         self._space_seen = None
-        self._held = ((), [], 0)
+        self._held = _NOTHING_HELD
 
     def close(self, reason: CloseReason = CloseReason.CLOSED) -> None:
         """End the open SH step (no-op while closed); the belief is kept for ``accumulate``."""
