@@ -123,6 +123,8 @@ def goal_probabilities(
     candidates = cells_array(goals, "goals")
     if candidates.ndim < 2:
         raise ConfigError(f"goals has shape {candidates.shape}; expected (G, 2) or (..., G, 2)")
+    # geometry.manhattan_many written out by column: its sum over the length-2 axis is ~7x
+    # slower on a batch of 4,096 states (the same integers either way).
     distance = np.abs(reached[..., None, 0] - candidates[..., 0]) + np.abs(
         reached[..., None, 1] - candidates[..., 1]
     )
