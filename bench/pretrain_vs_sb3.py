@@ -28,6 +28,7 @@ import torch
 from shared_autonomy.env import FellerBuncherEnv
 from shared_autonomy.planner import optimal_return
 from shared_autonomy.policy import Policy
+from shared_autonomy.ppo import single_threaded_blas
 from shared_autonomy.pretrain import (
     NoopOnInvalidAction,
     OperatorModelConfig,
@@ -35,7 +36,6 @@ from shared_autonomy.pretrain import (
     evaluate_greedy,
     pretrain,
 )
-from shared_autonomy.sppo import single_threaded_blas
 
 SOLVED = 0.95
 

@@ -20,10 +20,11 @@ from shared_autonomy.sppo import (
     SharedPPO,
     SPPOConfig,
     UpdateRejectedWarning,
-    _Batch,
-    _Engine,
+    UpdateSamples,
     gae,
+    update_samples,
 )
+from shared_autonomy.sppo.engine import Engine
 from shared_autonomy.transitions import Source, Transition
 
 
@@ -179,21 +180,20 @@ def test_engine_gradient_equals_torch_autograd(config: PolicyConfig) -> None:
     mask[:3, 3] = False
     mask[5, 0] = False
     action = np.array([0, 1, 2, 0, 3, 1, 2])
-    batch = _Batch(
-        obs,
-        mask,
-        np.where(mask, 0.0, -1e30).astype(np.float32),
-        action,
-        rng.normal(size=n).astype(np.float32),
-        rng.uniform(0.2, 1, n).astype(np.float32),
-        rng.uniform(0.5, 1, n).astype(np.float32),
-        rng.normal(size=n).astype(np.float32),
+    batch = UpdateSamples(
+        obs=obs,
+        mask_add=np.where(mask, 0.0, -1e30).astype(np.float32),
+        action=action,
+        advantage=rng.normal(size=n).astype(np.float32),
+        anchor=rng.uniform(0.2, 1, n).astype(np.float32),
+        weight=rng.uniform(0.5, 1, n).astype(np.float32),
+        target=rng.normal(size=n).astype(np.float32),
         # Sample 4 is an overridden one (no value regression on it); 1, 3 and 5 are re-used
         # ones weighted by their priority.
-        np.array([1, 0.5, 1, 0.8, 0, 0.3, 1], dtype=np.float32),
+        value_weight=np.array([1, 0.5, 1, 0.8, 0, 0.3, 1], dtype=np.float32),
     )
     cfg = SPPOConfig(entropy_coef=0.05, value_coef=0.7, clip_range=0.2)
-    engine = _Engine(policy, cfg)
+    engine = Engine(policy, cfg)
     terms, _ = engine.evaluate(batch)
     engine.gradient(batch, np.arange(n))
 
@@ -324,10 +324,10 @@ def test_a_fresh_choice_of_the_person_is_anchored_on_the_current_policy() -> Non
         step(obs, mask, probs, 2, Source.AUTONOMY, float(probs[2]), 1.0, obs, 0, 2),
     ]
     adv = np.array([-1.0, 1.0, 0.5])
-    ours = SharedPPO()._batch(policy, episode, adv, adv, [])
+    ours = update_samples(SPPOConfig(), policy, episode, adv, adv, [])
     np.testing.assert_allclose(ours.anchor, [probs[0], probs[1], probs[2]], rtol=1e-6)
-    stored = SharedPPO(SPPOConfig(human_choice_anchor="behaviour"))._batch(
-        policy, episode, adv, adv, []
+    stored = update_samples(
+        SPPOConfig(human_choice_anchor="behaviour"), policy, episode, adv, adv, []
     )
     np.testing.assert_allclose(stored.anchor, [probs[0], 1.0, probs[2]], rtol=1e-6)
     with pytest.raises(ConfigError, match="human_choice_anchor"):
@@ -347,20 +347,22 @@ def test_reused_samples_are_importance_corrected_and_priority_weighted() -> None
     ppo = SharedPPO(SPPOConfig(human_choice_anchor="behaviour"))
     u = buffer.priority_weights()
     np.testing.assert_allclose(u, [1.0, 0.3**0.6])  # expert action 1.0, +1 rating 0.3
-    batch = ppo._batch(policy, [], np.zeros(0), np.zeros(0), buffer.retained, u)
+    batch = update_samples(ppo.config, policy, [], np.zeros(0), np.zeros(0), buffer.retained, u)
     np.testing.assert_allclose(batch.anchor, [probs[1], probs[2]], rtol=1e-6)
     # human: w = π_old/1; SHFT with μ = 0.01 < π_old: truncated at c̄ = 1; times u
     np.testing.assert_allclose(batch.weight, [probs[1], 0.3**0.6], rtol=1e-6)
     # The default anchors the person's own choice on π_old with weight 1 (times u).
-    default = SharedPPO()._batch(policy, [], np.zeros(0), np.zeros(0), buffer.retained, u)
+    default = update_samples(SPPOConfig(), policy, [], np.zeros(0), np.zeros(0), buffer.retained, u)
     np.testing.assert_allclose(default.weight, [1.0, 0.3**0.6], rtol=1e-6)
     np.testing.assert_allclose(batch.value_weight, u, rtol=1e-6)
     value = float(policy.value(obs))
     expected = np.array([3.0 - value, 4.0 - value])
     np.testing.assert_allclose(batch.advantage, expected / np.sqrt(np.mean(expected**2)), rtol=1e-5)
     # Without priority weights (α = 0): the truncated weights alone, bit for bit.
-    flat = ppo._batch(policy, [], np.zeros(0), np.zeros(0), buffer.retained, np.ones(2))
-    plain = ppo._batch(policy, [], np.zeros(0), np.zeros(0), buffer.retained)
+    flat = update_samples(
+        ppo.config, policy, [], np.zeros(0), np.zeros(0), buffer.retained, np.ones(2)
+    )
+    plain = update_samples(ppo.config, policy, [], np.zeros(0), np.zeros(0), buffer.retained)
     np.testing.assert_array_equal(flat.weight, plain.weight)
     np.testing.assert_array_equal(plain.value_weight, [1.0, 1.0])
 
@@ -436,16 +438,16 @@ def test_nan_midway_rolls_back_every_step(monkeypatch: pytest.MonkeyPatch) -> No
     episode = override_episode(policy, 0, Action.R, Action.F)
     digest = policy.weights_sha256()
     calls = {"n": 0}
-    original = _Engine.epoch
+    original = Engine.epoch
 
-    def poisoned(self: _Engine, batch: _Batch, order: np.ndarray) -> tuple[int, bool, float]:
+    def poisoned(self: Engine, batch: UpdateSamples, order: np.ndarray) -> tuple[int, bool, float]:
         result = original(self, batch, order)
         calls["n"] += 1
         if calls["n"] == 2:  # after two passes of Adam steps have moved the flat parameters
             self.theta[0] = np.nan
         return result
 
-    monkeypatch.setattr(_Engine, "epoch", poisoned)
+    monkeypatch.setattr(Engine, "epoch", poisoned)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         stats = SharedPPO(SPPOConfig(target_kl=math.inf, plateau_tol=0.0)).update(
@@ -464,11 +466,11 @@ def test_a_non_finite_gradient_stops_the_pass_before_its_step() -> None:
     episode = override_episode(policy, 0, Action.R, Action.F)
     ppo = SharedPPO()
     adv, targets = ppo.advantages(policy, episode)
-    batch = ppo._batch(policy, episode, adv, targets, [])
+    batch = update_samples(ppo.config, policy, episode, adv, targets, [])
     batch.obs[7, 0] = np.inf  # the second minibatch (samples 5..9) meets it
-    engine = _Engine(policy, ppo.config)
+    engine = Engine(policy, ppo.config)
     theta = engine.theta.copy()
-    steps, ok, _ = engine.epoch(batch, np.arange(len(batch)))
+    steps, ok, _ = engine.epoch(batch, np.arange(batch.size))
     assert (steps, ok) == (1, False)
     assert engine.step_count == 1
     assert not np.array_equal(engine.theta, theta)  # the first step was taken

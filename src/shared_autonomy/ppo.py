@@ -1,4 +1,5 @@
-"""What pre-training and the shared PPO have in common: the PPO hyper-parameters and GAE.
+"""What pre-training and the shared PPO have in common: the PPO hyper-parameters, GAE, and
+single-threaded BLAS for their small matrices.
 
 Both of the package's PPO loops, pre-training π0 on the batched world
 (:mod:`shared_autonomy.pretrain`) and the long-horizon update on one episode with the human in
@@ -16,7 +17,10 @@ compute advantages with the one :func:`gae`.
 from __future__ import annotations
 
 import math
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -106,4 +110,23 @@ def gae(
     return advantages, advantages + values
 
 
-__all__ = ["PPOConfig", "gae"]
+@lru_cache(maxsize=1)
+@lru_cache(maxsize=1)
+def _blas_controller() -> Any:
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:  # optional: only the speed of large batches depends on it
+        return None
+    return ThreadpoolController()
+
+
+def single_threaded_blas() -> AbstractContextManager[Any]:
+    """Limit BLAS to one thread: the update's matrices are tiny, and a multi-threaded BLAS
+    on a busy machine spends far longer synchronising threads than multiplying."""
+    controller = _blas_controller()
+    if controller is None:
+        return nullcontext()
+    return controller.limit(limits=1, user_api="blas")  # type: ignore[no-any-return]
+
+
+__all__ = ["PPOConfig", "gae", "single_threaded_blas"]

@@ -48,7 +48,7 @@ from shared_autonomy.env.geometry import manhattan, next_cell
 from shared_autonomy.env.layout import Cell
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.operators.simulated import OperatorParams, SimulatedOperator, grabs_other
-from shared_autonomy.sppo import single_threaded_blas
+from shared_autonomy.ppo import single_threaded_blas
 
 from .records import DirectWindow, EpisodeAnswers, ProposalAnswer
 

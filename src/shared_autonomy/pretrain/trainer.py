@@ -19,11 +19,10 @@ from shared_autonomy.env.actions import N_ACTIONS
 from shared_autonomy.env.geometry import deviations
 from shared_autonomy.planner import optimal_return
 from shared_autonomy.policy import Policy
-from shared_autonomy.ppo import gae
+from shared_autonomy.ppo import gae, single_threaded_blas
 from shared_autonomy.pretrain.config import PretrainConfig
 from shared_autonomy.pretrain.evaluation import Evaluation, PretrainResult, evaluate_greedy
 from shared_autonomy.pretrain.operators import VectorOperatorModel
-from shared_autonomy.sppo import single_threaded_blas
 
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
