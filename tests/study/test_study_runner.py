@@ -292,9 +292,9 @@ def test_a_study_that_stops_early_raises_study_incomplete(
     policy_path: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     from shared_autonomy.errors import StudyIncomplete
-    from shared_autonomy.study import runner
+    from shared_autonomy.study import executors
 
-    monkeypatch.setattr(runner, "_run_serial", lambda specs, store, progress: [])
+    monkeypatch.setattr(executors, "run_serial", lambda specs, store, progress: [])
     with pytest.raises(StudyIncomplete, match="rerun to resume it"):
         run_study(small(policy_path), str(tmp_path / "a.sqlite"))
 

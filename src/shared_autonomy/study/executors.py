@@ -1,0 +1,77 @@
+"""Where a study's runs execute: one after the other in this process, a local process pool, or
+Ray tasks; each may draw progress bars by polling the database meanwhile."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
+from multiprocessing import get_context
+
+from shared_autonomy.errors import DependencyNotInstalled
+from shared_autonomy.store.database import StudyStore
+from shared_autonomy.study.run import RunSpec, RunSummary, execute_run
+
+Progress = Callable[[StudyStore, Sequence[RunSpec], Callable[[], bool]], None]
+"""Called with the store, the runs and a ``done()`` probe while the runs execute (it may poll
+the database to draw progress bars; see :mod:`shared_autonomy.cli.study`)."""
+
+
+def run_serial(
+    specs: Sequence[RunSpec],
+    store: StudyStore,
+    progress: Progress | None,
+) -> list[RunSummary]:
+    if progress is None:
+        return [execute_run(spec) for spec in specs]
+    # Runs go in a thread so that the progress bars can poll the database meanwhile.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        future = pool.submit(lambda: [execute_run(spec) for spec in specs])
+        progress(store, specs, future.done)
+        return future.result()
+
+
+def run_pool(
+    specs: Sequence[RunSpec],
+    workers: int,
+    store: StudyStore,
+    progress: Progress | None,
+) -> list[RunSummary]:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        futures = [pool.submit(execute_run, spec) for spec in specs]
+        if progress is not None:
+            progress(store, specs, lambda: all(f.done() for f in futures))
+        return [f.result() for f in as_completed(futures)]
+
+
+def run_ray(
+    specs: Sequence[RunSpec],
+    workers: int,
+    address: str | None,
+    store: StudyStore,
+    progress: Progress | None,
+) -> list[RunSummary]:
+    try:
+        import ray
+    except ModuleNotFoundError:
+        raise DependencyNotInstalled("Ray", "ray", "needed by --backend ray") from None
+    started = False
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        started = True
+    try:
+        task = ray.remote(num_cpus=1)(execute_run)
+        refs = [task.remote(spec) for spec in specs]
+        if progress is not None:
+
+            def finished() -> bool:
+                ready, _ = ray.wait(refs, num_returns=len(refs), timeout=0)
+                return len(ready) == len(refs)
+
+            progress(store, specs, finished)
+        return list(ray.get(refs))
+    finally:
+        if started:
+            ray.shutdown()

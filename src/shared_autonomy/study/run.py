@@ -1,0 +1,213 @@
+"""One run: a participant in one experiment, ``N_s`` episodes with a long-horizon update after
+each where the experiment learns, resumed from its last complete episode, then the
+questionnaire."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from shared_autonomy.buffer import SharedRolloutBuffer
+from shared_autonomy.channels import get_experiment
+from shared_autonomy.env.feller_buncher import FellerBuncherEnv
+from shared_autonomy.env.layout import load_layout
+from shared_autonomy.errors import ConfigError
+from shared_autonomy.operators.base import Operator
+from shared_autonomy.operators.population import Participant
+from shared_autonomy.policy.shipped import resolve_policy
+from shared_autonomy.robot import make_backend
+from shared_autonomy.session import EpisodeResult, Session
+from shared_autonomy.sppo import SharedPPO
+from shared_autonomy.store.checkpoint import RunState
+from shared_autonomy.store.database import EpisodeMetrics, StudyStore
+from shared_autonomy.study.config import StudyConfig
+from shared_autonomy.study.questionnaire import (
+    ITEMS,
+    SCALE,
+    STYLE_SD,
+    Experience,
+    synthetic_answers,
+)
+from shared_autonomy.study.seeding import HumanParticipant, derive_seed
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything a worker needs to execute one run (picklable)."""
+
+    db: str
+    run_id: int
+    participant: Participant | HumanParticipant
+    participant_index: int
+    experiment: str
+    experiment_index: int
+    config: StudyConfig
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    run_id: int
+    participant: str
+    experiment: str
+    episodes: int
+    replayed: int
+    """Half-written episodes found at start, deleted and replayed."""
+    resumed_from: int | None
+    """LH step of the checkpoint the run continued from, if it was resumed."""
+
+
+def metrics_of(result: EpisodeResult) -> EpisodeMetrics:
+    return EpisodeMetrics(
+        success=result.success,
+        truncated=result.truncated,
+        episode_length=result.length,
+        executed=result.executed,
+        positives=result.positives,
+        negatives=result.negatives,
+        overrides_count=result.overrides,
+        direct_actions=result.direct_actions,
+        shown=result.shown,
+        satisfaction=result.satisfaction,
+        overrides=result.override_rate,
+        satisfaction_per_length=result.satisfaction_per_length,
+        overrides_per_length=result.overrides_per_length,
+        task_return=result.task_return,
+        elapsed_s=result.elapsed,
+    )
+
+
+def execute_run(
+    spec: RunSpec,
+    on_episode: Callable[[int], None] | None = None,
+    operator: Operator | None = None,
+    questionnaire: Callable[[RunSpec], Mapping[int, int]] | None = None,
+) -> RunSummary:
+    """Run (or resume) one participant × experiment, writing every step to the database.
+
+    Args:
+        on_episode: called with the LH step after each episode is stored.
+        operator: who answers the prompts; default the simulated participant's operator.
+            The console passes its :class:`~shared_autonomy.console.WebOperator`.
+        questionnaire: asks the Table-3 items after the last episode and returns scores
+            1..7 per item, stored as real answers (``synthetic = False``); default the
+            synthetic answers of a simulated participant.
+    """
+    import torch
+
+    torch.set_num_threads(1)
+    config = spec.config
+    store = StudyStore(spec.db)
+    try:
+        if store.run_status(spec.run_id) == "done":
+            return RunSummary(spec.run_id, spec.participant.name, spec.experiment, 0, 0, None)
+        replayed = store.discard_incomplete(spec.run_id)
+        keys = (config.seed, spec.participant_index, spec.experiment_index)
+        resumed, start = _start_state(store, spec)
+        first = 0 if resumed is None else resumed + 1
+        policy = start.policy
+        experiment = get_experiment(spec.experiment)
+        env = FellerBuncherEnv(layout=config.layout, encoder=policy.encoder_name)
+        if operator is None:
+            operator = spec.participant.operator()
+        backend = make_backend(config.robot, env.layout)
+        session = Session(
+            env, policy, operator, experiment, inference=config.inference, backend=backend
+        )
+        learns = config.lhft and experiment.lhft
+        for lh_step in range(first, config.episodes):
+            seed = derive_seed(*keys, lh_step, "episode")
+            _run_episode(store, spec.run_id, lh_step, seed, session, start, learns)
+            if on_episode is not None:
+                on_episode(lh_step)
+        if questionnaire is None:
+            _questionnaire(store, spec)
+        else:
+            store.add_questionnaire(spec.run_id, _checked_scores(questionnaire(spec)), False)
+        store.finish_run(spec.run_id)
+        return RunSummary(
+            spec.run_id,
+            spec.participant.name,
+            spec.experiment,
+            config.episodes - first,
+            replayed,
+            resumed,
+        )
+    finally:
+        store.close()
+
+
+def _run_episode(
+    store: StudyStore,
+    run_id: int,
+    lh_step: int,
+    seed: int,
+    session: Session,
+    state: RunState,
+    learns: bool,
+) -> None:
+    """One LH step: the episode, step by step into the database; then the long-horizon update
+    (where ``learns``) and the metrics with the checkpoint, in one transaction."""
+    policy, sppo, buffer = state.policy, state.sppo, state.buffer
+    episode_id = store.begin_episode(run_id, lh_step, seed)
+    session.reset(seed=seed, episode=lh_step, lh_step=lh_step)
+    while not session.done:
+        store.add_steps(episode_id, session.step())
+    result = session.result()
+    session.operator.end_episode(result.success)
+    stats = sppo.update(policy, buffer, result.transitions).as_dict() if learns else None
+    checkpoint = (policy.weights_sha256(), policy.to_bytes(), state.to_bytes())
+    store.finish_episode(episode_id, metrics_of(result), stats, checkpoint)
+
+
+def _start_state(store: StudyStore, spec: RunSpec) -> tuple[int | None, RunState]:
+    """The LH step the run resumes after (``None``: a fresh start) and its state then."""
+    saved = store.last_state(spec.run_id)
+    if saved is not None:
+        return saved[0], RunState.from_bytes(saved[1], f"the resume state of run {spec.run_id}")
+    config = spec.config
+    keys = (config.seed, spec.participant_index, spec.experiment_index)
+    policy, _ = resolve_policy(config)
+    sppo = SharedPPO(replace(config.sppo, seed=derive_seed(*keys, 0, "sppo")))
+    return None, RunState(policy, sppo, SharedRolloutBuffer(config.buffer))
+
+
+def _checked_scores(scores: Mapping[int, int]) -> dict[int, int]:
+    """Real answers: every Table-3 item once, each an integer on the 7-point scale."""
+    low, high = SCALE
+    if sorted(scores) != sorted(ITEMS):
+        raise ConfigError(
+            f"questionnaire answers name items {sorted(scores)}; answer items {sorted(ITEMS)}"
+        )
+    for item, score in scores.items():
+        if isinstance(score, bool) or not isinstance(score, int) or not low <= score <= high:
+            raise ConfigError(f"questionnaire item {item} = {score!r} must be {low}..{high}")
+    return dict(scores)
+
+
+def _questionnaire(store: StudyStore, spec: RunSpec) -> None:
+    """The synthetic Table-3 answers, from what the person experienced after the warm-up."""
+    from sqlalchemy import select
+
+    from shared_autonomy.store import schema
+
+    episode = schema.Episode
+    with store.session() as s:
+        rows = s.execute(
+            select(
+                episode.lh_step, episode.satisfaction, episode.overrides, episode.direct_actions
+            ).where(episode.run_id == spec.run_id, episode.status == "complete")
+        ).all()
+    kept = [row[1:] for row in rows if row[0] >= 1] or [row[1:] for row in rows]
+    plans = max(len(load_layout(spec.config.layout).objects), 1)
+    experience = Experience(
+        satisfaction=float(np.mean([k[0] for k in kept])),
+        override_rate=float(np.mean([k[1] for k in kept])),
+        steering=float(np.mean([min(1.0, (k[2] or 0) / plans) for k in kept])),
+    )
+    keys = (spec.config.seed, spec.participant_index, spec.experiment_index)
+    rng = np.random.default_rng(derive_seed(*keys, 0, "questionnaire"))
+    style_seed = derive_seed(spec.config.seed, spec.participant_index, 0, 0, "bias")
+    style = float(np.random.default_rng(style_seed).normal(0.0, STYLE_SD))
+    store.add_questionnaire(spec.run_id, synthetic_answers(experience, rng, style), synthetic=True)
