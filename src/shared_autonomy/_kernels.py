@@ -1,5 +1,7 @@
 """Compiled MLP kernels behind the per-step decision (Block VI) and the update (Block X).
 
+(Over ~400 lines: the kernels share private inlined helpers that numba must see in one module.)
+
 The actor and critic are small MLPs (2 × 64 by default), evaluated on one state per
 protocol step and trained on minibatches of five. At that size a numpy call's fixed
 overhead (about a microsecond) costs more than its arithmetic, so these loops are compiled
@@ -223,6 +225,8 @@ def _minibatch(
     work: Any,
     acts: Any,
 ) -> int:
+    # Longer than ~60 lines: one compiled loop, forward and backward through both towers,
+    # kept in one function so that numba keeps the work arrays in registers and cache.
     n = samples.shape[0]
     grad[:] = 0.0
     n_actions = actor[actor.shape[0] - 1, 1]

@@ -20,6 +20,7 @@ from shared_autonomy.pretrain import (
 
 
 def add_parser(commands: Any) -> None:
+    # Longer than ~60 lines: one declaration per flag, read top to bottom like --help.
     parser = commands.add_parser(
         "pretrain",
         help="train a base policy π0 by PPO on the batched world and write a checkpoint",

@@ -59,7 +59,6 @@ from shared_autonomy.env.feller_buncher import FellerBuncherEnv
 from shared_autonomy.env.geometry import next_cell
 from shared_autonomy.inference import InferenceConfig, ShortHorizonStep
 from shared_autonomy.operators.base import EpisodeStart, Operator
-from shared_autonomy.rewards import RewardTerms, reward_terms
 from shared_autonomy.robot.backend import RobotBackend
 from shared_autonomy.session.decision import Decision, PolicyLike, behaviour_prob
 from shared_autonomy.session.records import make_transition, world_view_of
@@ -333,30 +332,13 @@ class Session:
             self._robot_moves -= 1
 
     def _record(
-        self,
-        shown: Decision,
-        action: int,
-        source: Source,
-        behaviour: float,
-        terms: RewardTerms,
-        satisfaction: int,
-        human: int | None,
-        **outcome: Any,
+        self, shown: Decision, action: int, source: Source, behaviour: float, **outcome: Any
     ) -> Transition:
         step = len(self.transitions) + len(self._pending)
         return make_transition(
-            self.experiment,
-            shown,
-            action,
-            source,
-            behaviour,
-            terms,
-            satisfaction,
-            human,
-            episode=self.episode,
-            step=step,
+            self.experiment, shown, action, source, behaviour, episode=self.episode, step=step,
             **outcome,
-        )
+        )  # fmt: skip
 
     def _overridden(
         self,
@@ -367,15 +349,14 @@ class Session:
         satisfaction: int,
         human: int | None,
     ) -> Transition:
-        terms = reward_terms(self.experiment, 0.0, action, human, satisfaction, override=True)
         return self._record(
             shown,
             action,
             Source.OVERRIDDEN,
             behaviour,
-            terms,
-            satisfaction,
-            human,
+            satisfaction=satisfaction,
+            human=human,
+            r1=0.0,
             cell=self.env.cell,
             next_obs=shown.obs,
             terminated=False,
@@ -405,17 +386,14 @@ class Session:
         self._plan_start = bool(info["unloaded"])
         self._terminated, self._truncated = terminated, truncated
         self._ended = terminated or truncated
-        terms = reward_terms(
-            self.experiment, float(r1), action, human, satisfaction, override=False
-        )
         return self._record(
             shown,
             action,
             source,
             behaviour,
-            terms,
-            satisfaction,
-            human,
+            satisfaction=satisfaction,
+            human=human,
+            r1=float(r1),
             cell=cell,
             next_obs=next_obs,
             terminated=terminated,

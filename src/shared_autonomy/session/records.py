@@ -7,7 +7,7 @@ from typing import Any
 
 from shared_autonomy.channels import ExperimentConfig, WorldView
 from shared_autonomy.env.feller_buncher import FellerBuncherEnv
-from shared_autonomy.rewards import RewardTerms, total_reward
+from shared_autonomy.rewards import reward_terms, total_reward
 from shared_autonomy.session.decision import Decision
 from shared_autonomy.transitions import Source, Transition
 
@@ -36,17 +36,20 @@ def make_transition(
     action: int,
     source: Source,
     behaviour: float,
-    terms: RewardTerms,
     satisfaction: int,
     human: int | None,
     *,
+    r1: float,
+    override: bool = False,
     episode: int,
     step: int,
     **outcome: Any,
 ) -> Transition:
-    """The record of ``action`` decided as ``shown``; ``outcome`` holds ``cell``, ``next_obs``,
-    ``terminated``, ``truncated``, ``info`` and, for an overridden action, ``override`` and
-    ``proposed_by``."""
+    """The record of ``action`` decided as ``shown``, its reward terms from the task reward
+    ``r1``, the rating, the deviation from ``human`` and the ``override``; ``outcome`` holds
+    ``cell``, ``next_obs``, ``terminated``, ``truncated``, ``info`` and, for an overridden
+    action, ``proposed_by``."""
+    terms = reward_terms(experiment, r1, action, human, satisfaction, override=override)
     return Transition(
         obs=shown.obs,
         mask=shown.mask,
@@ -68,5 +71,6 @@ def make_transition(
         goal=shown.goal,
         prior=shown.prior,
         likelihood=shown.likelihood,
+        override=override,
         **outcome,
     )
