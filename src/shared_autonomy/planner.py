@@ -197,6 +197,14 @@ def _start_index(tables: WorldTables, start: Cell | None) -> int:
     return int(_index(tables, first.cell, first.carried, first.on_ground)[0])
 
 
+def optimal_values(layout: str | Path | Layout) -> NDArray[np.float64]:
+    """The optimal task return from every state of :func:`state_space_model` with the layout's
+    step budget less one left: what an action's successor is worth (read-only, cached)."""
+    layout = load_layout(layout)
+    values: NDArray[np.float64] = _cached_values(layout, layout.max_steps)[layout.max_steps - 1]
+    return values
+
+
 def optimal_return(layout: str | Path | Layout, max_steps: int | None = None) -> float:
     """The optimal task return R1 from the layout's start: the "solved" reference."""
     return optimal_plan(layout, max_steps=max_steps).optimal_return

@@ -1,0 +1,40 @@
+"""Arbitration: how the autonomy's proposal is made from π0 and the human's inputs (Block VII and
+its alternatives).
+
+- :mod:`.base`: the interface (:class:`Situation` in, :class:`Arbitrated` out), ``none``;
+- :mod:`.adapting`: the paper's policy adapting by SHFT (Eqs. 1–3);
+- :mod:`.blend`: policy blending (Dragan & Srinivasa, IJRR 2013);
+- :mod:`.hindsight`: hindsight optimisation (Javdani et al., RSS 2015 / IJRR 2018);
+- :mod:`.copilot`: the Q-threshold copilot (Reddy, Dragan & Levine, RSS 2018);
+- :mod:`.values`: the planner's task values they read; :mod:`.registry`: names and settings.
+"""
+
+from shared_autonomy.arbitration.adapting import Adapting
+from shared_autonomy.arbitration.base import (
+    Arbitrated,
+    Arbitration,
+    NoArbitration,
+    Situation,
+    make_arbitration,
+)
+from shared_autonomy.arbitration.blend import BlendConfig, PolicyBlending
+from shared_autonomy.arbitration.copilot import CopilotConfig, QThresholdCopilot
+from shared_autonomy.arbitration.hindsight import HindsightConfig, HindsightOptimisation
+from shared_autonomy.arbitration.registry import ARBITRATIONS, settings_of
+
+__all__ = [
+    "ARBITRATIONS",
+    "Adapting",
+    "Arbitrated",
+    "Arbitration",
+    "BlendConfig",
+    "CopilotConfig",
+    "HindsightConfig",
+    "HindsightOptimisation",
+    "NoArbitration",
+    "PolicyBlending",
+    "QThresholdCopilot",
+    "Situation",
+    "make_arbitration",
+    "settings_of",
+]

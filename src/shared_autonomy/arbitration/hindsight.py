@@ -1,0 +1,61 @@
+"""Hindsight optimisation (Javdani, Srinivasa & Bagnell, "Shared autonomy via hindsight
+optimization", RSS 2015; Javdani et al., IJRR 2018).
+
+Shared autonomy as a POMDP over the user's goal, approximated by assuming the goal is revealed
+after the next step: the assistance takes ``argmin_a Σ_g p(g | history) Q_g(s, a)`` in cost terms,
+i.e. the action of best expected value under the goal posterior.
+
+Adapted to discrete task-level actions: ``Q_g`` is the planner's value of moving with ``a`` and
+then going straight to ``g`` (minus option times, :class:`~.values.GoalValues`); the posterior is
+the Boltzmann goal inference of the direct actions so far (:mod:`shared_autonomy.inference`),
+uniform over the goal space before any. The proposal ranks actions by expected value through a
+softmax of temperature ``temperature`` (seconds) — its ``argmax`` is hindsight optimisation's
+action — floored by π0 (:func:`~.base.with_floor`) so that every action keeps a probability.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from shared_autonomy.arbitration.base import Arbitrated, Situation, with_floor
+from shared_autonomy.arbitration.values import GoalValues
+from shared_autonomy.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class HindsightConfig:
+    temperature: float = 0.1
+    """Softmax temperature over expected values, s (only the ranking below the best action
+    depends on it; ours)."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.temperature) and self.temperature > 0):
+            raise ConfigError(
+                f"arbitration 'hindsight': temperature = {self.temperature} must be positive"
+            )
+
+
+class HindsightOptimisation:
+    """``argmax_a Σ_g p(g | history) Q_g(s, a)``."""
+
+    name = "hindsight"
+
+    def __init__(self, values: GoalValues, config: HindsightConfig | None = None) -> None:
+        self.values = values
+        self.config = config or HindsightConfig()
+
+    def arbitrate(self, situation: Situation) -> Arbitrated:
+        s = situation
+        belief = s.belief()
+        expected = np.zeros(4)
+        for goal, p in belief.items():
+            if p > 0.0:
+                expected += p * self.values.q(s.cell, goal)
+        expected = np.where(s.mask, expected, -np.inf)
+        scores = np.exp((expected - expected.max()) / self.config.temperature)
+        probs = scores / scores.sum()
+        goal = max(belief, key=lambda g: belief[g])
+        return Arbitrated(with_floor(probs, s), goal=goal, assisted=True)
