@@ -44,7 +44,7 @@ def ours(n: int) -> list[float]:
         decision = session.decide()
         Prompt(
             Moment.PROPOSAL,
-            Allowed(satisfaction=True, override=True),
+            Allowed(rating=True, override=True),
             session.world_view(),
             "EXP-5",
             0,

@@ -62,7 +62,7 @@ def make_episode(policy: Policy, n_steps: int, rng: np.random.Generator, episode
                     False,
                     episode,
                     len(out),
-                    satisfaction=-1,
+                    rating=-1,
                     override=True,
                 )
             )
@@ -90,7 +90,7 @@ def make_episode(policy: Policy, n_steps: int, rng: np.random.Generator, episode
                 truncated,
                 episode,
                 len(out),
-                satisfaction=0 if source is Source.HUMAN else int(r3),
+                rating=0 if source is Source.HUMAN else int(r3),
             )
         )
         obs = next_obs

@@ -42,7 +42,7 @@ def sample(
         False,
         episode,
         step,
-        satisfaction=rating,
+        rating=rating,
         override=override or source is Source.OVERRIDDEN,
     )
 

@@ -36,12 +36,12 @@ def test_experiments_are_table_2(name: str) -> None:
 
 
 def test_buttons_encode_to_signals() -> None:
-    assert from_buttons(good=True).signals == Signals(satisfaction=1)
-    assert from_buttons(bad=True, override=True).signals == Signals(override=True, satisfaction=-1)
+    assert from_buttons(good=True).signals == Signals(rating=1)
+    assert from_buttons(bad=True, override=True).signals == Signals(override=True, rating=-1)
     assert from_buttons(direct=3).signals == Signals(direct_action=3)
     assert from_buttons().signals is not None and from_buttons().signals.empty
     refused = from_buttons(good=True, bad=True)
-    assert refused.signals is None and "both satisfaction buttons" in (refused.reason or "")
+    assert refused.signals is None and "both rating buttons" in (refused.reason or "")
     assert "outside 0..3" in (from_buttons(direct=4).reason or "")
 
 
@@ -50,13 +50,13 @@ def test_buttons_encode_to_signals() -> None:
     [
         (
             Signals(direct_action=1),
-            Allowed(satisfaction=True, override=True),
+            Allowed(rating=True, override=True),
             "direct action is not allowed",
         ),
         (Signals(direct_action=9), Allowed(direct=True), "outside 0..3"),
         (Signals(override=True), Allowed(direct=True), "override is not allowed"),
-        (Signals(satisfaction=1), Allowed(direct=True), "satisfaction feedback is not allowed"),
-        (Signals(satisfaction=2), Allowed(satisfaction=True), "must be -1, 0 or +1"),
+        (Signals(rating=1), Allowed(direct=True), "a rating is not allowed"),
+        (Signals(rating=2), Allowed(rating=True), "must be -1, 0 or +1"),
     ],
 )
 def test_refusals_name_the_reason(signals: Signals, allowed: Allowed, reason: str) -> None:
@@ -65,7 +65,7 @@ def test_refusals_name_the_reason(signals: Signals, allowed: Allowed, reason: st
 
 
 def test_allowed_signals_pass() -> None:
-    assert check_signals(Signals(override=True, satisfaction=-1), Allowed(True, True)) is None
+    assert check_signals(Signals(override=True, rating=-1), Allowed(True, True)) is None
     assert check_signals(Signals(direct_action=0), Allowed(direct=True)) is None
     assert check_signals(Signals(), Allowed()) is None
 

@@ -12,7 +12,7 @@ from shared_autonomy.rewards import (
     deviation_term,
     live_terms,
     override_term,
-    satisfaction_term,
+    rating_term,
     total_reward,
 )
 
@@ -34,7 +34,7 @@ def test_deviation(a: Action, h: Action, e: float) -> None:
 def test_terms() -> None:
     assert deviation_term(Action.L, None) == 0.0
     assert deviation_term(Action.L, Action.R) == -1.0
-    assert satisfaction_term(-1) == -1.0 and satisfaction_term(0) == 0.0
+    assert rating_term(-1) == -1.0 and rating_term(0) == 0.0
     assert override_term(True) == -1.0 and override_term(False) == 0.0
 
 

@@ -65,7 +65,7 @@ def test_no_input_executes_the_argmax() -> None:
     prior = np.array(PAPER_PRIOR) * [1, 1, 1, 0]
     assert t.action == R and t.source is Source.AUTONOMY
     assert t.behaviour_prob == pytest.approx(prior[R] / prior.sum())
-    assert (t.r2, t.r3, t.r4, t.satisfaction, t.override) == (0.0, 0.0, 0.0, 0, False)
+    assert (t.r2, t.r3, t.r4, t.rating, t.override) == (0.0, 0.0, 0.0, 0, False)
     assert t.reward == pytest.approx(t.r1) and t.cell == (0, 0)
     assert session.env.cell == (0, -1)
 
@@ -76,15 +76,15 @@ def test_no_input_executes_the_argmax() -> None:
 def test_feedback_enters_r3_only_where_live_but_is_always_recorded(
     exp: str, rating: int, r3: float
 ) -> None:
-    session = _session(exp, [Signals(satisfaction=rating)])
+    session = _session(exp, [Signals(rating=rating)])
     session.reset(seed=0)
     [t] = session.step()
-    assert t.satisfaction == rating and t.r3 == r3
+    assert t.rating == rating and t.r3 == r3
     assert t.reward == pytest.approx(t.r1 + 8.0 * r3)
 
 
 def test_override_without_direct_action_takes_the_next_best() -> None:
-    session = _session("EXP-1", [Signals(override=True, satisfaction=-1)])
+    session = _session("EXP-1", [Signals(override=True, rating=-1)])
     session.reset(seed=0)
     before = session.env.observe()
     over, chosen = session.step()
@@ -124,7 +124,7 @@ def test_override_of_the_last_remaining_action_is_refused_and_changes_nothing() 
 
 
 def test_override_with_direct_action_executes_it_as_an_expert_sample() -> None:
-    script = [Signals(override=True, satisfaction=-1), Signals(direct_action=F)]
+    script = [Signals(override=True, rating=-1), Signals(direct_action=F)]
     session = _session("EXP-3", script)
     session.reset(seed=0)
     over, human = session.step()
@@ -177,10 +177,10 @@ def test_metrics_count_only_the_autonomous_actions_shown_and_keep_the_per_length
     # proposal rated -1 and overridden, the human's F executed; then a proposal rated +1.
     script = [
         Signals(),
-        Signals(satisfaction=1),
-        Signals(override=True, satisfaction=-1),
+        Signals(rating=1),
+        Signals(override=True, rating=-1),
         Signals(direct_action=F),
-        Signals(satisfaction=1),
+        Signals(rating=1),
     ]
     session = _session("EXP-5", script)
     session.reset(seed=0)
@@ -198,7 +198,7 @@ def test_metrics_count_only_the_autonomous_actions_shown_and_keep_the_per_length
 
 
 def test_without_direct_actions_both_definitions_agree() -> None:
-    session = _session("EXP-1", [Signals(satisfaction=1), Signals(satisfaction=-1)])
+    session = _session("EXP-1", [Signals(rating=1), Signals(rating=-1)])
     session.reset(seed=0)
     session.step()
     session.step()
@@ -251,9 +251,7 @@ def test_same_population_seed_gives_identical_episodes() -> None:
         out = []
         for episode in range(3):
             for t in session.run_episode(seed=100 + episode, episode=episode).transitions:
-                out.append(
-                    (t.action, t.source, t.satisfaction, t.override, t.direct_action, t.goal)
-                )
+                out.append((t.action, t.source, t.rating, t.override, t.direct_action, t.goal))
         return out
 
     assert run(5) == run(5)

@@ -342,7 +342,7 @@ def test_reused_samples_are_importance_corrected_and_priority_weighted() -> None
     buffer = SharedRolloutBuffer()
     buffer.add(step(obs, mask, probs, 1, Source.HUMAN, 1.0, 1.0, obs, 0, 0))
     rated = step(obs, mask, probs, 2, Source.SHFT, 0.01, 1.0, obs, 0, 1)
-    buffer.add(replace(rated, satisfaction=1))
+    buffer.add(replace(rated, rating=1))
     buffer.commit([3.0, 4.0])
     ppo = SharedPPO(SPPOConfig(human_choice_anchor="behaviour"))
     u = buffer.priority_weights()

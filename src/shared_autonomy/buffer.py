@@ -27,7 +27,7 @@ What is retained: the human signal a sample carries
       (its own likely action, which fresh on-policy data keeps teaching), so it is kept
       briefly, as an anchor against drifting away from what the person approved.
 
-    Ratings count in every experiment (``satisfaction`` is recorded whether or not R3 is in
+    Ratings count in every experiment (``rating`` is recorded whether or not R3 is in
     the reward). A sample with several signals takes its strongest; a sample with none (an
     autonomy proposal the person neither rated nor overrode) is not retained. A kind with
     base priority 0 is not retained either.
@@ -67,7 +67,7 @@ How priority enters the update
 ...     obs = np.zeros(3, dtype=np.float32)
 ...     return Transition(obs, np.ones(4, bool), np.full(4, 0.25), 0, source, 0.25,
 ...                       0.0, 0.0, 0.0, 0.0, 0.0, obs, False, False, step=step,
-...                       satisfaction=rating, override=source is Source.OVERRIDDEN)
+...                       rating=rating, override=source is Source.OVERRIDDEN)
 >>> buffer = SharedRolloutBuffer()
 >>> buffer.extend([sample(Source.AUTONOMY, 0), sample(Source.AUTONOMY, 1, rating=1),
 ...                sample(Source.OVERRIDDEN, 2, rating=-1), sample(Source.HUMAN, 3)])
@@ -102,9 +102,9 @@ class Signal(StrEnum):
     EXPERT_ACTION = "expert_action"
     """The person's direct action, executed (source ``human``)."""
     NEGATIVE_RATING = "negative_rating"
-    """``Transition.satisfaction`` = −1."""
+    """``Transition.rating`` = −1."""
     POSITIVE_RATING = "positive_rating"
-    """``Transition.satisfaction`` = +1."""
+    """``Transition.rating`` = +1."""
 
     @classmethod
     def parse(cls, text: str) -> Signal:
@@ -125,9 +125,9 @@ def human_signals(transition: Transition) -> tuple[Signal, ...]:
         found.append(Signal.OVERRIDE)
     if transition.source is Source.HUMAN:
         found.append(Signal.EXPERT_ACTION)
-    if transition.satisfaction < 0:
+    if transition.rating < 0:
         found.append(Signal.NEGATIVE_RATING)
-    elif transition.satisfaction > 0:
+    elif transition.rating > 0:
         found.append(Signal.POSITIVE_RATING)
     return tuple(found)
 

@@ -4,7 +4,8 @@ The controller of the paper's Figure 5c has three human-to-autonomy channels:
 
 - ``ch1`` direct action buttons ``b3 ∈ {0, 1, 2, 3}`` (L, R, F, B);
 - ``ch2`` the override button ``b1``;
-- ``ch3`` the satisfaction buttons ``b2 = {b20, b21}`` (negative, positive), passive.
+- ``ch3`` the rating buttons ``b2 = {b20, b21}`` (negative, positive; the paper's
+  satisfaction buttons), passive: one press is a step's ``rating``.
 
 The autonomy-to-human channel is the :class:`Prompt`: the proposed action, the probabilities
 behind it and the world as the operator sees it.
@@ -16,13 +17,13 @@ with a reason, before anything changes.
 >>> exp = EXPERIMENTS["EXP-4"]
 >>> exp.live_terms, exp.direct_after_override, exp.direct_after_unload, exp.shft
 ((True, True, True, True), True, True, False)
->>> rate_or_override = Allowed(satisfaction=True, override=True)
->>> check_signals(Signals(satisfaction=+1, override=True), rate_or_override) is None
+>>> rate_or_override = Allowed(rating=True, override=True)
+>>> check_signals(Signals(rating=+1, override=True), rate_or_override) is None
 True
 >>> check_signals(Signals(direct_action=2), rate_or_override)[:37]
 'a direct action is not allowed now: d'
 >>> from_buttons(good=True, bad=True).reason
-'both satisfaction buttons were pressed: press Good or Bad, not both'
+'both rating buttons were pressed: press Good or Bad, not both'
 """
 
 from __future__ import annotations
@@ -48,14 +49,14 @@ class Signals:
 
     override: bool = False
     """``b1``: reject the proposed action (the robot returns to ``s``)."""
-    satisfaction: int = 0
-    """``b2``: +1 (positive), −1 (negative) or 0 (no feedback)."""
+    rating: int = 0
+    """``b2``: +1 (positive), −1 (negative) or 0 (no rating)."""
     direct_action: int | None = None
     """``b3``: the human's own action code 0..3, or ``None``."""
 
     @property
     def empty(self) -> bool:
-        return not self.override and self.satisfaction == 0 and self.direct_action is None
+        return not self.override and self.rating == 0 and self.direct_action is None
 
 
 @dataclass(frozen=True)
@@ -71,16 +72,14 @@ def from_buttons(
 ) -> ButtonReading:
     """Encode one reading of the controller's buttons.
 
-    Both satisfaction buttons at once, or a direct-action index outside 0..3, is refused.
+    Both rating buttons at once, or a direct-action index outside 0..3, is refused.
     """
     if good and bad:
-        return ButtonReading(
-            None, "both satisfaction buttons were pressed: press Good or Bad, not both"
-        )
+        return ButtonReading(None, "both rating buttons were pressed: press Good or Bad, not both")
     if direct is not None and not 0 <= int(direct) < N_ACTIONS:
         return ButtonReading(None, f"direct action {direct} is outside 0..3 (L=0, R=1, F=2, B=3)")
-    satisfaction = 1 if good else (-1 if bad else 0)
-    return ButtonReading(Signals(override, satisfaction, None if direct is None else int(direct)))
+    rating = 1 if good else (-1 if bad else 0)
+    return ButtonReading(Signals(override, rating, None if direct is None else int(direct)))
 
 
 class Moment(StrEnum):
@@ -90,7 +89,7 @@ class Moment(StrEnum):
     """Before the autonomy proposes, at the start of a plan (the episode's first step and the
     step after each unload): a direct action here opens a short-horizon step."""
     PROPOSAL = "proposal"
-    """The autonomy's action is shown: rate it (satisfaction) and/or override it."""
+    """The autonomy's action is shown: rate it and/or override it."""
     AFTER_OVERRIDE = "after_override"
     """Right after an override: give a direct action, or none for the next-best action."""
 
@@ -99,7 +98,7 @@ class Moment(StrEnum):
 class Allowed:
     """Which channels are open at a prompt."""
 
-    satisfaction: bool = False
+    rating: bool = False
     override: bool = False
     direct: bool = False
     hint: str = ""
@@ -148,8 +147,8 @@ class Prompt:
 
 def check_signals(signals: Signals, allowed: Allowed) -> str | None:
     """The reason ``signals`` are refused at a prompt that allows ``allowed``, or ``None``."""
-    if signals.satisfaction not in (-1, 0, 1):
-        return f"satisfaction {signals.satisfaction} must be -1, 0 or +1"
+    if signals.rating not in (-1, 0, 1):
+        return f"rating {signals.rating} must be -1, 0 or +1"
     if signals.direct_action is not None:
         code = signals.direct_action
         if not (isinstance(code, int | np.integer) and 0 <= int(code) < N_ACTIONS):
@@ -164,8 +163,8 @@ def check_signals(signals: Signals, allowed: Allowed) -> str | None:
         return "an override is not allowed now: " + (
             allowed.hint or "only a proposed action can be overridden"
         )
-    if signals.satisfaction and not allowed.satisfaction:
-        return "satisfaction feedback is not allowed now: only an autonomous action can be rated"
+    if signals.rating and not allowed.rating:
+        return "a rating is not allowed now: only an autonomous action can be rated"
     return None
 
 
@@ -196,7 +195,7 @@ class ExperimentConfig:
     r2: bool = False
     """Deviation of the autonomous action from the human's direct action, R2, live."""
     r3: bool = False
-    """Satisfaction feedback R3 live (feedback is *collected* in every experiment, §6.3)."""
+    """The rating R3 live (ratings are *collected* in every experiment, §6.3)."""
     r4: bool = True
     """Override penalty R4 live."""
     direct_after_override: bool = False

@@ -7,7 +7,7 @@
   direct action: 0 for the same action, 1 for the opposite one and
   :data:`PERPENDICULAR_DEVIATION` = 0.5 for a perpendicular one (a quarter turn is half of a
   reversal); 0 when the human gave no direct action;
-- ``R3 ∈ {−1, 0, +1}`` the satisfaction buttons;
+- ``R3 ∈ {−1, 0, +1}`` the operator's rating of the step (the paper's satisfaction buttons);
 - ``R4 = −1`` on an override, else 0: the paper's Algorithm 2 sets an override flag and calls
   the term "negative reward related to human overriding", so it enters with a positive
   weight ``c4`` and a negative value, and always lowers ``R``.
@@ -38,9 +38,9 @@ def deviation_term(autonomous: int, human: int | None) -> float:
     return 0.0 if human is None else -abs(deviation(autonomous, human))
 
 
-def satisfaction_term(satisfaction: int) -> float:
-    """``R3``: the satisfaction buttons, +1, −1 or 0."""
-    return float(satisfaction)
+def rating_term(rating: int) -> float:
+    """``R3``: the operator's rating, +1, −1 or 0."""
+    return float(rating)
 
 
 def override_term(overridden: bool) -> float:
@@ -79,7 +79,7 @@ def reward_terms(
     r1: float,
     action: int,
     human: int | None,
-    satisfaction: int,
+    rating: int,
     override: bool,
 ) -> RewardTerms:
     """The live terms of one step: task reward ``r1``, the deviation of ``action`` from the
@@ -87,7 +87,7 @@ def reward_terms(
     raw = RewardTerms(
         r1=r1,
         r2=deviation_term(action, human),
-        r3=satisfaction_term(satisfaction),
+        r3=rating_term(rating),
         r4=override_term(override),
     )
     return live_terms(raw, experiment)
@@ -99,7 +99,7 @@ __all__ = [
     "deviation",
     "deviation_term",
     "override_term",
+    "rating_term",
     "reward_terms",
-    "satisfaction_term",
     "total_reward",
 ]

@@ -84,7 +84,7 @@ class Transition:
     """Index of the protocol step within the episode."""
     cell: tuple[int, int] = (0, 0)
     """The end-effector's cell ``[r, θ]`` at ``s``."""
-    satisfaction: int = 0
+    rating: int = 0
     """The operator's rating of this action (−1, 0, +1), recorded whether or not R3 is live."""
     override: bool = False
     """The operator overrode this action."""

@@ -37,7 +37,7 @@ def _cells(values: list[list[int]]) -> tuple[tuple[int, int], ...]:
 def prompt_of(snapshot: dict[str, Any]) -> Prompt:
     """The prompt the page shows, rebuilt from its JSON snapshot."""
     shown, world = snapshot["prompt"], snapshot["world"]
-    allowed = {k: bool(shown["allowed"][k]) for k in ("satisfaction", "override", "direct")}
+    allowed = {k: bool(shown["allowed"][k]) for k in ("rating", "override", "direct")}
     view = WorldView(
         cell=_cells([world["cell"]])[0],
         carried=int(world["carried"]),

@@ -132,7 +132,7 @@ def step_rows(db: str) -> list[dict[str, Any]]:
                         "step",
                         "source",
                         "action",
-                        "satisfaction",
+                        "rating",
                         "override",
                         "direct_action",
                     )

@@ -137,8 +137,8 @@ def test_a_full_exp5_episode_clicked_through_is_stored_like_a_simulated_one(
     episode = frames["episodes"].iloc[0]
     assert bool(episode.success) and episode.status == "complete"
     assert len(steps) == episode.episode_length == counters["steps"]
-    assert episode.positives == counters["positive"] == (steps.satisfaction > 0).sum()
-    assert episode.negatives == counters["negative"] == (steps.satisfaction < 0).sum()
+    assert episode.positives == counters["positive"] == (steps.rating > 0).sum()
+    assert episode.negatives == counters["negative"] == (steps.rating < 0).sum()
     assert episode.overrides_count == counters["overrides"] == steps.override.sum()
     assert episode.direct_actions == counters["direct_actions"]
     assert list(steps.step) == list(range(len(steps)))  # nothing lost or doubled by the reload
@@ -234,7 +234,7 @@ def test_keyboard_shortcuts_drive_every_channel(make_console: Any, new_page: Any
     }
     rows = step_rows(db_of(console))
     assert [r["source"] for r in rows[:2]] == ["overridden", "human"]
-    assert [r["satisfaction"] for r in rows] == [-1, 0, 1, 0]
+    assert [r["rating"] for r in rows] == [-1, 0, 1, 0]
     assert rows[0]["action"] == proposal and rows[0]["override"]
     assert rows[1]["action"] == rows[1]["direct_action"] == action
 
@@ -295,7 +295,7 @@ def test_malformed_out_of_range_and_disallowed_messages_are_refused_and_the_page
         ({"type": "dance"}, "unknown message type 'dance'"),
         ({"type": "signals", "prompt": pid, "direct_action": 7}, "field 'direct_action' = 7"),
         ({"type": "signals", "prompt": pid, "override": True}, "an override is not allowed now"),
-        ({"type": "signals", "prompt": pid, "satisfaction": 1}, "satisfaction feedback is not"),
+        ({"type": "signals", "prompt": pid, "rating": 1}, "a rating is not"),
         (
             {"type": "signals", "prompt": pid, "direct_action": 3},
             "direct action B is impermissible",
@@ -340,9 +340,7 @@ def test_a_second_tab_watches_and_a_dropped_connection_resumes(
     assert "another tab holds control" in second.locator("#role").inner_text()
     assert enabled(second) == set()
     pid = state["prompt"]["id"]
-    second.evaluate(
-        "p => window.saConsole.send({type: 'signals', prompt: p, satisfaction: 1})", pid
-    )
+    second.evaluate("p => window.saConsole.send({type: 'signals', prompt: p, rating: 1})", pid)
     second.wait_for_function("() => window.saConsole.refusals.length === 1")
     assert "this tab only watches" in second.evaluate("window.saConsole.refusals")[0]
     assert second.get_by_role("button", name="Take control").is_hidden()
@@ -365,7 +363,7 @@ def test_a_second_tab_watches_and_a_dropped_connection_resumes(
     assert page_state(first)["prompt"]["id"] == before["id"]
     assert page_state(first)["prompt"]["step"] == before["step"]
     state = press(first, "Good")
-    first.evaluate("p => window.saConsole.send({type: 'signals', prompt: p, satisfaction: 1})", pid)
+    first.evaluate("p => window.saConsole.send({type: 'signals', prompt: p, rating: 1})", pid)
     first.wait_for_function("() => window.saConsole.refusals.length >= 1")
     assert f"prompt {pid} is not the open one" in first.evaluate("window.saConsole.refusals")[-1]
     assert [r["step"] for r in step_rows(db_of(console))] == [0, 1]

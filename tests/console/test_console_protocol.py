@@ -30,11 +30,9 @@ def test_valid_messages_parse_to_their_models() -> None:
     assert parse_message(json.dumps({"type": "hello", "client": "abcdef0123"})) == HelloMessage(
         type="hello", client="abcdef0123"
     )
-    signals = parse_message(
-        '{"type": "signals", "prompt": 4, "override": true, "satisfaction": -1}'
-    )
+    signals = parse_message('{"type": "signals", "prompt": 4, "override": true, "rating": -1}')
     assert signals == SignalsMessage(
-        type="signals", prompt=4, override=True, satisfaction=-1, direct_action=None
+        type="signals", prompt=4, override=True, rating=-1, direct_action=None
     )
     q = parse_message('{"type": "questionnaire", "run": 2, "scores": [1, 2, 3, 4, 7]}')
     assert isinstance(q, QuestionnaireMessage) and q.scores == [1, 2, 3, 4, 7]
@@ -60,8 +58,8 @@ def test_valid_messages_parse_to_their_models() -> None:
             "field 'direct_action' = \"2\": must be a valid integer",
         ),
         (
-            '{"type": "signals", "prompt": 1, "satisfaction": 2}',
-            "field 'satisfaction' = 2: must be -1, 0 or 1 (Bad = -1, none = 0, Good = +1)",
+            '{"type": "signals", "prompt": 1, "rating": 2}',
+            "field 'rating' = 2: must be -1, 0 or 1 (Bad = -1, none = 0, Good = +1)",
         ),
         (
             '{"type": "signals", "prompt": 1, "override": 1}',
@@ -101,7 +99,7 @@ def enabled(states: dict[str, object]) -> set[str]:
 def test_proposal_buttons_per_experiment_follow_table_2() -> None:
     proposal = Prompt(
         Moment.PROPOSAL,
-        Allowed(satisfaction=True, override=True),
+        Allowed(rating=True, override=True),
         WORLD,
         "EXP-1",
         0,
@@ -127,7 +125,7 @@ def test_proposal_buttons_per_experiment_follow_table_2() -> None:
 def test_the_last_action_left_cannot_be_overridden_and_the_page_says_why() -> None:
     last = Prompt(
         Moment.PROPOSAL,
-        Allowed(satisfaction=True, override=False, hint="this is the last permissible action"),
+        Allowed(rating=True, override=False, hint="this is the last permissible action"),
         WORLD,
         "EXP-3",
         0,

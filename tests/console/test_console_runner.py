@@ -35,7 +35,7 @@ def test_a_human_run_is_stored_like_a_simulated_one_with_real_answers(
         asked.append(spec.run_id)  # type: ignore[attr-defined]
         return {1: 7, 2: 6, 3: 5, 4: 4, 5: 3}
 
-    script = [Signals(satisfaction=1), Signals(override=True, satisfaction=-1)] * 3
+    script = [Signals(rating=1), Signals(override=True, rating=-1)] * 3
     operator = ScriptedOperator(script, moments=[Moment.PROPOSAL])
     summary = execute_run(specs[0], operator=operator, questionnaire=answers)
     assert summary.episodes == 2 and asked == [specs[0].run_id]

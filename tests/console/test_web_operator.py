@@ -83,9 +83,7 @@ def test_respond_waits_for_valid_signals_and_refuses_the_rest(
     }
     # Refused: nothing is handed to the session, which keeps waiting on the same prompt.
     assert op.submit(pid, Signals(override=True)).startswith("an override is not allowed now")
-    assert op.submit(pid, Signals(satisfaction=1)).startswith(
-        "satisfaction feedback is not allowed now"
-    )
+    assert op.submit(pid, Signals(rating=1)).startswith("a rating is not allowed now")
     assert op.submit(pid, Signals(direct_action=3)) == (
         "direct action B is impermissible at cell [0, 0]: it leaves the band"
     )
@@ -102,7 +100,7 @@ def test_respond_waits_for_valid_signals_and_refuses_the_rest(
     assert op.submit(proposal["prompt"]["id"], Signals(direct_action=0)).startswith(
         "a direct action is not allowed now"
     )
-    assert op.submit(proposal["prompt"]["id"], Signals(override=True, satisfaction=-1)) is None
+    assert op.submit(proposal["prompt"]["id"], Signals(override=True, rating=-1)) is None
 
     after = wait_for(op, prompt_open("after_override", proposal["prompt"]["id"]))
     overridden = proposal["prompt"]["proposal"]
@@ -114,7 +112,7 @@ def test_respond_waits_for_valid_signals_and_refuses_the_rest(
 
     records = runner.records[0]
     assert [t.source for t in records] == [Source.OVERRIDDEN, Source.HUMAN]
-    assert records[0].action == overridden and records[0].satisfaction == -1
+    assert records[0].action == overridden and records[0].rating == -1
     assert records[1].action == human
     result = session.result()
     counters = op.snapshot()["counters"]

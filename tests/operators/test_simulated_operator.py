@@ -81,14 +81,14 @@ def test_zero_noise_ratings_are_exact_for_every_cell_and_action(leniency: float)
             grabs_other = not carried and there in OBJECTS and there != goal
             expected = 1 if action == own or (approaches and not grabs_other and leniency) else -1
             signals = op.respond(_proposal(world, int(action)))
-            assert signals.satisfaction == expected, (world.cell, carried, action)
+            assert signals.rating == expected, (world.cell, carried, action)
             assert signals.override == (expected < 0)
 
 
 def test_grabbing_another_object_is_a_minus_one_however_lenient() -> None:
     op = _operator(replace(EXACT, leniency=1.0, override_propensity=0.0))
     # heading for [1, 4]: F from [0, 0] approaches it but grabs the tree at [1, 0]
-    assert op.respond(_proposal(_world((0, 0)), int(Action.F))).satisfaction == -1
+    assert op.respond(_proposal(_world((0, 0)), int(Action.F))).rating == -1
 
 
 def test_override_is_a_separate_decision_with_its_own_propensity() -> None:
@@ -98,7 +98,7 @@ def test_override_is_a_separate_decision_with_its_own_propensity() -> None:
     for k in range(4000):
         op.begin_episode(EpisodeStart("EXP-1", k, 0, k, OBJECTS, (0, -2)))
         signals = op.respond(away)
-        assert signals.satisfaction == -1
+        assert signals.rating == -1
         overrides.append(signals.override)
     assert np.mean(overrides) == pytest.approx(0.3, abs=0.03)
 
@@ -117,7 +117,7 @@ def test_leniency_is_the_share_of_plus_ones_for_approaching_non_own_actions() ->
     ratings = []
     for k in range(4000):
         op.begin_episode(EpisodeStart("EXP-1", k, 0, k, OBJECTS, (0, -2)))
-        ratings.append(op.respond(prompt).satisfaction)
+        ratings.append(op.respond(prompt).rating)
     assert np.mean(np.array(ratings) > 0) == pytest.approx(0.35, abs=0.03)
 
 
@@ -194,5 +194,5 @@ def test_a_strict_overrider_never_lets_a_disliked_move_run() -> None:
     result = session.run_episode(seed=0)
     assert result.terminated
     executed = [t for t in result.transitions if t.source is not Source.OVERRIDDEN]
-    assert all(t.satisfaction == 1 for t in executed)
-    assert all(t.satisfaction == -1 for t in result.transitions if t.override)
+    assert all(t.rating == 1 for t in executed)
+    assert all(t.rating == -1 for t in result.transitions if t.override)

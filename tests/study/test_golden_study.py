@@ -20,8 +20,10 @@ from shared_autonomy.cli import main
 
 GOLDEN = Path(__file__).parents[1] / "data" / "golden_study"
 TABLES = ("episodes", "updates", "steps", "questionnaire")
-RENAMED: dict[str, str] = {}
-"""Columns renamed since the recording: recorded name → the export's name today."""
+RENAMED: dict[str, dict[str, str]] = {
+    "steps": {"satisfaction": "rating"},
+}
+"""Columns renamed since the recording, per table: recorded name → the export's name today."""
 REL = 1e-6
 """Tolerance on floats: the update's losses go through torch, whose last bits may differ
 between CPUs; everything else is expected to be bit-identical."""
@@ -60,7 +62,7 @@ def test_figures_equal_the_recording(export: Path, table: str) -> None:
     differences = []
     for i, (old, new) in enumerate(zip(recorded, now, strict=True)):
         for column, value in old.items():
-            name = RENAMED.get(column, column)
+            name = RENAMED.get(table, {}).get(column, column)
             assert name in new, f"{table}: column {column!r} (now {name!r}) is missing"
             if not _same(value, new[name]):
                 differences.append(f"row {i} {name}: recorded {value!r}, now {new[name]!r}")

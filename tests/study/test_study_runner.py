@@ -98,9 +98,9 @@ def test_end_to_end_row_counts_and_metrics_recomputed_from_steps(serial_db: str)
         assert row.episode_length == length
         shown = (group.source != "human").sum()
         assert row.shown == shown
-        assert row.satisfaction == pytest.approx((group.satisfaction > 0).sum() / shown)
+        assert row.satisfaction == pytest.approx((group.rating > 0).sum() / shown)
         assert row.overrides == pytest.approx(group.override.sum() / shown)
-        assert row.satisfaction_per_length == pytest.approx((group.satisfaction > 0).sum() / length)
+        assert row.satisfaction_per_length == pytest.approx((group.rating > 0).sum() / length)
         assert row.overrides_per_length == pytest.approx(group.override.sum() / length)
         assert row.task_return == pytest.approx(group.r1.sum())
         assert row.executed == (group.source != "overridden").sum()
@@ -132,7 +132,7 @@ def test_export_writes_one_csv_per_table_with_the_promised_columns(
         "r4",
         "reward",
         "override",
-        "satisfaction",
+        "rating",
         "direct_action",
     ):
         assert column in steps.columns
@@ -151,7 +151,7 @@ def test_export_writes_one_csv_per_table_with_the_promised_columns(
     ):
         assert column in episodes.columns
     assert set(steps.source) <= {"autonomy", "shft", "human", "next_best", "overridden"}
-    assert set(steps.satisfaction) <= {-1, 0, 1}
+    assert set(steps.rating) <= {-1, 0, 1}
     for name in ("study", "participants", "runs", "updates", "checkpoints", "questionnaire"):
         assert (tmp_path / f"{name}.csv").is_file()
     assert (tmp_path / "study.json").is_file()

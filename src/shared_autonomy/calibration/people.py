@@ -159,7 +159,7 @@ def _answers_of(
                 row.source,
                 (row.cell_r, row.cell_theta),
                 row.action,
-                row.satisfaction,
+                row.rating,
                 row.override,
                 np.frombuffer(row.obs, dtype="<f4"),
             )

@@ -8,7 +8,7 @@ next-best action, or the human's own ``human`` record); all its prompts show the
 that move. Replaying the moves in the environment gives that world (standing objects,
 carried, the permissible actions), and each prompt is read off its record:
 
-- a **proposal** is every record that is not ``human``: its rating (``satisfaction``), whether
+- a **proposal** is every record that is not ``human``: its ``rating``, whether
   it was overridden, whether overriding was allowed (not for the last permissible action
   left at that state), and whether the same move had been proposed from the same cell before
   in the same plan (between two grabs or unloads of the episode: the model's loop rule);
@@ -47,7 +47,7 @@ class StepRecord(NamedTuple):
     """``Source`` value: ``autonomy``, ``shft``, ``next_best``, ``overridden`` or ``human``."""
     cell: Cell
     action: int
-    satisfaction: int
+    rating: int
     override: bool
     obs: NDArray[np.float32]
     """The observation the autonomy decided on (it carries a plan-start direct action)."""
@@ -92,7 +92,7 @@ def records_of(transitions: Iterable[Transition]) -> list[StepRecord]:
             t.source.value,
             (int(t.cell[0]), int(t.cell[1])),
             int(t.action),
-            int(t.satisfaction),
+            int(t.rating),
             bool(t.override),
             np.asarray(t.obs, dtype=np.float32),
         )
@@ -212,7 +212,7 @@ def _read_step(
             ProposalAnswer(
                 world,
                 record.action,
-                record.satisfaction,
+                record.rating,
                 record.override,
                 len(left) > 1,
                 shown in seen,

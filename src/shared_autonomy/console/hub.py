@@ -11,7 +11,7 @@ Socket protocol (JSON text frames). From the page::
 
     {"type": "hello", "client": "<tab id>"}              first, on every (re)connection
     {"type": "signals", "prompt": 7, "override": false,   the answer to prompt 7; all empty
-     "satisfaction": 1, "direct_action": null}            is Continue
+     "rating": 1, "direct_action": null}                  is Continue
     {"type": "questionnaire", "run": 3, "scores": [6, 5, 7, 6, 5]}
     {"type": "take_control"}                              when no tab holds control
     {"type": "ping"}
@@ -185,7 +185,7 @@ class Hub:
         if conn.client != self.holder:
             return self._why_not(conn)
         if isinstance(message, SignalsMessage):
-            signals = Signals(message.override, message.satisfaction, message.direct_action)
+            signals = Signals(message.override, message.rating, message.direct_action)
             return self.operator.submit(message.prompt, signals)
         if isinstance(message, QuestionnaireMessage):
             return self.operator.submit_questionnaire(message.run, list(message.scores))

@@ -44,8 +44,8 @@ class Counters:
         if prompt.moment is Moment.PROPOSAL:
             self.steps += 1
             self.overrides += int(signals.override)
-            self.positive += int(signals.satisfaction > 0)
-            self.negative += int(signals.satisfaction < 0)
+            self.positive += int(signals.rating > 0)
+            self.negative += int(signals.rating < 0)
         elif signals.direct_action is not None:
             self.direct_actions += 1
             if prompt.moment is Moment.AFTER_OVERRIDE:
@@ -138,7 +138,7 @@ def prompt_state(prompt: Prompt, prompt_id: int) -> dict[str, Any]:
         "goal": None if prompt.goal is None else cell(prompt.goal),
         "overridden": [int(a) for a in prompt.overridden],
         "allowed": {
-            "satisfaction": prompt.allowed.satisfaction,
+            "rating": prompt.allowed.rating,
             "override": prompt.allowed.override,
             "direct": prompt.allowed.direct,
             "hint": prompt.allowed.hint,
@@ -205,8 +205,8 @@ def instruction(prompt: Prompt) -> str:
 def describe(prompt: Prompt, signals: Signals) -> str:
     """The answer ``signals`` in the buttons' words ("Bad + Override Left", "Continue")."""
     parts = []
-    if signals.satisfaction:
-        parts.append("Good" if signals.satisfaction > 0 else "Bad")
+    if signals.rating:
+        parts.append("Good" if signals.rating > 0 else "Bad")
     if signals.override:
         parts.append(f"Override {action_name(prompt.proposal)}")
     if signals.direct_action is not None:

@@ -4,8 +4,8 @@ Messages from the page are JSON objects with a ``type``; :func:`parse_message` t
 text into one of the models below or into a refusal reason that names the field, the value
 and the fix. Nothing is ever acted on before it parses.
 
->>> parse_message('{"type": "signals", "prompt": 3, "satisfaction": 1}')
-SignalsMessage(type='signals', prompt=3, override=False, satisfaction=1, direct_action=None)
+>>> parse_message('{"type": "signals", "prompt": 3, "rating": 1}')
+SignalsMessage(type='signals', prompt=3, override=False, rating=1, direct_action=None)
 >>> parse_message('{"type": "signals", "prompt": 3, "direct_action": 7}')
 "field 'direct_action' = 7: must be at most 3 (direct actions are L=0, R=1, F=2, B=3)"
 >>> parse_message('{"type": "dance"}')
@@ -53,7 +53,7 @@ class SignalsMessage(_Message):
     prompt: int = Field(ge=0)
     """Id of the prompt answered; an answer to any other prompt is refused."""
     override: bool = False
-    satisfaction: Literal[-1, 0, 1] = 0
+    rating: Literal[-1, 0, 1] = 0
     direct_action: int | None = Field(default=None, ge=0, le=3)
 
 
@@ -88,7 +88,7 @@ _ADAPTER: TypeAdapter[ClientMessage] = TypeAdapter(
 )
 _FIXES = {
     "direct_action": " (direct actions are L=0, R=1, F=2, B=3)",
-    "satisfaction": " (Bad = -1, none = 0, Good = +1)",
+    "rating": " (Bad = -1, none = 0, Good = +1)",
     "scores": f" (one score {SCALE[0]}..{SCALE[1]} for each of the {len(ITEMS)} items)",
 }
 

@@ -15,7 +15,7 @@ class ScriptedOperator:
     moments consume entries (others get no input). Every prompt seen is kept in
     :attr:`prompts`.
 
-    >>> op = ScriptedOperator([Signals(satisfaction=1), Signals(override=True)])
+    >>> op = ScriptedOperator([Signals(rating=1), Signals(override=True)])
     >>> op.respond_count
     0
     """

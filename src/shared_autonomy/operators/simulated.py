@@ -19,9 +19,9 @@ allows, never on the experiment's name (the operator does not read it).
   flipped with ``feedback_noise`` (a slip of the thumb) and skipped with ``skip_rate``.
 - **Overriding is its own decision**: an action the person judged −1 is overridden with
   probability ``override_propensity`` (the paper's EXP-1 people overrode about one in
-  eight non-positive actions: 0.073 overrides against 0.423 satisfaction), and for sure when
-  the robot proposes, from the same cell and within the same plan, a move it has proposed
-  there before: the person sees the loop the override exists to break (§6.2, EXP-1).
+  eight non-positive actions: an override rate of 0.073 against a satisfaction of 0.423),
+  and for sure when the robot proposes, from the same cell and within the same plan, a move
+  it has proposed there before: the person sees the loop the override exists to break (§6.2, EXP-1).
 - **Direct actions** only inside the windows the prompt opens, Boltzmann-rational toward the
   goal: ``p(a) ∝ exp(−rationality · cost(a))`` with ``cost`` the distance to the goal after
   ``a`` (+2 for grabbing another object, −0.5 for the person's own route step), and a
@@ -137,11 +137,11 @@ class SimulatedOperator:
     >>> op.begin_episode(EpisodeStart("EXP-1", 0, 0, 7, ((1, 1), (1, 0), (1, 4)), (0, -2)))
     >>> world = WorldView((0, 0), 0, 1, ((1, 1), (1, 0), (1, 4)), (0, -2),
     ...                   ((1, 1), (1, 0), (1, 4)), (True, True, True, False))
-    >>> ask = Allowed(satisfaction=True, override=True)
+    >>> ask = Allowed(rating=True, override=True)
     >>> op.respond(Prompt(Moment.PROPOSAL, ask, world, "EXP-1", 0, 0, 0, proposal=1))
-    Signals(override=True, satisfaction=-1, direct_action=None)
+    Signals(override=True, rating=-1, direct_action=None)
     >>> op.respond(Prompt(Moment.PROPOSAL, ask, world, "EXP-1", 0, 0, 0, proposal=0))
-    Signals(override=False, satisfaction=1, direct_action=None)
+    Signals(override=False, rating=1, direct_action=None)
     >>> op.own_action(world, (1, 4)), op.own_action(world, (0, -2))   # slews first: L, R
     (0, 1)
     """
@@ -249,7 +249,7 @@ class SimulatedOperator:
         rating = opinion
         if memory.rng.random() < self.params.feedback_noise:
             rating = -rating
-        if memory.rng.random() < self.params.skip_rate or not prompt.allowed.satisfaction:
+        if memory.rng.random() < self.params.skip_rate or not prompt.allowed.rating:
             rating = 0
         shown = (prompt.world.cell, prompt.proposal)
         repeated = shown in memory.seen
@@ -259,7 +259,7 @@ class SimulatedOperator:
             and prompt.allowed.override
             and (repeated or memory.rng.random() < self.params.override_propensity)
         )
-        return Signals(override=override, satisfaction=rating)
+        return Signals(override=override, rating=rating)
 
     def _choose(self, world: WorldView, goal: Cell, exclude: tuple[int, ...]) -> int:
         memory = self._require_memory()

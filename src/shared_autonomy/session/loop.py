@@ -207,7 +207,7 @@ class Session:
             signals = self._ask(
                 Moment.PROPOSAL,
                 Allowed(
-                    satisfaction=True,
+                    rating=True,
                     override=not last,
                     hint="this is the last permissible action not yet overridden here"
                     if last
@@ -223,7 +223,7 @@ class Session:
             behaviour = behaviour_prob(probs, proposal, remaining, source)
             if not signals.override:
                 pending.append(
-                    self._execute(shown, proposal, source, behaviour, signals.satisfaction, human)
+                    self._execute(shown, proposal, source, behaviour, signals.rating, human)
                 )
                 return
             self._robot_undo()
@@ -267,7 +267,7 @@ class Session:
                 proposal,
                 source,
                 behaviour,
-                signals.satisfaction,
+                signals.rating,
                 human if follow_up is None else follow_up,
             )
         )
@@ -346,7 +346,7 @@ class Session:
         action: int,
         proposed_by: Source,
         behaviour: float,
-        satisfaction: int,
+        rating: int,
         human: int | None,
     ) -> Transition:
         return self._record(
@@ -354,7 +354,7 @@ class Session:
             action,
             Source.OVERRIDDEN,
             behaviour,
-            satisfaction=satisfaction,
+            rating=rating,
             human=human,
             r1=0.0,
             cell=self.env.cell,
@@ -372,7 +372,7 @@ class Session:
         action: int,
         source: Source,
         behaviour: float,
-        satisfaction: int,
+        rating: int,
         human: int | None,
     ) -> Transition:
         env = self.env
@@ -391,7 +391,7 @@ class Session:
             action,
             source,
             behaviour,
-            satisfaction=satisfaction,
+            rating=rating,
             human=human,
             r1=float(r1),
             cell=cell,

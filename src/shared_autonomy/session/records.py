@@ -36,7 +36,7 @@ def make_transition(
     action: int,
     source: Source,
     behaviour: float,
-    satisfaction: int,
+    rating: int,
     human: int | None,
     *,
     r1: float,
@@ -49,7 +49,7 @@ def make_transition(
     ``r1``, the rating, the deviation from ``human`` and the ``override``; ``outcome`` holds
     ``cell``, ``next_obs``, ``terminated``, ``truncated``, ``info`` and, for an overridden
     action, ``proposed_by``."""
-    terms = reward_terms(experiment, r1, action, human, satisfaction, override=override)
+    terms = reward_terms(experiment, r1, action, human, rating, override=override)
     return Transition(
         obs=shown.obs,
         mask=shown.mask,
@@ -66,7 +66,7 @@ def make_transition(
         episode=episode,
         step=step,
         cell=outcome.pop("cell"),
-        satisfaction=satisfaction,
+        rating=rating,
         direct_action=human,
         goal=shown.goal,
         prior=shown.prior,

@@ -44,11 +44,11 @@ class EpisodeResult:
 
     @property
     def positives(self) -> int:
-        return sum(t.satisfaction > 0 for t in self.transitions)
+        return sum(t.rating > 0 for t in self.transitions)
 
     @property
     def negatives(self) -> int:
-        return sum(t.satisfaction < 0 for t in self.transitions)
+        return sum(t.rating < 0 for t in self.transitions)
 
     @property
     def overrides(self) -> int:

@@ -42,7 +42,7 @@ from sqlalchemy.orm import Session
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.store import schema
 from shared_autonomy.store.upgrade import ADDED_EPISODE_COLUMNS as ADDED_EPISODE_COLUMNS
-from shared_autonomy.store.upgrade import add_rates_per_shown
+from shared_autonomy.store.upgrade import upgrade
 from shared_autonomy.store.url import database_url as database_url
 from shared_autonomy.store.url import sqlite_pragmas
 from shared_autonomy.transitions import Transition
@@ -102,7 +102,7 @@ class StudyStore:
         try:
             if create:
                 schema.Base.metadata.create_all(self.engine)
-                add_rates_per_shown(self.engine)
+                upgrade(self.engine)
             elif not inspect(self.engine).has_table(schema.Study.__tablename__):
                 self.engine.dispose()
                 raise ConfigError(f"the database {shown} holds no study: run a study into it first")
@@ -348,7 +348,7 @@ def _step_row(episode_id: int, t: Transition) -> dict[str, Any]:
         "r4": float(t.r4),
         "reward": float(t.reward),
         "override": bool(t.override),
-        "satisfaction": int(t.satisfaction),
+        "rating": int(t.rating),
         "direct_action": t.direct_action,
         "goal_r": None if t.goal is None else int(t.goal[0]),
         "goal_theta": None if t.goal is None else int(t.goal[1]),

@@ -3,8 +3,9 @@
 The frames carry the participant, experiment and LH step on every row, so a CSV opens in
 any statistics package without joins. ``steps`` spreads the probability vectors into
 ``probs_0..3``, ``prior_0..3``, ``likelihood_0..3`` and, on SHFT steps, ``posterior_0..3``.
-A database written before the ``shown`` column is read in today's metric definitions
-(:func:`with_rates_per_shown`), without being changed.
+A database written by an earlier version is read without being changed: its columns under
+today's names (:func:`~shared_autonomy.store.upgrade.readable_columns`) and, written before
+the ``shown`` column, in today's metric definitions (:func:`with_rates_per_shown`).
 """
 
 from __future__ import annotations
@@ -15,11 +16,12 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
-from sqlalchemy import inspect, select
+from sqlalchemy import select
 
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.store import schema
 from shared_autonomy.store.database import StudyStore
+from shared_autonomy.store.upgrade import readable_columns, stored_columns
 from shared_autonomy.transitions import Source
 
 _ACTIONS = range(4)
@@ -46,10 +48,8 @@ def study_frames(store: StudyStore) -> dict[str, Any]:
     """Every table of the study as a data frame, plus ``study`` (a dict) for the report."""
     runs = _runs(store)
     keys = ["run_id", "participant", "experiment"]
-    stored = {c["name"] for c in inspect(store.engine).get_columns(schema.Episode.__tablename__)}
-    episode_cols = [
-        c for c in schema.Episode.__table__.columns if c.name != "run_id" and c.name in stored
-    ]
+    stored = stored_columns(store.engine, schema.Episode.__tablename__)
+    episode_cols = readable_columns(store.engine, schema.Episode, skip={"run_id"})
     episodes = _frame(
         store,
         select(schema.Episode.run_id, *episode_cols).where(schema.Episode.status == "complete"),
@@ -93,11 +93,9 @@ def study_frames(store: StudyStore) -> dict[str, Any]:
 
 def _steps(store: StudyStore, keyed: pd.DataFrame) -> pd.DataFrame:
     """The steps of the complete episodes ``keyed`` lists, one column per action's value."""
-    step_cols = [
-        c
-        for c in schema.Step.__table__.columns
-        if c.name not in {"obs", "next_obs", "probs", "prior", "likelihood"}
-    ]
+    step_cols = readable_columns(
+        store.engine, schema.Step, skip={"obs", "next_obs", "probs", "prior", "likelihood"}
+    )
     steps = _frame(
         store,
         select(*step_cols, schema.Step.probs, schema.Step.prior, schema.Step.likelihood),

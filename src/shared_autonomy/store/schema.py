@@ -135,7 +135,8 @@ class Step(Base):
     r4: Mapped[float] = mapped_column(Float)
     reward: Mapped[float] = mapped_column(Float)
     override: Mapped[bool] = mapped_column(Boolean)
-    satisfaction: Mapped[int] = mapped_column(Integer)
+    rating: Mapped[int] = mapped_column(Integer)
+    """The operator's rating of the action: −1, 0 or +1."""
     direct_action: Mapped[int | None] = mapped_column(Integer, nullable=True)
     goal_r: Mapped[int | None] = mapped_column(Integer, nullable=True)
     goal_theta: Mapped[int | None] = mapped_column(Integer, nullable=True)

@@ -1,19 +1,89 @@
 """Databases written by earlier versions, brought to today's tables before anything is written.
 
-``create_all`` adds no column to an existing table: what later versions added is added here,
-and the values it holds are computed from what the database already stores.
+``create_all`` neither renames nor adds a column of an existing table: what later versions
+renamed is renamed here in place (``ALTER TABLE … RENAME COLUMN``, SQLite ≥ 3.25 and
+PostgreSQL), then what they added is added, with the values it holds computed from what the
+database already stores. A database opened only to be read is never changed: its columns are
+read under today's names (:func:`readable_columns`).
+
+>>> RENAMED_COLUMNS["step"]
+{'satisfaction': 'rating'}
 """
 
 from __future__ import annotations
 
-from sqlalchemy import Engine, Float, case, cast, func, inspect, select, text, update
+from typing import Any
+
+from sqlalchemy import (
+    ColumnElement,
+    Engine,
+    Float,
+    case,
+    cast,
+    column,
+    func,
+    inspect,
+    select,
+    text,
+    update,
+)
 
 from shared_autonomy.store import schema
 from shared_autonomy.transitions import Source
 
+RENAMED_COLUMNS: dict[str, dict[str, str]] = {
+    schema.Step.__tablename__: {"satisfaction": "rating"},
+}
+"""Per table, the columns earlier versions wrote under another name: old name → today's."""
+
 ADDED_EPISODE_COLUMNS = ("shown", "satisfaction_per_length", "overrides_per_length")
 """Columns of ``episode`` that databases written before them lack (``create_all`` adds no
 column to an existing table)."""
+
+
+def upgrade(engine: Engine) -> None:
+    """Bring the tables of an earlier version to today's: renamed columns first, then the
+    added ones (whose values are computed under today's names)."""
+    rename_columns(engine)
+    add_rates_per_shown(engine)
+
+
+def stored_columns(engine: Engine, table: str) -> set[str]:
+    """The columns ``table`` holds, each by today's name (an old name translated)."""
+    renamed = RENAMED_COLUMNS.get(table, {})
+    return {renamed.get(c["name"], c["name"]) for c in inspect(engine).get_columns(table)}
+
+
+def readable_columns(engine: Engine, model: Any, skip: set[str] | None = None) -> list[Any]:
+    """The columns of ``model``'s table the database holds, each labelled with today's name
+    (a column stored under an old name is read from it); those it lacks are left out."""
+    table = model.__tablename__
+    stored = {c["name"] for c in inspect(engine).get_columns(table)}
+    old_name = {new: old for old, new in RENAMED_COLUMNS.get(table, {}).items()}
+    out: list[ColumnElement[Any]] = []
+    for current in model.__table__.columns:
+        if skip and current.name in skip:
+            continue
+        if current.name in stored:
+            out.append(current)
+        elif old_name.get(current.name) in stored:
+            out.append(column(old_name[current.name], current.type).label(current.name))
+    return out
+
+
+def rename_columns(engine: Engine) -> None:
+    """Rename, in place, the columns an earlier version wrote under an old name."""
+    quote = engine.dialect.identifier_preparer.quote
+    tables = set(inspect(engine).get_table_names())
+    with engine.begin() as connection:
+        for table, renamed in RENAMED_COLUMNS.items():
+            if table not in tables:
+                continue
+            stored = {c["name"] for c in inspect(connection).get_columns(table)}
+            for old, new in renamed.items():
+                if old in stored and new not in stored:
+                    rename = f"RENAME COLUMN {quote(old)} TO {quote(new)}"
+                    connection.execute(text(f"ALTER TABLE {quote(table)} {rename}"))
 
 
 def add_rates_per_shown(engine: Engine) -> None:
@@ -37,9 +107,9 @@ def add_rates_per_shown(engine: Engine) -> None:
     )
     denominator = case((shown > 0, shown), else_=1)
     with engine.begin() as connection:
-        for column in missing:
-            kind = columns[column].type.compile(engine.dialect)
-            connection.execute(text(f"ALTER TABLE {name} ADD COLUMN {column} {kind}"))
+        for column_name in missing:
+            kind = columns[column_name].type.compile(engine.dialect)
+            connection.execute(text(f"ALTER TABLE {name} ADD COLUMN {column_name} {kind}"))
         connection.execute(
             update(episode)
             .where(episode.status == "complete")

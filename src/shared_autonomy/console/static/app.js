@@ -117,16 +117,16 @@
     const el = buttons[name];
     if (!state || !state.prompt || el.disabled) return;
     const prompt = state.prompt;
-    const answer = { type: "signals", prompt: prompt.id, override: false, satisfaction: 0, direct_action: null };
+    const answer = { type: "signals", prompt: prompt.id, override: false, rating: 0, direct_action: null };
     if (name === "Bad" && prompt.moment === "proposal") {
       badArmed = !badArmed;
       armedFor = prompt.id;
       render();
       return;
     }
-    if (name === "Good") answer.satisfaction = 1;
-    else if (name === "Override") { answer.override = true; answer.satisfaction = badArmed ? -1 : 0; }
-    else if (name === "Continue") answer.satisfaction = prompt.moment === "proposal" && badArmed ? -1 : 0;
+    if (name === "Good") answer.rating = 1;
+    else if (name === "Override") { answer.override = true; answer.rating = badArmed ? -1 : 0; }
+    else if (name === "Continue") answer.rating = prompt.moment === "proposal" && badArmed ? -1 : 0;
     else answer.direct_action = DIRECTIONS.indexOf(name);
     if (send(answer)) { sentFor = prompt.id; render(); }
   }
