@@ -9,7 +9,7 @@ its alternatives).
 - :mod:`.values`: the planner's task values they read; :mod:`.registry`: names and settings.
 """
 
-from shared_autonomy.arbitration.adapting import Adapting
+from shared_autonomy.arbitration.adapting import Adapting, AdaptingMarginal, AdaptingMarginalConfig
 from shared_autonomy.arbitration.base import (
     Arbitrated,
     Arbitration,
@@ -25,6 +25,8 @@ from shared_autonomy.arbitration.registry import ARBITRATIONS, settings_of
 __all__ = [
     "ARBITRATIONS",
     "Adapting",
+    "AdaptingMarginal",
+    "AdaptingMarginalConfig",
     "Arbitrated",
     "Arbitration",
     "BlendConfig",

@@ -10,15 +10,21 @@ number (the tests run Table 2's experiments through it).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from shared_autonomy.arbitration.base import Arbitrated, Situation
+from shared_autonomy.inference import InferenceConfig
 
 
 class Adapting:
     """SHFT: the aligned posterior while a short-horizon step is open, π0 otherwise."""
 
     name = "adapting"
+    inference: InferenceConfig | None = None
+    """The SH step's settings when they are the arbitration's own (``None``: the study's
+    ``[inference]``, the paper's rule by default)."""
 
     def arbitrate(self, situation: Situation) -> Arbitrated:
         s = situation
@@ -30,4 +36,31 @@ class Adapting:
             goal=aligned.goal,
             likelihood=np.array(aligned.likelihoods),
             assisted=True,
+        )
+
+
+@dataclass(frozen=True)
+class AdaptingMarginalConfig:
+    """Settings of ``adapting-marginal`` (the project's own, not the paper's)."""
+
+    beta: float = -2.0
+    """Boltzmann noise factor of Eqs. 2–3 (the paper's)."""
+    hazard: float = 0.1
+    """Chance the person switched goal between two direct actions."""
+
+
+class AdaptingMarginal(Adapting):
+    """Policy adapting with the goal belief of *every* direct action so far: the SH step keeps
+    ``p(g | history)`` by recursive Bayes with a goal-switch ``hazard`` (``accumulate``) and
+    aligns with the goal-marginal likelihood ``Σ_g p(g | history) p(g | a, s)`` instead of the
+    single evidence ``g*`` (``mode = "marginal"``, see
+    :class:`~shared_autonomy.inference.InferenceConfig`).
+    """
+
+    name = "adapting-marginal"
+
+    def __init__(self, config: AdaptingMarginalConfig | None = None) -> None:
+        config = config or AdaptingMarginalConfig()
+        self.inference = InferenceConfig(
+            beta=config.beta, mode="marginal", accumulate=True, hazard=config.hazard
         )

@@ -8,7 +8,7 @@ constrain by task value (:mod:`.blend`, :mod:`.hindsight`, :mod:`.copilot`); ``n
 itself. Each implementation is a small class with a ``name`` and :meth:`Arbitration.arbitrate`.
 
 >>> from shared_autonomy.env.layout import load_layout
->>> from shared_autonomy.inference import ShortHorizonStep
+>>> from shared_autonomy.inference import InferenceConfig, ShortHorizonStep
 >>> layout = load_layout("paper")
 >>> situation = Situation(
 ...     cell=(0, 0), carried=0, standing=layout.objects, goal_space=layout.objects,
@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shared_autonomy.env.layout import Cell, Layout
-from shared_autonomy.inference import ShortHorizonStep
+from shared_autonomy.inference import InferenceConfig, ShortHorizonStep
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -86,9 +86,13 @@ class Arbitrated:
 
 
 class Arbitration(Protocol):
-    """A rule that turns what the autonomy knows at ``s`` into the distribution it proposes by."""
+    """A rule that turns what the autonomy knows at ``s`` into the distribution it proposes by.
+
+    ``inference``, when not ``None``, is the short-horizon step's settings the rule needs (the
+    session builds its SH step with them instead of the study's)."""
 
     name: str
+    inference: InferenceConfig | None
 
     def arbitrate(self, situation: Situation) -> Arbitrated: ...
 
@@ -98,6 +102,7 @@ class NoArbitration:
     recorded where the experiment collects direct actions (EXP-4 records ``g*``)."""
 
     name = "none"
+    inference: InferenceConfig | None = None
 
     def arbitrate(self, situation: Situation) -> Arbitrated:
         s = situation

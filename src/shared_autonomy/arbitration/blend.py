@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from shared_autonomy.arbitration.base import Arbitrated, Situation, one_hot, with_floor
 from shared_autonomy.arbitration.values import GoalValues
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.inference import InferenceConfig
 
 
 @dataclass(frozen=True)
@@ -63,6 +64,7 @@ class PolicyBlending:
     """``α(confidence) · P(ĝ) + (1 − α) · u``."""
 
     name = "blend"
+    inference: InferenceConfig | None = None
 
     def __init__(self, values: GoalValues, config: BlendConfig | None = None) -> None:
         self.values = values

@@ -26,6 +26,7 @@ from shared_autonomy.arbitration.base import Arbitrated, Situation, with_floor
 from shared_autonomy.arbitration.values import TaskValues
 from shared_autonomy.env.geometry import deviation
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.inference import InferenceConfig
 
 _RANK_WEIGHTS = (0.85, 0.1, 0.04, 0.01)
 """Probabilities given to the actions by rank (chosen, feasible by π0, the rest by π0)."""
@@ -46,6 +47,7 @@ class QThresholdCopilot:
     """The most human-like action among those within ``α`` of the best task value."""
 
     name = "copilot"
+    inference: InferenceConfig | None = None
 
     def __init__(self, values: TaskValues, config: CopilotConfig | None = None) -> None:
         self.values = values

@@ -23,6 +23,7 @@ import numpy as np
 from shared_autonomy.arbitration.base import Arbitrated, Situation, with_floor
 from shared_autonomy.arbitration.values import GoalValues
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.inference import InferenceConfig
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,7 @@ class HindsightOptimisation:
     """``argmax_a Σ_g p(g | history) Q_g(s, a)``."""
 
     name = "hindsight"
+    inference: InferenceConfig | None = None
 
     def __init__(self, values: GoalValues, config: HindsightConfig | None = None) -> None:
         self.values = values

@@ -6,7 +6,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import fields
 from typing import Any
 
-from shared_autonomy.arbitration.adapting import Adapting
+from shared_autonomy.arbitration.adapting import Adapting, AdaptingMarginal, AdaptingMarginalConfig
 from shared_autonomy.arbitration.base import Arbitration, NoArbitration
 from shared_autonomy.arbitration.blend import BlendConfig, PolicyBlending
 from shared_autonomy.arbitration.copilot import CopilotConfig, QThresholdCopilot
@@ -18,6 +18,7 @@ from shared_autonomy.errors import ConfigError
 SETTINGS: dict[str, type[Any] | None] = {
     "none": None,
     "adapting": None,
+    "adapting-marginal": AdaptingMarginalConfig,
     "blend": BlendConfig,
     "hindsight": HindsightConfig,
     "copilot": CopilotConfig,
@@ -30,6 +31,7 @@ ARBITRATIONS: tuple[str, ...] = tuple(SETTINGS)
 _BUILDERS: dict[str, Callable[[Layout, Any], Arbitration]] = {
     "none": lambda layout, config: NoArbitration(),
     "adapting": lambda layout, config: Adapting(),
+    "adapting-marginal": lambda layout, config: AdaptingMarginal(config),
     "blend": lambda layout, config: PolicyBlending(goal_values(layout), config),
     "hindsight": lambda layout, config: HindsightOptimisation(goal_values(layout), config),
     "copilot": lambda layout, config: QThresholdCopilot(task_values(layout), config),
