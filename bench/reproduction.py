@@ -3,16 +3,16 @@
 Runs the default study (``run_study(StudyConfig(seed=s))``: 10 simulated participants ×
 EXP-1..EXP-5 × 10 episodes on the `paper` layout) for each study seed into a temporary
 folder, analyses each (``analyze(load_study(db), out)``) and prints, beside the paper's
-figures: EXP-1 and EXP-5 satisfaction and overrides at LH step 1 (mean of seeds and per seed),
-each experiment's satisfaction rise from LH step 1 to 9, Cronbach's α per experiment, the
-cells of Tables 4/5 whose verdicts agree with the paper's (per seed, and on the median seed),
-H1a by the paper's criteria per seed, the wall time, and the issue's targets, met or not.
+figures: EXP-1 and EXP-5 satisfaction and override rate at LH step 1 (mean of seeds and per
+seed), each experiment's satisfaction rise from LH step 1 to 9, Cronbach's α per experiment,
+the cells of Tables 4/5 whose verdicts agree with the paper's (per seed, and on the median
+seed), H1a by the paper's criteria per seed, the wall time, and the issue's targets, met or not.
 ``--quick`` runs seed 0 only. The figures are measured, not judged: the simulated operators
 and the base policy decide them.
 
-Targets: calibrated — EXP-1 at LH step 1, satisfaction 0.423 ± 0.05 and overrides
+Targets: calibrated — EXP-1 at LH step 1, satisfaction 0.423 ± 0.05 and override rate
 0.073 ± 0.02 (mean of seeds); held out — EXP-5 at LH step 1, satisfaction 0.778 ± 0.10 and
-overrides ≤ 0.03 (mean of seeds), ≥ 26 of 32 cells agree on the median seed, H1a on
+override rate ≤ 0.03 (mean of seeds), ≥ 26 of 32 cells agree on the median seed, H1a on
 satisfaction on every seed, each of EXP-1..4 rises ≥ +0.10 from LH step 1 to 9 (mean of
 seeds), α ≥ 0.7 in every experiment on every seed; the study with its analysis ≤ 60 s (the
 slowest seed, at ``--workers``; the target is for 2 cores).
@@ -20,7 +20,7 @@ slowest seed, at ``--workers``; the target is for 2 cores).
 ``--json`` prints one object on the last line (null where a figure is undefined):
 
 - ``seeds``, ``workers``;
-- ``lh1``: ``{"EXP-1" | "EXP-5": {"satisfaction" | "overrides": {"paper", "mean",
+- ``lh1``: ``{"EXP-1" | "EXP-5": {"satisfaction" | "override_rate": {"paper", "mean",
   "per_seed"}}}`` — the experiment's mean over participants at LH step 1;
 - ``rise_lh1_to_lh9``: ``{experiment: {"paper", "mean", "per_seed"}}`` — satisfaction at LH
   step 9 minus at LH step 1 (``paper`` where both of its means are printed);
@@ -59,7 +59,7 @@ from shared_autonomy.study import StudyConfig, run_study
 SEEDS = (0, 1, 2)
 SHOWN = ("EXP-1", "EXP-5")
 """Experiments whose LH-step-1 rates are compared with the paper's."""
-RATES = ("satisfaction", "overrides")
+RATES = ("satisfaction", "override_rate")
 WALL_TARGET_S = 60.0
 
 
@@ -234,9 +234,9 @@ TARGETS: tuple[Target, ...] = (
         lambda v: _within(v, 0.423, 0.05),
     ),
     (
-        "exp1_lh1_overrides",
-        "calibrated: EXP-1 LH 1 overrides 0.073 ± 0.02 (mean of seeds)",
-        lambda f: f["lh1"]["EXP-1"]["overrides"]["mean"],
+        "exp1_lh1_override_rate",
+        "calibrated: EXP-1 LH 1 override rate 0.073 ± 0.02 (mean of seeds)",
+        lambda f: f["lh1"]["EXP-1"]["override_rate"]["mean"],
         lambda v: _within(v, 0.073, 0.02),
     ),
     (
@@ -246,9 +246,9 @@ TARGETS: tuple[Target, ...] = (
         lambda v: _within(v, 0.778, 0.10),
     ),
     (
-        "exp5_lh1_overrides",
-        "held out: EXP-5 LH 1 overrides ≤ 0.03 (mean of seeds)",
-        lambda f: f["lh1"]["EXP-5"]["overrides"]["mean"],
+        "exp5_lh1_override_rate",
+        "held out: EXP-5 LH 1 override rate ≤ 0.03 (mean of seeds)",
+        lambda f: f["lh1"]["EXP-5"]["override_rate"]["mean"],
         lambda v: _at_most(v, 0.03),
     ),
     (

@@ -190,11 +190,11 @@ def test_metrics_count_only_the_autonomous_actions_shown_and_keep_the_per_length
     sources = [t.source for t in result.transitions]
     assert sources[:3] == [Source.AUTONOMY, Source.OVERRIDDEN, Source.HUMAN]
     assert sources[3] is not Source.HUMAN
-    assert (result.length, result.shown, result.positives, result.overrides) == (4, 3, 2, 1)
+    assert (result.length, result.n_shown, result.n_positive, result.n_overrides) == (4, 3, 2, 1)
     assert result.satisfaction == pytest.approx(2 / 3)  # per autonomous action shown
     assert result.override_rate == pytest.approx(1 / 3)
     assert result.satisfaction_per_length == pytest.approx(2 / 4)  # the paper's literal wording
-    assert result.overrides_per_length == pytest.approx(1 / 4)
+    assert result.override_rate_per_length == pytest.approx(1 / 4)
 
 
 def test_without_direct_actions_both_definitions_agree() -> None:
@@ -203,9 +203,9 @@ def test_without_direct_actions_both_definitions_agree() -> None:
     session.step()
     session.step()
     result = session.result()
-    assert (result.length, result.shown, result.positives) == (2, 2, 1)
+    assert (result.length, result.n_shown, result.n_positive) == (2, 2, 1)
     assert result.satisfaction == result.satisfaction_per_length == 0.5
-    assert result.override_rate == result.overrides_per_length == 0.0
+    assert result.override_rate == result.override_rate_per_length == 0.0
 
 
 def test_exp4_records_the_goal_but_does_not_align() -> None:
@@ -289,7 +289,7 @@ def test_a_thousand_simulated_episodes_on_random_layouts_stay_legal_and_end() ->
         assert result.terminated or result.truncated
         for t in result.transitions:
             assert t.mask[t.action], (layout, t)
-        assert result.executed <= layout.max_steps
+        assert result.n_executed <= layout.max_steps
 
 
 def test_robot_backend_follows_the_world_through_overrides_and_undo() -> None:

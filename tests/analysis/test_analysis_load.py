@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import shutil
 import sys
 import types
 from pathlib import Path
@@ -9,8 +12,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from shared_autonomy.analysis import StudyData, load_study
+from shared_autonomy.analysis import StudyData, compute_stats, load_study
+from shared_autonomy.analysis.data import OLD_HEADERS
 from shared_autonomy.analysis.load import EPISODE_COLUMNS
+from shared_autonomy.analysis.stats_json import json_ready, stats_entries
 from shared_autonomy.errors import ConfigError
 
 STUDY = Path(__file__).resolve().parents[1] / "data" / "synthetic_study"
@@ -65,7 +70,7 @@ def test_missing_column_names_it(tmp_path: Path) -> None:
     pd.read_csv(STUDY / "episodes.csv").drop(columns="overrides").to_csv(
         tmp_path / "e.csv", index=False
     )
-    with pytest.raises(ConfigError, match=r"\['overrides'\].*" + ", ".join(EPISODE_COLUMNS)):
+    with pytest.raises(ConfigError, match=r"\['override_rate'\].*" + ", ".join(EPISODE_COLUMNS)):
         load_study(tmp_path / "e.csv")
 
 
@@ -148,7 +153,7 @@ def test_a_bad_questionnaire_csv_is_named_in_the_error(tmp_path: Path) -> None:
             "experiment": ["EXP-1", "EXP-5"],
             "lh_step": [1, 1],
             "satisfaction": [0.5, 0.7],
-            "overrides": [0.1, 0.0],
+            "override_rate": [0.1, 0.0],
             "task_return": [0.05, 0.09],
             "episode_length": [14, 12],
         }
@@ -157,3 +162,40 @@ def test_a_bad_questionnaire_csv_is_named_in_the_error(tmp_path: Path) -> None:
     answers.write_text("participant,experiment,item\nP1,EXP-1,1\n")
     with pytest.raises(ConfigError, match=r"questionnaire answers of .*answers\.csv lack"):
         load_study(episodes, questionnaire_csv=answers)
+
+
+def _stats_text(data: StudyData) -> str:
+    stats = compute_stats(dataclasses.replace(data, source="study"))
+    return json.dumps(json_ready(stats_entries(stats)), sort_keys=True)
+
+
+def test_an_export_with_today_s_headers_gives_the_stats_of_one_with_the_old_headers(
+    tmp_path: Path,
+) -> None:
+    """tests/data/synthetic_study keeps the headers written before issue 16's vocabulary
+    (``overrides``): read under today's names, it gives what the same folder with today's
+    headers gives."""
+    header = (STUDY / "episodes.csv").read_text().splitlines()[0].split(",")
+    assert "overrides" in header and "override_rate" not in header
+    new = tmp_path / "new_headers"
+    shutil.copytree(STUDY, new)
+    old_lines = (STUDY / "episodes.csv").read_text().split("\n", 1)
+    renamed = [OLD_HEADERS["episodes"].get(name, name) for name in header]
+    (new / "episodes.csv").write_text(",".join(renamed) + "\n" + old_lines[1])
+    old_data, new_data = load_study(STUDY), load_study(new)
+    assert "override_rate" in old_data.episodes.columns
+    assert "overrides" not in old_data.episodes.columns
+    pd.testing.assert_frame_equal(old_data.episodes, new_data.episodes)
+    assert _stats_text(old_data) == _stats_text(new_data)
+    assert '"override_rate"' in _stats_text(new_data)
+
+
+def test_old_step_and_count_headers_are_read_under_today_s_names() -> None:
+    episodes = pd.read_csv(STUDY / "episodes.csv").assign(positives=3, overrides_count=1)
+    steps = pd.read_csv(STUDY / "steps.csv").assign(satisfaction=1)
+    data = StudyData.from_frames(episodes, steps=steps)
+    assert {"n_positive", "n_overrides", "override_rate"} <= set(data.episodes.columns)
+    assert data.steps is not None and set(data.steps["rating"]) == {1}
+    # A frame holding both names keeps today's column as it is.
+    both = episodes.assign(override_rate=0.5)
+    assert set(StudyData.from_frames(both).episodes["override_rate"]) == {0.5}

@@ -3,7 +3,11 @@
 ``tests/data/synthetic_analysis/<case>/`` was written by ``tests/data/make_synthetic_analysis.py``
 on main before issue 16's change (commit f9aca0e); this test reruns each case and compares
 ``stats.json`` (with its ``reproduction`` entry), ``tables.md`` and every CSV. The recorded
-files are never edited to make the test pass.
+files are never edited to make the test pass. They were recorded again once, after issue 16's
+vocabulary renamed the metrics ``overrides`` → ``override_rate`` and ``overrides_per_length``
+→ ``override_rate_per_length`` (keys, CSV cells and the figure's file name), once a check had
+shown the new files equal to the old ones with those names replaced, every value
+byte-identical.
 """
 
 from __future__ import annotations

@@ -169,17 +169,21 @@ def test_per_length_rates_are_analysed_beside_the_four_metrics(tmp_path: Path) -
     # As if every third action were the person's own: per length = per shown × 2/3.
     episodes = episodes.assign(
         satisfaction_per_length=episodes["satisfaction"] * 2 / 3,
-        overrides_per_length=episodes["overrides"] * 2 / 3,
+        override_rate_per_length=episodes["override_rate"] * 2 / 3,
     )
     data = StudyData.from_frames(episodes)
-    assert data.metrics == (*METRICS, "satisfaction_per_length", "overrides_per_length")
+    assert data.metrics == (*METRICS, "satisfaction_per_length", "override_rate_per_length")
     stats = analyze(data, tmp_path).stats
     for step in (1, 9):
         literal = stats.results[step]["satisfaction_per_length"].means
         ours = stats.results[step]["satisfaction"].means
         assert literal == pytest.approx({e: 2 / 3 * v for e, v in ours.items()})
     summary = pd.read_csv(tmp_path / "metric_summary.csv")
-    assert set(summary["metric"]) == {*METRICS, "satisfaction_per_length", "overrides_per_length"}
+    assert set(summary["metric"]) == {
+        *METRICS,
+        "satisfaction_per_length",
+        "override_rate_per_length",
+    }
     table = pd.read_csv(tmp_path / "table_lh_step_1.csv")
     assert list(table["metric"]) == [
         "User satisfaction", "User overrides", "Task return", "Episode length"
@@ -203,7 +207,7 @@ def effect_study(sign: float, seed: int = 3) -> StudyData:
                     {
                         "participant": f"P{p}", "experiment": e, "lh_step": step,
                         "satisfaction": 0.5 + 0.2 * lift + offset + rng.normal(0, 0.02),
-                        "overrides": 0.1 - 0.05 * lift + offset / 4 + rng.normal(0, 0.005),
+                        "override_rate": 0.1 - 0.05 * lift + offset / 4 + rng.normal(0, 0.005),
                         "task_return": 0.05 + 0.02 * lift + rng.normal(0, 0.002),
                         "episode_length": 15 - 3 * lift + rng.normal(0, 0.3),
                     }
@@ -236,7 +240,7 @@ def null_study() -> StudyData:
                 rows.append(
                     {
                         "participant": f"P{p}", "experiment": e, "lh_step": step,
-                        "satisfaction": 0.5 + 0.05 * shift, "overrides": 0.1 + 0.01 * shift,
+                        "satisfaction": 0.5 + 0.05 * shift, "override_rate": 0.1 + 0.01 * shift,
                         "task_return": 0.05 + 0.005 * shift, "episode_length": 15 + shift,
                     }
                 )  # fmt: skip

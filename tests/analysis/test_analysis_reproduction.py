@@ -118,7 +118,7 @@ def test_the_criteria_on_the_paper_s_table_are_the_paper_s_conclusions() -> None
     verdicts = paper_criteria(paper_grid())
     assert {name: v.verdict for name, v in verdicts.items()} == PAPER_CONCLUSIONS
     assert verdicts["H2"].detail == {
-        "satisfaction": True, "overrides": False, "task_return": True, "episode_length": False
+        "satisfaction": True, "override_rate": False, "task_return": True, "episode_length": False
     }  # fmt: skip
 
 
@@ -157,7 +157,7 @@ def test_h1a_partial_and_h1a_on_satisfaction_alone() -> None:
     grid = {(1, "satisfaction", e): "S" for e in OTHERS}
     h1a = _result(hand_stats(grid)).hypotheses["H1a"]
     assert h1a.verdict == "partially supported"
-    assert h1a.detail == {"satisfaction": True, "overrides": False, "task_return": False}
+    assert h1a.detail == {"satisfaction": True, "override_rate": False, "task_return": False}
 
 
 def test_one_count_by_hand() -> None:
@@ -207,7 +207,7 @@ def test_the_synthetic_study_in_stats_json_tables_and_report(tmp_path: Path) -> 
     assert [(c["lh_step"], c["metric"], c["pair"]) for c in cells if not c["agree"]] == [
         (1, "episode_length", "EXP-1 vs EXP-5"),
         (1, "episode_length", "EXP-2 vs EXP-5"),
-        (9, "overrides", "EXP-2 vs EXP-5"),
+        (9, "override_rate", "EXP-2 vs EXP-5"),
     ]  # fmt: skip
     first = on_disk["per_cell"][0]
     assert set(first) >= {"lh_step", "metric", "pair", "paper", "ours", "agree", "paper_means"}

@@ -163,7 +163,8 @@ def small_questionnaire() -> pd.DataFrame:
 def small_episodes(participants: list[str]) -> pd.DataFrame:
     rows = [
         {"participant": p, "experiment": e, "lh_step": 1, "satisfaction": 0.5 + 0.1 * j + 0.01 * i,
-         "overrides": 0.1, "task_return": 0.05 * (i % 2) + 0.01 * j, "episode_length": 10 + i + j}
+         "override_rate": 0.1, "task_return": 0.05 * (i % 2) + 0.01 * j,
+         "episode_length": 10 + i + j}
         for i, p in enumerate(participants)
         for j, e in enumerate(("EXP-1", "EXP-2"))
     ]  # fmt: skip
@@ -248,14 +249,14 @@ def test_nan_metric_counts_as_missing(study: StudyData) -> None:
 
 def test_constant_metric_is_not_testable(study: StudyData) -> None:
     episodes = study.episodes.copy()
-    episodes["overrides"] = 0.0
+    episodes["override_rate"] = 0.0
     result = compute_stats(StudyData.from_frames(episodes, study.questionnaire))
     for step in (1, 9):
-        entry = result.results[step]["overrides"]
+        entry = result.results[step]["override_rate"]
         assert not entry.anova.testable and not entry.significant
         assert entry.anova.F is None and "constant" in entry.anova.note
-    assert not result.interaction["overrides"].testable
-    assert any("overrides: not testable" in m for m in result.messages)
+    assert not result.interaction["override_rate"].testable
+    assert any("override_rate: not testable" in m for m in result.messages)
 
 
 def test_pair_without_variance_is_not_testable(study: StudyData) -> None:

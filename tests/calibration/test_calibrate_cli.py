@@ -13,11 +13,12 @@ from shared_autonomy.study import StudyConfig, run_study
 
 REFUSED = [
     (["--target", "EXP-1:happiness=0.4"], "metric 'happiness' is unknown; choose one of"),
+    (["--target", "EXP-1:overrides=0.07"], "metric 'overrides' is now called 'override_rate'"),
     (["--target", "EXP-9:satisfaction=0.4"], "experiment 'EXP-9' is unknown; choose one of"),
     (["--target", "EXP-1:satisfaction=1.4"], "value 1.4 is outside [0, 1]"),
-    (["--target", "EXP-1:overrides=-0.1"], "value -0.1 is outside [0, 1]"),
-    (["--target", "EXP-1:overrides=nan"], "value nan is outside [0, 1]"),
-    (["--target", "EXP-1:overrides=lots"], "value 'lots' is not a number"),
+    (["--target", "EXP-1:override_rate=-0.1"], "value -0.1 is outside [0, 1]"),
+    (["--target", "EXP-1:override_rate=nan"], "value nan is outside [0, 1]"),
+    (["--target", "EXP-1:override_rate=lots"], "value 'lots' is not a number"),
     (["--target", "EXP-1 satisfaction 0.4"], "is malformed: give EXPERIMENT:METRIC=VALUE"),
     (
         ["--target", "EXP-1:satisfaction=0.4", "--target", "exp1:satisfaction=0.5"],
@@ -82,17 +83,17 @@ def test_an_output_folder_is_refused_before_any_work(
 
 
 def test_targets_parse_into_experiment_metric_and_value() -> None:
-    assert parse_target(" exp-5 : overrides_per_length = 0.007") == Target(
-        "EXP-5", "overrides_per_length", 0.007
+    assert parse_target(" exp-5 : override_rate_per_length = 0.007") == Target(
+        "EXP-5", "override_rate_per_length", 0.007
     )
     assert str(parse_target("EXP-1:satisfaction=0.423")) == "EXP-1:satisfaction=0.423"
     assert SearchConfig().targets == PAPER_EXP1
-    assert [str(t) for t in PAPER_EXP1] == ["EXP-1:satisfaction=0.423", "EXP-1:overrides=0.073"]
+    assert [str(t) for t in PAPER_EXP1] == ["EXP-1:satisfaction=0.423", "EXP-1:override_rate=0.073"]
 
 
 def test_the_targets_decide_which_centres_are_searched() -> None:
     assert SearchConfig().searched == ("leniency", "override_propensity")
-    only_overrides = SearchConfig(targets=(parse_target("EXP-5:overrides=0.007"),))
+    only_overrides = SearchConfig(targets=(parse_target("EXP-5:override_rate=0.007"),))
     assert only_overrides.searched == ("override_propensity",)
     assert only_overrides.study(only_overrides.base.population, 3).experiments == ("EXP-5",)
     assert only_overrides.study(only_overrides.base.population, 3).episodes == 2
@@ -112,4 +113,4 @@ def test_a_target_made_in_code_is_checked_too() -> None:
     with pytest.raises(ConfigError, match="metric 'task_return' is unknown"):
         Target("EXP-1", "task_return", 0.5)
     with pytest.raises(ConfigError, match=r"value 2\.0 must be a rate in \[0, 1\]"):
-        Target("EXP-1", "overrides", 2.0)
+        Target("EXP-1", "override_rate", 2.0)

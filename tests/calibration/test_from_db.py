@@ -114,7 +114,7 @@ def test_a_person_recorded_through_the_console_is_fitted(pilot_db: Path) -> None
     store = StudyStore(pilot_db, create=False)
     with store.session() as s:
         shown = s.scalar(select(func.count()).where(schema.Step.source != "human"))
-        direct = s.scalar(select(func.sum(schema.Episode.direct_actions)))
+        direct = s.scalar(select(func.sum(schema.Episode.n_direct)))
         kinds = s.scalars(select(schema.Participant.kind)).all()
     store.close()
     assert kinds == ["human"]

@@ -60,10 +60,10 @@ def test_the_fit_recovers_a_simulated_persons_parameters_order_and_route() -> No
     layout = load_layout("paper")
     results = _episodes(TRUE, "EXP-3", 12)
     answers = [
-        episode_answers(layout, EXPERIMENTS["EXP-3"], records_of(r.transitions), r.direct_actions)
+        episode_answers(layout, EXPERIMENTS["EXP-3"], records_of(r.transitions), r.n_direct)
         for r in results
     ]
-    assert sum(len(a.windows) for a in answers) == sum(r.direct_actions for r in results) > 20
+    assert sum(len(a.windows) for a in answers) == sum(r.n_direct for r in results) > 20
     fit = fit_person("P", answers, layout.objects)
     assert fit.order == TRUE.order and fit.arc_first is TRUE.arc_first
     assert fit.hypotheses == 12 and fit.tied == 1
@@ -72,7 +72,7 @@ def test_the_fit_recovers_a_simulated_persons_parameters_order_and_route() -> No
     assert fit.feedback_noise is not None and fit.feedback_noise < 0.1
     assert fit.rationality is not None and fit.rationality > 1.5
     assert fit.direct_rate == 1.0  # this person uses every window
-    assert fit.proposals == sum(r.shown for r in results)
+    assert fit.proposals == sum(r.n_shown for r in results)
 
 
 def test_without_direct_actions_their_parameters_have_no_evidence() -> None:
@@ -92,7 +92,7 @@ def test_replays_refuse_records_that_do_not_fit() -> None:
     records = records_of(result.transitions)
     paper, lab = load_layout("paper"), load_layout("lab")
     with pytest.raises(ConfigError, match="direct actions in the records, 99 in the episode"):
-        episode_answers(paper, EXPERIMENTS["EXP-3"], records, direct_actions=99)
+        episode_answers(paper, EXPERIMENTS["EXP-3"], records, n_direct=99)
     with pytest.raises(ConfigError, match="pass the study's layout with --layout"):
         episode_answers(lab, EXPERIMENTS["EXP-3"], records)
     with pytest.raises(ConfigError, match="the episode was not written to its end"):

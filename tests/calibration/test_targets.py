@@ -52,11 +52,11 @@ def test_the_command_writes_a_loadable_section_with_its_provenance(
     header = [line for line in text.splitlines() if line.startswith("#")]
     command = (
         f"shared-autonomy calibrate --out {out} --target EXP-1:satisfaction=0.423 --target "
-        "EXP-1:overrides=0.073 --lh-step 1 --participants 2 --seeds 0 --maxfev 2"
+        "EXP-1:override_rate=0.073 --lh-step 1 --participants 2 --seeds 0 --maxfev 2"
     )
     assert f"# command: {command}" in header
     assert any("EXP-1 satisfaction: target 0.423, simulated" in line for line in header)
-    assert any("EXP-1 overrides: target 0.073, simulated" in line for line in header)
+    assert any("EXP-1 override_rate: target 0.073, simulated" in line for line in header)
     assert "#     leniency: Range = (" in text and "override_propensity: Range = (" in text
     population = load_study_config(out).population
     assert tomllib.loads(text)["population"]["leniency"] == list(population.leniency)

@@ -136,11 +136,11 @@ def test_a_full_exp5_episode_clicked_through_is_stored_like_a_simulated_one(
     steps = frames["steps"].sort_values("step").reset_index(drop=True)
     episode = frames["episodes"].iloc[0]
     assert bool(episode.success) and episode.status == "complete"
-    assert len(steps) == episode.episode_length == counters["steps"]
-    assert episode.positives == counters["positive"] == (steps.rating > 0).sum()
-    assert episode.negatives == counters["negative"] == (steps.rating < 0).sum()
-    assert episode.overrides_count == counters["overrides"] == steps.override.sum()
-    assert episode.direct_actions == counters["direct_actions"]
+    assert len(steps) == episode.episode_length == counters["n_steps"]
+    assert episode.n_positive == counters["n_positive"] == (steps.rating > 0).sum()
+    assert episode.n_negative == counters["n_negative"] == (steps.rating < 0).sum()
+    assert episode.n_overrides == counters["n_overrides"] == steps.override.sum()
+    assert episode.n_direct == counters["n_direct"]
     assert list(steps.step) == list(range(len(steps)))  # nothing lost or doubled by the reload
     for step, action in plan_hints.items():
         row = steps[steps.step == step].iloc[0]
@@ -205,7 +205,7 @@ def test_keyboard_shortcuts_drive_every_channel(make_console: Any, new_page: Any
     for name, key in (("Forward", "↑ W"), ("Good", "G"), ("Override", "O"), ("Continue", "Space")):
         assert key in page.get_by_role("button", name=name, exact=True).inner_text()
     state = press(page, "Forward", key="w")  # plan start: a direction as a hint
-    assert state["last_answer"] == "Forward" and state["counters"]["direct_actions"] == 1
+    assert state["last_answer"] == "Forward" and state["counters"]["n_direct"] == 1
     assert state["prompt"]["moment"] == "proposal"
     page.keyboard.press("b")
     assert (
@@ -226,11 +226,11 @@ def test_keyboard_shortcuts_drive_every_channel(make_console: Any, new_page: Any
     state = press(page, "Good", key="g")
     state = press(page, "Continue", key=" ")
     assert state["counters"] == {
-        "steps": 4,
-        "overrides": 1,
-        "positive": 1,
-        "negative": 1,
-        "direct_actions": 2,
+        "n_steps": 4,
+        "n_overrides": 1,
+        "n_positive": 1,
+        "n_negative": 1,
+        "n_direct": 2,
     }
     rows = step_rows(db_of(console))
     assert [r["source"] for r in rows[:2]] == ["overridden", "human"]
@@ -309,10 +309,10 @@ def test_malformed_out_of_range_and_disallowed_messages_are_refused_and_the_page
         assert reason in page.evaluate("window.saConsole.refusals")[-1]
         assert reason in page.locator("#refusal").inner_text()
     now = api_state(console)
-    assert now["prompt"]["id"] == pid and now["counters"]["direct_actions"] == 0
+    assert now["prompt"]["id"] == pid and now["counters"]["n_direct"] == 0
     assert step_rows(db_of(console)) == []
     state = press(page, "Right")  # the page goes on
-    assert state["counters"]["direct_actions"] == 1
+    assert state["counters"]["n_direct"] == 1
 
     # A flood is rate-limited with a reason; the page goes on once it has passed.
     refused = len(page.evaluate("window.saConsole.refusals"))
@@ -323,7 +323,7 @@ def test_malformed_out_of_range_and_disallowed_messages_are_refused_and_the_page
     )
     page.wait_for_timeout(2500)  # let the bucket refill (no timing is asserted)
     state = press(page, "Good")
-    assert state["counters"]["positive"] == 1
+    assert state["counters"]["n_positive"] == 1
 
 
 def test_a_second_tab_watches_and_a_dropped_connection_resumes(
@@ -376,7 +376,7 @@ def test_a_second_tab_watches_and_a_dropped_connection_resumes(
     take.click()
     second.wait_for_function("() => window.saConsole.you.control")
     state = press(second, "Good")
-    assert state["counters"]["positive"] == 3
+    assert state["counters"]["n_positive"] == 3
 
 
 def test_a_page_from_another_origin_cannot_open_the_socket(

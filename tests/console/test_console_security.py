@@ -73,11 +73,11 @@ def test_api_state_reports_world_proposal_experiment_and_counters(make_console) 
     assert state["proposal"]["action"] == state["prompt"]["proposal"]
     assert state["proposal"]["proposed_by"] == "autonomy"
     assert state["counters"] == {
-        "steps": 0,
-        "overrides": 0,
-        "positive": 0,
-        "negative": 0,
-        "direct_actions": 0,
+        "n_steps": 0,
+        "n_overrides": 0,
+        "n_positive": 0,
+        "n_negative": 0,
+        "n_direct": 0,
     }
     assert state["progress"]["experiment"] == "EXP-1" and state["progress"]["episodes"] == 1
     assert state["control"] == {"held": False, "tabs": 0}

@@ -75,11 +75,11 @@ def test_respond_waits_for_valid_signals_and_refuses_the_rest(
     pid = start["prompt"]["id"]
     assert start["world"]["cell"] == [0, 0] and start["world"]["mask"] == [True, True, True, False]
     assert start["counters"] == {
-        "steps": 0,
-        "overrides": 0,
-        "positive": 0,
-        "negative": 0,
-        "direct_actions": 0,
+        "n_steps": 0,
+        "n_overrides": 0,
+        "n_positive": 0,
+        "n_negative": 0,
+        "n_direct": 0,
     }
     # Refused: nothing is handed to the session, which keeps waiting on the same prompt.
     assert op.submit(pid, Signals(override=True)).startswith("an override is not allowed now")
@@ -117,18 +117,18 @@ def test_respond_waits_for_valid_signals_and_refuses_the_rest(
     result = session.result()
     counters = op.snapshot()["counters"]
     assert counters == {
-        "steps": result.length,
-        "overrides": result.overrides,
-        "positive": result.positives,
-        "negative": result.negatives,
-        "direct_actions": result.direct_actions,
+        "n_steps": result.length,
+        "n_overrides": result.n_overrides,
+        "n_positive": result.n_positive,
+        "n_negative": result.n_negative,
+        "n_direct": result.n_direct,
     }
     assert counters == {
-        "steps": 2,
-        "overrides": 1,
-        "positive": 0,
-        "negative": 1,
-        "direct_actions": 2,
+        "n_steps": 2,
+        "n_overrides": 1,
+        "n_positive": 0,
+        "n_negative": 1,
+        "n_direct": 2,
     }
     versions = [s["version"] for s in seen]
     assert versions == sorted(versions) and len(set(versions)) == len(versions)

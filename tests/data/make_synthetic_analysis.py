@@ -4,7 +4,9 @@ Issue 16 turns the statistics into typed records without changing anything a use
 This script ran once on main *before* that change (commit f9aca0e); the test
 ``tests/analysis/test_analysis_recorded.py`` reruns the same analyses and compares
 ``stats.json``, ``tables.md`` and every CSV byte for byte with what was recorded here. Rerun
-it only when a change is *meant* to move the output, and say so in the CHANGELOG.
+it only when a change is *meant* to move the output, and say so in the CHANGELOG. (It was
+rerun once since, for issue 16's renamed metrics ``override_rate`` and
+``override_rate_per_length``: the values did not move.)
 
     python tests/data/make_synthetic_analysis.py      # writes tests/data/synthetic_analysis/
 
@@ -49,9 +51,9 @@ def _gaps() -> tuple[StudyData, AnalysisConfig]:
     drop = (episodes["participant"] == "P03") & (episodes["experiment"] == "EXP-2") & (at == 1)
     drop |= (episodes["experiment"] == "EXP-3") & (at == 9)
     episodes = episodes[~drop].copy()
-    episodes.loc[episodes["lh_step"] == 9, "overrides"] = 0.0
+    episodes.loc[episodes["lh_step"] == 9, "override_rate"] = 0.0
     episodes["satisfaction_per_length"] = episodes["satisfaction"] * 2 / 3
-    episodes["overrides_per_length"] = episodes["overrides"] * 2 / 3
+    episodes["override_rate_per_length"] = episodes["override_rate"] * 2 / 3
     answers = data.questionnaire
     gone = (answers["participant"] == "P04") & (answers["experiment"] == "EXP-1")
     gone &= answers["item"] == "2"

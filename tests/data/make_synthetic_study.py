@@ -7,6 +7,8 @@ items on a 7-point scale (marked synthetic). The steps hold one SHFT step with t
 of paper §7.1 (Figure 9) among autonomous steps.
 
 The values are not meant to match the paper; they give the tests real, non-degenerate data.
+The folder keeps the headers exports had before issue 16's vocabulary (``overrides``, today
+``override_rate``), so that the analysis tests read an old export folder.
 
     python tests/data/make_synthetic_study.py [OUT_DIR]    # default: tests/data/synthetic_study
 """

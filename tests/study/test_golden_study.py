@@ -21,6 +21,16 @@ from shared_autonomy.cli import main
 GOLDEN = Path(__file__).parents[1] / "data" / "golden_study"
 TABLES = ("episodes", "updates", "steps", "questionnaire")
 RENAMED: dict[str, dict[str, str]] = {
+    "episodes": {
+        "executed": "n_executed",
+        "positives": "n_positive",
+        "negatives": "n_negative",
+        "overrides_count": "n_overrides",
+        "direct_actions": "n_direct",
+        "shown": "n_shown",
+        "overrides": "override_rate",
+        "overrides_per_length": "override_rate_per_length",
+    },
     "steps": {"satisfaction": "rating"},
 }
 """Columns renamed since the recording, per table: recorded name → the export's name today."""

@@ -19,6 +19,7 @@ import pytest
 
 from shared_autonomy.analysis import load_study
 from shared_autonomy.buffer import Signal
+from shared_autonomy.cli import main
 from shared_autonomy.env import WorldTables, get_encoder, load_layout
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.policy import Policy
@@ -97,13 +98,13 @@ def test_end_to_end_row_counts_and_metrics_recomputed_from_steps(serial_db: str)
         length = len(group)
         assert row.episode_length == length
         shown = (group.source != "human").sum()
-        assert row.shown == shown
+        assert row.n_shown == shown
         assert row.satisfaction == pytest.approx((group.rating > 0).sum() / shown)
-        assert row.overrides == pytest.approx(group.override.sum() / shown)
+        assert row.override_rate == pytest.approx(group.override.sum() / shown)
         assert row.satisfaction_per_length == pytest.approx((group.rating > 0).sum() / length)
-        assert row.overrides_per_length == pytest.approx(group.override.sum() / length)
+        assert row.override_rate_per_length == pytest.approx(group.override.sum() / length)
         assert row.task_return == pytest.approx(group.r1.sum())
-        assert row.executed == (group.source != "overridden").sum()
+        assert row.n_executed == (group.source != "overridden").sum()
         assert bool(row.success) == bool(group.terminated.any())
         assert list(group.step) == list(range(length))
         assert np.allclose(group.reward, group.r1 + 4 * group.r2 + 8 * group.r3 + 16 * group.r4)
@@ -140,11 +141,11 @@ def test_export_writes_one_csv_per_table_with_the_promised_columns(
         "participant",
         "experiment",
         "lh_step",
-        "shown",
+        "n_shown",
         "satisfaction",
-        "overrides",
+        "override_rate",
         "satisfaction_per_length",
-        "overrides_per_length",
+        "override_rate_per_length",
         "task_return",
         "episode_length",
         "success",
@@ -157,11 +158,43 @@ def test_export_writes_one_csv_per_table_with_the_promised_columns(
     assert (tmp_path / "study.json").is_file()
 
 
-def _as_written_before_the_shown_column(db: str, copy: Path) -> None:
-    """``db`` copied as the store wrote it before ``shown``: satisfaction and overrides per
-    episode length, and no ``shown`` or ``*_per_length`` columns."""
+OLD_NAMES = {
+    "episode": {
+        "n_executed": "executed",
+        "n_positive": "positives",
+        "n_negative": "negatives",
+        "n_overrides": "overrides_count",
+        "n_direct": "direct_actions",
+        "n_shown": "shown",
+        "override_rate": "overrides",
+        "override_rate_per_length": "overrides_per_length",
+    },
+    "step": {"rating": "satisfaction"},
+}
+"""Today's column → the name the store wrote before issue 16's vocabulary (written out here,
+not taken from ``store.upgrade``, so that a wrong map there fails this test)."""
+
+
+def _columns(db: str | Path, table: str) -> set[str]:
+    with closing(sqlite3.connect(db)) as con:
+        return {row[1] for row in con.execute(f"PRAGMA table_info({table})")}
+
+
+def _with_the_old_column_names(db: str, copy: Path) -> None:
+    """``db`` copied as the store wrote it before the columns were renamed."""
     with closing(sqlite3.connect(db)) as source, closing(sqlite3.connect(copy)) as target:
         source.backup(target)
+        for table, names in OLD_NAMES.items():
+            for new, old in names.items():
+                target.execute(f"ALTER TABLE {table} RENAME COLUMN {new} TO {old}")
+        target.commit()
+
+
+def _as_written_before_the_shown_column(db: str, copy: Path) -> None:
+    """``db`` copied as the store wrote it before ``shown``: the old column names, satisfaction
+    and overrides per episode length, and no ``shown`` or ``*_per_length`` columns."""
+    _with_the_old_column_names(db, copy)
+    with closing(sqlite3.connect(copy)) as target:
         target.execute(
             "UPDATE episode SET satisfaction = satisfaction_per_length, "
             "overrides = overrides_per_length"
@@ -177,18 +210,48 @@ def test_a_database_written_before_the_shown_column_reads_and_upgrades_to_the_sa
     copy = tmp_path / "old.sqlite"
     _as_written_before_the_shown_column(serial_db, copy)
     expected = comparable(serial_db)["episodes"]
-    with closing(sqlite3.connect(copy)) as con:
-        columns = {row[1] for row in con.execute("PRAGMA table_info(episode)")}
-    assert "shown" not in columns
+    assert "shown" not in _columns(copy, "episode")
     read = comparable(str(copy))["episodes"]  # read only: recomputed from the steps
     pd.testing.assert_frame_equal(read[expected.columns], expected, check_dtype=False)
-    with closing(sqlite3.connect(copy)) as con:
-        assert "shown" not in {row[1] for row in con.execute("PRAGMA table_info(episode)")}
+    assert "shown" not in _columns(copy, "episode")
     data = load_study(str(copy))
-    assert data.metrics[-2:] == ("satisfaction_per_length", "overrides_per_length")
-    StudyStore(copy).close()  # opened for writing: the columns are added and filled in
+    assert data.metrics[-2:] == ("satisfaction_per_length", "override_rate_per_length")
+    StudyStore(copy).close()  # opened for writing: renamed, then the columns added, filled in
+    assert {"n_shown", "override_rate", "n_overrides"} <= _columns(copy, "episode")
     upgraded = comparable(str(copy))["episodes"]
     pd.testing.assert_frame_equal(upgraded, expected, check_dtype=False)
+
+
+def test_a_database_with_the_old_column_names_exports_analyses_and_upgrades_unchanged(
+    serial_db: str, tmp_path: Path
+) -> None:
+    copy = tmp_path / "old.sqlite"
+    _with_the_old_column_names(serial_db, copy)
+    before = {table: _columns(copy, table) for table in OLD_NAMES}
+    assert "positives" in before["episode"] and "satisfaction" in before["step"]
+    # Read only: every file of the export equals the one of today's database, byte for byte
+    # (today's headers, the same values), and the database is left as it was.
+    export_study(serial_db, tmp_path / "new_export")
+    export_study(copy, tmp_path / "old_export")
+    for path in sorted((tmp_path / "new_export").glob("*.csv")):
+        assert (tmp_path / "old_export" / path.name).read_bytes() == path.read_bytes(), path.name
+    header = pd.read_csv(tmp_path / "old_export" / "episodes.csv", nrows=0).columns
+    assert {"n_positive", "n_overrides", "override_rate", "n_shown"} <= set(header)
+    assert "rating" in pd.read_csv(tmp_path / "old_export" / "steps.csv", nrows=0).columns
+    for source, out in ((serial_db, "new_analysis"), (str(copy), "old_analysis")):
+        assert main(["analyze", source, "--out", str(tmp_path / out), "--lh-steps", "1,2"]) == 0
+    stats = (tmp_path / "new_analysis" / "stats.json").read_text()
+    assert (tmp_path / "old_analysis" / "stats.json").read_text() == stats.replace(
+        serial_db, str(copy)
+    )
+    assert '"override_rate"' in stats
+    assert {table: _columns(copy, table) for table in OLD_NAMES} == before
+    # Opened for writing, the columns are renamed in place, values untouched.
+    StudyStore(copy).close()
+    assert {table: _columns(copy, table) for table in OLD_NAMES} == {
+        table: _columns(serial_db, table) for table in OLD_NAMES
+    }
+    assert_same_study(serial_db, str(copy))
 
 
 def test_rerun_on_a_finished_database_changes_nothing(serial_db: str, policy_path: str) -> None:

@@ -57,9 +57,9 @@ The shape of ``stats.json`` (null wherever a value is undefined)::
       "participants": ["P01", ...],
       "results": {                                   # one entry per analysed LH step
         "1": {
-          "satisfaction": {                          # also overrides, task_return, episode_length
-                                                     # (and satisfaction_per_length,
-                                                     # overrides_per_length when present)
+          "satisfaction": {                          # also override_rate, task_return,
+                                                     # episode_length (and satisfaction_per_length,
+                                                     # override_rate_per_length when present)
             "n": 10,                                 # participants in the test
             "participants": ["P01", ...],
             "excluded": [{"participant": "P03", "missing": ["EXP-2"]}],

@@ -7,11 +7,18 @@ from files or a database.
 >>> import pandas as pd
 >>> episodes = pd.DataFrame({
 ...     "participant": ["P1", "P1"], "experiment": ["EXP-2", "EXP-10"], "lh_step": [1, 1],
-...     "satisfaction": [0.5, 0.7], "overrides": [0.1, 0.0], "task_return": [0.05, 0.09],
+...     "satisfaction": [0.5, 0.7], "override_rate": [0.1, 0.0], "task_return": [0.05, 0.09],
 ...     "episode_length": [14, 12]})
 >>> data = StudyData.from_frames(episodes)
 >>> data.experiments, data.reference, data.participants
 (('EXP-2', 'EXP-10'), 'EXP-10', ('P1',))
+
+Frames written before issue 16's vocabulary (an older export folder) carry other headers;
+they are read under today's names (:data:`OLD_HEADERS`):
+
+>>> old = episodes.rename(columns={"override_rate": "overrides"})
+>>> StudyData.from_frames(old).episodes["override_rate"].tolist()
+[0.1, 0.0]
 """
 
 from __future__ import annotations
@@ -39,6 +46,23 @@ ACTIONS = 4
 STEP_COLUMNS: tuple[str, ...] = ("participant", "experiment", "lh_step", "step", "source", "action")
 """Required columns of the step records; SHFT steps add ``prior_0..3``, ``likelihood_0..3``,
 ``posterior_0..3``, ``goal_r`` and ``goal_theta``."""
+
+OLD_HEADERS: dict[str, dict[str, str]] = {
+    "episodes": {
+        "executed": "n_executed",
+        "positives": "n_positive",
+        "negatives": "n_negative",
+        "overrides_count": "n_overrides",
+        "direct_actions": "n_direct",
+        "shown": "n_shown",
+        "overrides": "override_rate",
+        "overrides_per_length": "override_rate_per_length",
+    },
+    "steps": {"satisfaction": "rating"},
+}
+"""Per frame, the headers exports written before issue 16's vocabulary carry: old name →
+today's (the study database's own renames are in ``shared_autonomy.store.upgrade``). A
+column is renamed only where the frame lacks today's name."""
 
 SHFT_COLUMNS: tuple[str, ...] = tuple(
     f"{kind}_{a}" for kind in ("prior", "likelihood", "posterior") for a in range(ACTIONS)
@@ -183,9 +207,20 @@ def _numeric(frame: pd.DataFrame, column: str, what: str, source: str) -> pd.Ser
     return values
 
 
+def with_current_headers(frame: pd.DataFrame, kind: str) -> pd.DataFrame:
+    """``frame`` with the old headers of ``kind`` (``episodes``, ``steps``) renamed to
+    today's, where today's is not there already (a copy; unchanged when none is old)."""
+    renamed = {
+        old: new
+        for old, new in OLD_HEADERS[kind].items()
+        if old in frame.columns and new not in frame.columns
+    }
+    return frame.rename(columns=renamed) if renamed else frame.copy()
+
+
 def _normalise_episodes(frame: pd.DataFrame, source: str) -> pd.DataFrame:
-    _require(frame, EPISODE_COLUMNS, "episode metrics", source)
-    out = frame.copy()
+    out = with_current_headers(frame, "episodes")
+    _require(out, EPISODE_COLUMNS, "episode metrics", source)
     out["participant"] = out["participant"].astype(str)
     out["experiment"] = out["experiment"].astype(str)
     steps = _numeric(out, "lh_step", "episode metrics", source)
@@ -236,8 +271,8 @@ def normalise_questionnaire(frame: pd.DataFrame | None, source: str) -> pd.DataF
 def _normalise_steps(frame: pd.DataFrame | None, source: str) -> pd.DataFrame | None:
     if frame is None:
         return None
-    _require(frame, STEP_COLUMNS, "step records", source)
-    out = frame.copy()
+    out = with_current_headers(frame, "steps")
+    _require(out, STEP_COLUMNS, "step records", source)
     out["participant"] = out["participant"].astype(str)
     out["experiment"] = out["experiment"].astype(str)
     out["source"] = out["source"].astype(str).str.strip().str.lower().str.replace("-", "_")

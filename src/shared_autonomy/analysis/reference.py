@@ -26,7 +26,7 @@ PAPER_MEANS: Final[dict[tuple[str, str], dict[str, tuple[float, float]]]] = {
         "EXP-3": (0.492, 0.778),
         "EXP-4": (0.538, 0.778),
     },
-    ("first", "overrides"): {
+    ("first", "override_rate"): {
         "EXP-1": (0.073, 0.007),
         "EXP-2": (0.104, 0.007),
         "EXP-3": (0.133, 0.007),
@@ -46,11 +46,11 @@ PAPER_MEANS: Final[dict[tuple[str, str], dict[str, tuple[float, float]]]] = {
 
 PAPER_ANOVA_P: Final[dict[tuple[str, str], float]] = {
     ("first", "satisfaction"): 1.55e-6,
-    ("first", "overrides"): 0.0005,
+    ("first", "override_rate"): 0.0005,
     ("first", "task_return"): 1.48e-6,
     ("first", "episode_length"): 0.007,
     ("last", "satisfaction"): 0.009,
-    ("last", "overrides"): 0.2299,
+    ("last", "override_rate"): 0.2299,
     ("last", "task_return"): 0.0034,
     ("last", "episode_length"): 0.0464,
 }
@@ -87,11 +87,11 @@ LIKERT_ITEMS: Final[dict[str, str]] = {
 
 PAPER_VERDICTS: Final[dict[tuple[str, str], dict[str, str]]] = {
     ("first", "satisfaction"): {"EXP-1": "S", "EXP-2": "S", "EXP-3": "S", "EXP-4": "S"},
-    ("first", "overrides"): {"EXP-1": "S", "EXP-2": "S", "EXP-3": "S", "EXP-4": "S"},
+    ("first", "override_rate"): {"EXP-1": "S", "EXP-2": "S", "EXP-3": "S", "EXP-4": "S"},
     ("first", "task_return"): {"EXP-1": "S", "EXP-2": "S", "EXP-3": "S", "EXP-4": "S"},
     ("first", "episode_length"): {"EXP-1": "NS", "EXP-2": "NS", "EXP-3": "S", "EXP-4": "S"},
     ("last", "satisfaction"): {"EXP-1": "NS", "EXP-2": "S", "EXP-3": "S", "EXP-4": "NS"},
-    ("last", "overrides"): {"EXP-1": "–", "EXP-2": "–", "EXP-3": "–", "EXP-4": "–"},
+    ("last", "override_rate"): {"EXP-1": "–", "EXP-2": "–", "EXP-3": "–", "EXP-4": "–"},
     ("last", "task_return"): {"EXP-1": "S", "EXP-2": "NS", "EXP-3": "NS", "EXP-4": "NS"},
     ("last", "episode_length"): {"EXP-1": "NS", "EXP-2": "NS", "EXP-3": "NS", "EXP-4": "NS"},
 }

@@ -61,7 +61,8 @@ figcaption { color: #555; font-size: .9em; }
 CAPTIONS: dict[str, str] = {
     "satisfaction_by_lh_step.png": "User satisfaction (positive evaluations per autonomous "
     "action shown) against the LH step, mean and 95 % confidence band per experiment.",
-    "overrides_by_lh_step.png": "User overrides per autonomous action shown against the LH step.",
+    "override_rate_by_lh_step.png": "User overrides per autonomous action shown against the LH "
+    "step.",
     "task_return_by_lh_step.png": "Task return against the LH step.",
     "episode_length_by_lh_step.png": "Episode length (actions to success) against the LH step.",
     "shft_step.png": "Figure 9: prior, likelihood and posterior over the actions L, R, F, B at "

@@ -70,7 +70,7 @@ OTHERS: tuple[str, ...] = tuple(e for e in PAPER_EXPERIMENTS if e != REFERENCE)
 LH_STEPS: dict[int, str] = {1: "first", 9: "last"}
 """The paper's LH steps and the keys of its reference figures (Table 4, Table 5)."""
 
-H1A_METRICS: tuple[str, ...] = ("satisfaction", "overrides", "task_return")
+H1A_METRICS: tuple[str, ...] = ("satisfaction", "override_rate", "task_return")
 """The metrics H1a is judged on (§7.2.1)."""
 
 WORSE = f"S ({REFERENCE} worse)"

@@ -5,7 +5,7 @@ Two ways to a ``[population]`` section for a study file
 
 - **From target figures** (:mod:`.targets`): search the ranges' centres with Nelder–Mead on
   simulated studies until their figures match, e.g. the paper's EXP-1 at LH step 1 —
-  satisfaction 0.423, overrides 0.073 — which identify the centres of ``leniency`` and
+  satisfaction 0.423, override rate 0.073 — which identify the centres of ``leniency`` and
   ``override_propensity``. The file's header holds the targets, the fitted ranges, the
   residuals (simulated − target) and the command that made it.
 - **From a study database of real people** (:mod:`.records`, :mod:`.likelihood`,
@@ -20,7 +20,7 @@ paper's EXP-1 at LH step 1 alone, with the shipped base policy and learning sett
     shared-autonomy calibrate --out population.toml --workers 2
 
 (the defaults spelled out: ``--target EXP-1:satisfaction=0.423 --target
-EXP-1:overrides=0.073 --lh-step 1 --participants 30 --seeds 0,1,2 --maxfev 40``). The file's
+EXP-1:override_rate=0.073 --lh-step 1 --participants 30 --seeds 0,1,2 --maxfev 40``). The file's
 header ends with the two lines to paste into ``PopulationConfig``. Rerun it whenever the base
 policy, the learning or the operator model changes; nothing is fitted to the other
 experiments or to LH step 9, which stay the held-out check of the model.

@@ -28,10 +28,13 @@ from shared_autonomy.errors import ConfigError, SharedAutonomyError
 from shared_autonomy.operators.population import PopulationConfig
 from shared_autonomy.store import schema
 from shared_autonomy.store.database import StudyStore
+from shared_autonomy.store.upgrade import readable_columns
 
 from .likelihood import RATIONALITY_BOUNDS, FittedPerson, fit_person
 from .records import EpisodeAnswers, StepRecord, episode_answers
 
+_STEP_COLUMNS = {"source", "cell_r", "cell_theta", "action", "rating", "override", "obs"}
+"""The step columns a person's answers are read from."""
 WIDEN = 0.1
 """Each fitted range is widened by this share of its span on both sides."""
 MARGIN = {"rationality": 0.5}
@@ -141,16 +144,22 @@ def read_people(
 def _answers_of(
     s: Session, person: schema.Participant, layout: Layout, source: str
 ) -> PersonAnswers:
+    # Only the columns read, under today's names: a database of an earlier version is read
+    # as it is (opened to be read, it is never upgraded).
+    bind = s.get_bind()
+    episode_columns = readable_columns(bind, schema.Episode, only={"id", "lh_step", "n_direct"})
+    step_columns = readable_columns(bind, schema.Step, only=_STEP_COLUMNS)
     rows = s.execute(
-        select(schema.Run.experiment, schema.Episode)
+        select(schema.Run.experiment, *episode_columns)
         .join(schema.Episode, schema.Episode.run_id == schema.Run.id)
         .where(schema.Run.participant_id == person.id, schema.Episode.status == "complete")
         .order_by(schema.Run.position, schema.Episode.lh_step)
     ).all()
     episodes = []
-    for experiment, episode in rows:
-        steps = s.scalars(
-            select(schema.Step)
+    for episode in rows:
+        experiment = episode.experiment
+        steps = s.execute(
+            select(*step_columns)
             .where(schema.Step.episode_id == episode.id)
             .order_by(schema.Step.step)
         ).all()
@@ -167,9 +176,7 @@ def _answers_of(
         ]
         where = f"{source}: participant {person.name!r}, {experiment} LH step {episode.lh_step}"
         episodes.append(
-            episode_answers(
-                layout, get_experiment(experiment), records, episode.direct_actions, where
-            )
+            episode_answers(layout, get_experiment(experiment), records, episode.n_direct, where)
         )
     return PersonAnswers(person.name, tuple(episodes))
 

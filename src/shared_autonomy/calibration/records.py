@@ -134,18 +134,18 @@ def episode_answers(
     layout: Layout,
     experiment: ExperimentConfig,
     records: Sequence[StepRecord],
-    direct_actions: int | None = None,
+    n_direct: int | None = None,
     where: str = "episode",
 ) -> EpisodeAnswers:
     """Replay one episode's records and read every prompt's answer off them.
 
     Args:
-        direct_actions: the episode's stored count of direct actions, checked if given.
+        n_direct: the episode's stored count of direct actions, checked if given.
         where: names the episode in error messages.
 
     Raises:
         ConfigError: the records do not replay in ``layout`` (another layout), or the direct
-            actions found disagree with ``direct_actions``.
+            actions found disagree with ``n_direct``.
     """
     env = FellerBuncherEnv(layout=layout)
     env.reset()
@@ -172,9 +172,9 @@ def episode_answers(
         *_, info = env.step(move)
         plan_start = bool(info["unloaded"])
     found = sum(w.action is not None for w in windows)
-    if direct_actions is not None and found != direct_actions:
+    if n_direct is not None and found != n_direct:
         raise ConfigError(
-            f"{where}: {found} direct actions in the records, {direct_actions} in the episode's "
+            f"{where}: {found} direct actions in the records, {n_direct} in the episode's "
             "metrics; the records are incomplete or were written by another protocol"
         )
     return EpisodeAnswers(experiment.name, tuple(proposals), tuple(windows))

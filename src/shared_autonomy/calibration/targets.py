@@ -8,8 +8,8 @@ mean over participants of an experiment's metric at one LH step. The search move
 - ``satisfaction`` (and ``satisfaction_per_length``) moves ``leniency``: the chance of a +1
   for an action that approaches the person's goal without being their own is what sets the
   share of positive ratings;
-- ``overrides`` (and ``overrides_per_length``) moves ``override_propensity``: the chance of
-  overriding an action judged −1.
+- ``override_rate`` (and ``override_rate_per_length``) moves ``override_propensity``: the
+  chance of overriding an action judged −1.
 
 The paper's EXP-1 gives one figure of each, so exactly these two centres are identified;
 widths and the other parameters are not (they stay documented choices). The optimiser is
@@ -49,12 +49,19 @@ from shared_autonomy.study.config import StudyConfig
 
 METRICS: dict[str, str] = {
     "satisfaction": "leniency",
-    "overrides": "override_propensity",
+    "override_rate": "override_propensity",
     "satisfaction_per_length": "leniency",
-    "overrides_per_length": "override_propensity",
+    "override_rate_per_length": "override_propensity",
 }
 """The metrics a target may name (columns of the ``episode`` table, rates in [0, 1]), each with
 the population parameter whose range centre it identifies."""
+
+RENAMED_METRICS: dict[str, str] = {
+    "overrides": "override_rate",
+    "overrides_per_length": "override_rate_per_length",
+}
+"""Metric names of earlier versions (before issue 16's vocabulary): old → today's, named in
+the refusal of an old name."""
 
 
 @dataclass(frozen=True)
@@ -72,10 +79,7 @@ class Target:
                 + ", ".join(EXPERIMENTS)
             )
         if self.metric not in METRICS:
-            raise ConfigError(
-                f"target {self}: metric {self.metric!r} is unknown; choose one of: "
-                + ", ".join(METRICS)
-            )
+            raise ConfigError(f"target {self}: {_unknown_metric(self.metric)}")
         if not (isinstance(self.value, int | float) and 0.0 <= self.value <= 1.0):
             raise ConfigError(f"target {self}: value {self.value!r} must be a rate in [0, 1]")
 
@@ -87,15 +91,15 @@ INITIAL_STEP = 0.2
 """Size of the first simplex along each centre: the objective is piecewise constant (a coin
 of a simulated person flips at a threshold), and a small first step can sit on one plateau."""
 
-PAPER_EXP1 = (Target("EXP-1", "satisfaction", 0.423), Target("EXP-1", "overrides", 0.073))
+PAPER_EXP1 = (Target("EXP-1", "satisfaction", 0.423), Target("EXP-1", "override_rate", 0.073))
 """The paper's EXP-1 at LH step 1 (means of its 10 people): the default targets."""
 
 
 def parse_target(text: str) -> Target:
     """``EXP-1:satisfaction=0.423`` as a :class:`Target`.
 
-    >>> parse_target("exp1:overrides=0.073")
-    Target(experiment='EXP-1', metric='overrides', value=0.073)
+    >>> parse_target("exp1:override_rate=0.073")
+    Target(experiment='EXP-1', metric='override_rate', value=0.073)
 
     Raises:
         ConfigError: malformed, an unknown experiment or metric, or a value outside [0, 1].
@@ -114,9 +118,7 @@ def parse_target(text: str) -> Target:
         ) from None
     metric = metric.strip()
     if metric not in METRICS:
-        raise ConfigError(
-            f"--target {text!r}: metric {metric!r} is unknown; choose one of: " + ", ".join(METRICS)
-        )
+        raise ConfigError(f"--target {text!r}: {_unknown_metric(metric)}")
     try:
         value = float(number)
     except ValueError:
@@ -127,6 +129,13 @@ def parse_target(text: str) -> Target:
             "action shown"
         )
     return Target(name, metric, value)
+
+
+def _unknown_metric(metric: str) -> str:
+    """Why ``metric`` is refused: renamed since (and its name today), or unknown."""
+    if metric in RENAMED_METRICS:
+        return f"metric {metric!r} is now called {RENAMED_METRICS[metric]!r}: use that name"
+    return f"metric {metric!r} is unknown; choose one of: " + ", ".join(METRICS)
 
 
 @dataclass(frozen=True)

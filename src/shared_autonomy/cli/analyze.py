@@ -33,7 +33,7 @@ def add_parser(commands: Any) -> None:
             "t-tests against the reference experiment (Tables 4, 5), Cronbach's alpha and "
             "Cohen's d on the questionnaire (Figure 10), the figures, and one self-contained "
             "report.html. INPUT is a CSV of episode metrics (columns participant, experiment, "
-            "lh_step, satisfaction, overrides, task_return, episode_length), a directory "
+            "lh_step, satisfaction, override_rate, task_return, episode_length), a directory "
             "written by `shared-autonomy export`, or a study database path or URL."
         ),
     )

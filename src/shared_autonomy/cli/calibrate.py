@@ -24,7 +24,7 @@ def add_parser(commands: Any) -> None:
         help="fit the simulated participants' population to target figures or to real people",
         description=(
             "Write a [population] section for a study file. From target figures (default: the "
-            "paper's EXP-1 at LH step 1, satisfaction 0.423 and overrides 0.073), Nelder-Mead "
+            "paper's EXP-1 at LH step 1, satisfaction 0.423 and override_rate 0.073), Nelder-Mead "
             "moves the centres of the leniency and override_propensity ranges until simulated "
             "studies match. With --from-db, every human participant recorded by `serve` is "
             "fitted by maximum likelihood and the population is drawn around them."
@@ -36,8 +36,8 @@ def add_parser(commands: Any) -> None:
         action="append",
         metavar="EXP:METRIC=VALUE",
         help="a figure to match, e.g. EXP-1:satisfaction=0.423 (repeat it; metrics: "
-        "satisfaction, overrides, satisfaction_per_length, overrides_per_length; default the "
-        "paper's EXP-1 satisfaction and overrides)",
+        "satisfaction, override_rate, satisfaction_per_length, override_rate_per_length; "
+        "default the paper's EXP-1 satisfaction and override_rate)",
     )
     parser.add_argument(
         "--lh-step", type=int, metavar="N", help="LH step of the targets (default 1)"

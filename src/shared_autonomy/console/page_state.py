@@ -32,24 +32,24 @@ Snapshot = dict[str, Any]
 class Counters:
     """The episode's counts so far, as the database's episode row will hold them."""
 
-    steps: int = 0
+    n_steps: int = 0
     """Protocol records: each answered proposal, plus each direct action after an override."""
-    overrides: int = 0
-    positive: int = 0
-    negative: int = 0
-    direct_actions: int = 0
+    n_overrides: int = 0
+    n_positive: int = 0
+    n_negative: int = 0
+    n_direct: int = 0
 
     def count(self, prompt: Prompt, signals: Signals) -> None:
         """Add the accepted answer ``signals`` to ``prompt``."""
         if prompt.moment is Moment.PROPOSAL:
-            self.steps += 1
-            self.overrides += int(signals.override)
-            self.positive += int(signals.rating > 0)
-            self.negative += int(signals.rating < 0)
+            self.n_steps += 1
+            self.n_overrides += int(signals.override)
+            self.n_positive += int(signals.rating > 0)
+            self.n_negative += int(signals.rating < 0)
         elif signals.direct_action is not None:
-            self.direct_actions += 1
+            self.n_direct += 1
             if prompt.moment is Moment.AFTER_OVERRIDE:
-                self.steps += 1  # the human's action is a record of its own
+                self.n_steps += 1  # the human's action is a record of its own
 
 
 @dataclass(frozen=True)

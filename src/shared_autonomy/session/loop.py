@@ -99,7 +99,7 @@ class Session:
         self.episode = 0
         self.lh_step = 0
         self.transitions: list[Transition] = []
-        self.direct_actions = 0
+        self.n_direct = 0
         self._plan_start = True
         self._ended = True
         self._terminated = False
@@ -115,7 +115,7 @@ class Session:
         self.shft.reset()
         self.episode, self.lh_step = episode, lh_step
         self.transitions = []
-        self.direct_actions = 0
+        self.n_direct = 0
         self._plan_start = True
         self._ended = self._terminated = self._truncated = False
         if self.backend is not None:
@@ -154,7 +154,7 @@ class Session:
             terminated=self._terminated,
             truncated=self._truncated,
             elapsed=float(self.env.state.elapsed[0]),
-            direct_actions=self.direct_actions,
+            n_direct=self.n_direct,
         )
 
     # ------------------------------------------------------------------ one protocol step
@@ -169,7 +169,7 @@ class Session:
         if self._ended:
             raise SignalRefused("the episode has ended: call reset() for the next one")
         world = self.env.snapshot()
-        saved = (dict(self.shft.__dict__), self._plan_start, self.direct_actions)
+        saved = (dict(self.shft.__dict__), self._plan_start, self.n_direct)
         pending: list[Transition] = []
         self._pending = pending
         self._robot_moves = 0
@@ -179,7 +179,7 @@ class Session:
             self.env.restore(world)
             self.shft.__dict__.clear()
             self.shft.__dict__.update(saved[0])
-            self._plan_start, self.direct_actions = saved[1], saved[2]
+            self._plan_start, self.n_direct = saved[1], saved[2]
             for _ in range(self._robot_moves):
                 if self.backend is not None:
                     self.backend.undo()
@@ -316,7 +316,7 @@ class Session:
 
     def _human_acted(self, action: int) -> None:
         """A direct human action: into the observation, and the evidence of a new SH step."""
-        self.direct_actions += 1
+        self.n_direct += 1
         self.env.set_human_action(action)
         self.shft.open(self.env.cell, action, self.env.goal_space)
 

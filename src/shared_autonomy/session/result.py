@@ -21,7 +21,7 @@ class EpisodeResult:
     truncated: bool
     elapsed: float
     """Option time of the episode, s."""
-    direct_actions: int = 0
+    n_direct: int = 0
     """Direct actions the human gave (at plan starts and after overrides)."""
 
     @property
@@ -31,27 +31,27 @@ class EpisodeResult:
         return len(self.transitions)
 
     @property
-    def shown(self) -> int:
+    def n_shown(self) -> int:
         """Autonomous actions shown to the person (every record whose source is not
         ``human``: proposals of π0 or SHFT, next-best ones, and the overridden ones): the
         actions the person could rate, the denominator of the §6.3 rates."""
         return sum(t.source is not Source.HUMAN for t in self.transitions)
 
     @property
-    def executed(self) -> int:
+    def n_executed(self) -> int:
         """Actions that moved the world (the length without the overridden ones)."""
         return sum(t.source is not Source.OVERRIDDEN for t in self.transitions)
 
     @property
-    def positives(self) -> int:
+    def n_positive(self) -> int:
         return sum(t.rating > 0 for t in self.transitions)
 
     @property
-    def negatives(self) -> int:
+    def n_negative(self) -> int:
         return sum(t.rating < 0 for t in self.transitions)
 
     @property
-    def overrides(self) -> int:
+    def n_overrides(self) -> int:
         return sum(t.override for t in self.transitions)
 
     @property
@@ -61,22 +61,22 @@ class EpisodeResult:
         The person's own direct actions cannot be rated, so they are not in the denominator
         (dividing by them would lower the experiments that allow direct actions by design).
         """
-        return self.positives / max(self.shown, 1)
+        return self.n_positive / max(self.n_shown, 1)
 
     @property
     def override_rate(self) -> float:
         """User overrides (§6.3): overrides per autonomous action shown."""
-        return self.overrides / max(self.shown, 1)
+        return self.n_overrides / max(self.n_shown, 1)
 
     @property
     def satisfaction_per_length(self) -> float:
         """The paper's literal user satisfaction: positive evaluations per episode length."""
-        return self.positives / max(self.length, 1)
+        return self.n_positive / max(self.length, 1)
 
     @property
-    def overrides_per_length(self) -> float:
+    def override_rate_per_length(self) -> float:
         """The paper's literal user overrides: overrides per episode length."""
-        return self.overrides / max(self.length, 1)
+        return self.n_overrides / max(self.length, 1)
 
     @property
     def task_return(self) -> float:

@@ -70,21 +70,25 @@ class EpisodeMetrics:
     success: bool
     truncated: bool
     episode_length: int
-    executed: int
-    positives: int
-    negatives: int
-    overrides_count: int
-    direct_actions: int
-    shown: int
+    n_executed: int
+    """Actions that moved the world (the length without the overridden ones)."""
+    n_positive: int
+    """+1 ratings."""
+    n_negative: int
+    """−1 ratings."""
+    n_overrides: int
+    n_direct: int
+    """Direct actions the human gave (at plan starts and after overrides)."""
+    n_shown: int
     """Autonomous actions shown to the person (records whose source is not ``human``)."""
     satisfaction: float
     """Positive evaluations per autonomous action shown."""
-    overrides: float
+    override_rate: float
     """Overrides per autonomous action shown."""
     satisfaction_per_length: float
     """The paper's literal satisfaction: positive evaluations per episode length."""
-    overrides_per_length: float
-    """The paper's literal overrides: overrides per episode length."""
+    override_rate_per_length: float
+    """The paper's literal override rate: overrides per episode length."""
     task_return: float
     elapsed_s: float
 

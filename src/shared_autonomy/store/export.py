@@ -5,7 +5,8 @@ any statistics package without joins. ``steps`` spreads the probability vectors 
 ``probs_0..3``, ``prior_0..3``, ``likelihood_0..3`` and, on SHFT steps, ``posterior_0..3``.
 A database written by an earlier version is read without being changed: its columns under
 today's names (:func:`~shared_autonomy.store.upgrade.readable_columns`) and, written before
-the ``shown`` column, in today's metric definitions (:func:`with_rates_per_shown`).
+the ``shown`` column (now ``n_shown``), in today's metric definitions
+(:func:`with_rates_per_shown`).
 """
 
 from __future__ import annotations
@@ -62,7 +63,7 @@ def study_frames(store: StudyStore) -> dict[str, Any]:
     keyed = episodes[["episode_id", "participant", "experiment", "lh_step"]]
 
     steps = _steps(store, keyed)
-    if "shown" not in stored:
+    if "n_shown" not in stored:
         episodes = with_rates_per_shown(episodes, steps)
 
     updates = keyed.merge(
@@ -141,19 +142,20 @@ def _study(study_rows: pd.DataFrame) -> dict[str, Any]:
 def with_rates_per_shown(episodes: pd.DataFrame, steps: pd.DataFrame) -> pd.DataFrame:
     """Episodes of a database written before the ``shown`` column, in today's definitions.
 
-    Such a database stored satisfaction and overrides per episode length: those values move
-    to ``satisfaction_per_length`` and ``overrides_per_length``, and ``shown``,
-    ``satisfaction`` and ``overrides`` are recomputed from the episode's steps.
+    Such a database stored satisfaction and the override rate per episode length: those
+    values move to ``satisfaction_per_length`` and ``override_rate_per_length``, and
+    ``n_shown``, ``satisfaction`` and ``override_rate`` are recomputed from the episode's
+    steps. ``episodes`` carries today's column names (:func:`study_frames` reads them so).
     """
     shown = (steps["source"] != Source.HUMAN.value).groupby(steps["episode_id"]).sum()
     out = episodes.assign(
         satisfaction_per_length=episodes["satisfaction"],
-        overrides_per_length=episodes["overrides"],
-        shown=episodes["episode_id"].map(shown).fillna(0).astype(int),
+        override_rate_per_length=episodes["override_rate"],
+        n_shown=episodes["episode_id"].map(shown).fillna(0).astype(int),
     )
-    denominator = out["shown"].clip(lower=1)
-    out["satisfaction"] = out["positives"] / denominator
-    out["overrides"] = out["overrides_count"] / denominator
+    denominator = out["n_shown"].clip(lower=1)
+    out["satisfaction"] = out["n_positive"] / denominator
+    out["override_rate"] = out["n_overrides"] / denominator
     return out
 
 

@@ -94,22 +94,23 @@ class Episode(Base):
     success: Mapped[bool | None] = mapped_column(Boolean, nullable=True)
     truncated: Mapped[bool | None] = mapped_column(Boolean, nullable=True)
     episode_length: Mapped[int | None] = mapped_column(Integer, nullable=True)
-    executed: Mapped[int | None] = mapped_column(Integer, nullable=True)
-    positives: Mapped[int | None] = mapped_column(Integer, nullable=True)
-    negatives: Mapped[int | None] = mapped_column(Integer, nullable=True)
-    overrides_count: Mapped[int | None] = mapped_column(Integer, nullable=True)
-    direct_actions: Mapped[int | None] = mapped_column(Integer, nullable=True)
-    shown: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    n_executed: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    """Actions that moved the world (the length without the overridden ones)."""
+    n_positive: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    n_negative: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    n_overrides: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    n_direct: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    n_shown: Mapped[int | None] = mapped_column(Integer, nullable=True)
     """Autonomous actions shown to the person (steps whose source is not ``human``); NULL in a
     database written before this column existed."""
     satisfaction: Mapped[float | None] = mapped_column(Float, nullable=True)
     """Positive evaluations per autonomous action shown (§6.3)."""
-    overrides: Mapped[float | None] = mapped_column(Float, nullable=True)
+    override_rate: Mapped[float | None] = mapped_column(Float, nullable=True)
     """Overrides per autonomous action shown (§6.3)."""
     satisfaction_per_length: Mapped[float | None] = mapped_column(Float, nullable=True)
     """The paper's literal satisfaction: positive evaluations per episode length."""
-    overrides_per_length: Mapped[float | None] = mapped_column(Float, nullable=True)
-    """The paper's literal overrides: overrides per episode length."""
+    override_rate_per_length: Mapped[float | None] = mapped_column(Float, nullable=True)
+    """The paper's literal override rate: overrides per episode length."""
     task_return: Mapped[float | None] = mapped_column(Float, nullable=True)
     elapsed_s: Mapped[float | None] = mapped_column(Float, nullable=True)
     started_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=now)

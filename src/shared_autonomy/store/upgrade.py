@@ -8,21 +8,25 @@ read under today's names (:func:`readable_columns`).
 
 >>> RENAMED_COLUMNS["step"]
 {'satisfaction': 'rating'}
+>>> RENAMED_COLUMNS["episode"]["overrides"], RENAMED_COLUMNS["episode"]["overrides_count"]
+('override_rate', 'n_overrides')
 """
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from typing import Any
 
 from sqlalchemy import (
     ColumnElement,
+    Connection,
     Engine,
     Float,
     case,
     cast,
-    column,
     func,
     inspect,
+    literal_column,
     select,
     text,
     update,
@@ -32,13 +36,23 @@ from shared_autonomy.store import schema
 from shared_autonomy.transitions import Source
 
 RENAMED_COLUMNS: dict[str, dict[str, str]] = {
+    schema.Episode.__tablename__: {
+        "executed": "n_executed",
+        "positives": "n_positive",
+        "negatives": "n_negative",
+        "overrides_count": "n_overrides",
+        "direct_actions": "n_direct",
+        "shown": "n_shown",
+        "overrides": "override_rate",
+        "overrides_per_length": "override_rate_per_length",
+    },
     schema.Step.__tablename__: {"satisfaction": "rating"},
 }
 """Per table, the columns earlier versions wrote under another name: old name → today's."""
 
-ADDED_EPISODE_COLUMNS = ("shown", "satisfaction_per_length", "overrides_per_length")
+ADDED_EPISODE_COLUMNS = ("n_shown", "satisfaction_per_length", "override_rate_per_length")
 """Columns of ``episode`` that databases written before them lack (``create_all`` adds no
-column to an existing table)."""
+column to an existing table), by today's names: they are added after the renames."""
 
 
 def upgrade(engine: Engine) -> None:
@@ -54,20 +68,29 @@ def stored_columns(engine: Engine, table: str) -> set[str]:
     return {renamed.get(c["name"], c["name"]) for c in inspect(engine).get_columns(table)}
 
 
-def readable_columns(engine: Engine, model: Any, skip: set[str] | None = None) -> list[Any]:
-    """The columns of ``model``'s table the database holds, each labelled with today's name
-    (a column stored under an old name is read from it); those it lacks are left out."""
+def readable_columns(
+    engine: Engine | Connection,
+    model: Any,
+    skip: Collection[str] = (),
+    only: Collection[str] | None = None,
+) -> list[ColumnElement[Any]]:
+    """The columns of ``model``'s table the database holds (``only`` those, none of
+    ``skip``), each labelled with today's name: a column stored under an old name is read
+    from it, one the database lacks is left out."""
     table = model.__tablename__
     stored = {c["name"] for c in inspect(engine).get_columns(table)}
     old_name = {new: old for old, new in RENAMED_COLUMNS.get(table, {}).items()}
+    quote = engine.dialect.identifier_preparer.quote
     out: list[ColumnElement[Any]] = []
     for current in model.__table__.columns:
-        if skip and current.name in skip:
+        if current.name in skip or (only is not None and current.name not in only):
             continue
         if current.name in stored:
             out.append(current)
         elif old_name.get(current.name) in stored:
-            out.append(column(old_name[current.name], current.type).label(current.name))
+            # Qualified by its table, so that it reads the same in a join.
+            old = f"{quote(table)}.{quote(old_name[current.name])}"
+            out.append(literal_column(old, current.type).label(current.name))
     return out
 
 
@@ -90,8 +113,8 @@ def add_rates_per_shown(engine: Engine) -> None:
     """Bring an older ``episode`` table to today's metrics before anything is written to it.
 
     The missing columns are added (nullable), the stored per-length rates move to the
-    ``*_per_length`` columns, and ``shown``, ``satisfaction`` and ``overrides`` are recomputed
-    from the episode's steps, so that a resumed study holds one definition throughout.
+    ``*_per_length`` columns, and ``n_shown``, ``satisfaction`` and ``override_rate`` are
+    recomputed from the episode's steps, so that a resumed study holds one definition throughout.
     """
     name = schema.Episode.__tablename__
     columns = schema.Episode.__table__.columns
@@ -114,10 +137,10 @@ def add_rates_per_shown(engine: Engine) -> None:
             update(episode)
             .where(episode.status == "complete")
             .values(
-                shown=shown,
+                n_shown=shown,
                 satisfaction_per_length=episode.satisfaction,
-                overrides_per_length=episode.overrides,
-                satisfaction=cast(episode.positives, Float) / denominator,
-                overrides=cast(episode.overrides_count, Float) / denominator,
+                override_rate_per_length=episode.override_rate,
+                satisfaction=cast(episode.n_positive, Float) / denominator,
+                override_rate=cast(episode.n_overrides, Float) / denominator,
             )
         )

@@ -63,16 +63,16 @@ def metrics_of(result: EpisodeResult) -> EpisodeMetrics:
         success=result.success,
         truncated=result.truncated,
         episode_length=result.length,
-        executed=result.executed,
-        positives=result.positives,
-        negatives=result.negatives,
-        overrides_count=result.overrides,
-        direct_actions=result.direct_actions,
-        shown=result.shown,
+        n_executed=result.n_executed,
+        n_positive=result.n_positive,
+        n_negative=result.n_negative,
+        n_overrides=result.n_overrides,
+        n_direct=result.n_direct,
+        n_shown=result.n_shown,
         satisfaction=result.satisfaction,
-        overrides=result.override_rate,
+        override_rate=result.override_rate,
         satisfaction_per_length=result.satisfaction_per_length,
-        overrides_per_length=result.overrides_per_length,
+        override_rate_per_length=result.override_rate_per_length,
         task_return=result.task_return,
         elapsed_s=result.elapsed,
     )
@@ -196,7 +196,7 @@ def _questionnaire(store: StudyStore, spec: RunSpec) -> None:
     with store.session() as s:
         rows = s.execute(
             select(
-                episode.lh_step, episode.satisfaction, episode.overrides, episode.direct_actions
+                episode.lh_step, episode.satisfaction, episode.override_rate, episode.n_direct
             ).where(episode.run_id == spec.run_id, episode.status == "complete")
         ).all()
     kept = [row[1:] for row in rows if row[0] >= 1] or [row[1:] for row in rows]

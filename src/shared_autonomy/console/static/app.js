@@ -454,11 +454,11 @@
     checkQuestionnaire();
 
     const c = state.counters;
-    $("count-steps").textContent = c.steps;
-    $("count-overrides").textContent = c.overrides;
-    $("count-positive").textContent = c.positive;
-    $("count-negative").textContent = c.negative;
-    $("count-direct").textContent = c.direct_actions;
+    $("count-steps").textContent = c.n_steps;
+    $("count-overrides").textContent = c.n_overrides;
+    $("count-positive").textContent = c.n_positive;
+    $("count-negative").textContent = c.n_negative;
+    $("count-direct").textContent = c.n_direct;
     $("status-message").textContent = prompt ? "" : state.message;
   }
 
