@@ -49,7 +49,6 @@ def ours(n: int) -> list[float]:
             "EXP-5",
             0,
             0,
-            0,
             proposal=decision.proposal,
             proposed_by=decision.source.value,
             probs=decision.probs,

@@ -193,8 +193,8 @@ def test_capacity_and_ageing_matter_at_the_papers_scale() -> None:
     assert sizes[2:] == [config.capacity] * 8
     assert all(n > 0 for n in evicted[2:])
     # Nothing of the first five episodes is left; the newest episode is kept in full.
-    assert min(r.transition.episode for r in buffer.retained) >= 5
-    assert sum(r.transition.episode == 9 for r in buffer.retained) == 27
+    assert min(r.transition.lh_step for r in buffer.retained) >= 5
+    assert sum(r.transition.lh_step == 9 for r in buffer.retained) == 27
     # The oldest survivors are the strongest signals: no +1 rating older than the age limit.
     for r in buffer.retained:
         if r.signal is Signal.POSITIVE_RATING:

@@ -231,7 +231,7 @@ def test_reward_is_c_dot_r_and_dead_terms_are_zero(exp: str) -> None:
     person = draw_population(1, n_objects=3, seed=3)[0]
     session = Session(FellerBuncherEnv(), UniformPolicy(), person.operator(), config)
     for episode in range(3):
-        result = session.run_episode(seed=episode, episode=episode)
+        result = session.run_episode(seed=episode, lh_step=episode)
         for t in result.transitions:
             terms = (t.r1, t.r2, t.r3, t.r4)
             assert t.reward == pytest.approx(float(np.dot(config.weights, terms)))
@@ -250,7 +250,7 @@ def test_same_population_seed_gives_identical_episodes() -> None:
         )
         out = []
         for episode in range(3):
-            for t in session.run_episode(seed=100 + episode, episode=episode).transitions:
+            for t in session.run_episode(seed=100 + episode, lh_step=episode).transitions:
                 out.append((t.action, t.source, t.rating, t.override, t.direct_action, t.goal))
         return out
 
@@ -285,7 +285,7 @@ def test_a_thousand_simulated_episodes_on_random_layouts_stay_legal_and_end() ->
         env = FellerBuncherEnv(layout=layout)
         person = draw_population(1, n_objects=len(layout.objects), seed=episode)[0]
         session = Session(env, UniformPolicy(), person.operator(), experiments[episode % 5])
-        result = session.run_episode(seed=episode, episode=episode)
+        result = session.run_episode(seed=episode, lh_step=episode)
         assert result.terminated or result.truncated
         for t in result.transitions:
             assert t.mask[t.action], (layout, t)

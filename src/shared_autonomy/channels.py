@@ -128,8 +128,8 @@ class Prompt:
     allowed: Allowed
     world: WorldView
     experiment: str
-    episode: int
     lh_step: int
+    """The episode's long-horizon step (0 the warm-up; one episode per LH step)."""
     step: int
     proposal: int | None = None
     """The action the autonomy proposes (PROPOSAL) or just had overridden (AFTER_OVERRIDE)."""

@@ -79,7 +79,8 @@ class Transition:
     next_obs: NDArray[np.float32]
     terminated: bool
     truncated: bool
-    episode: int = 0
+    lh_step: int = 0
+    """The long-horizon step of the episode (0 the warm-up; one episode per LH step)."""
     step: int = 0
     """Index of the protocol step within the episode."""
     cell: tuple[int, int] = (0, 0)

@@ -52,7 +52,6 @@ def prompt_of(snapshot: dict[str, Any]) -> Prompt:
         Allowed(**allowed),
         view,
         snapshot["experiment"],
-        snapshot["episode"],
         snapshot["lh_step"],
         shown["step"],
         proposal=shown["proposal"],
@@ -68,7 +67,7 @@ def record_a_person(db: Path, experiment: str, episodes: int) -> None:
     operator = WebOperator(layout, participant="H01", poll_s=0.01)
     worker = ParticipantWorker(specs, operator, report_dir=None)
     person = SimulatedOperator(PERSON, name="H01", seed=3)
-    episode = None
+    lh_step = None
     worker.start()
     deadline = time.monotonic() + 120
     try:
@@ -76,11 +75,9 @@ def record_a_person(db: Path, experiment: str, episodes: int) -> None:
             snapshot = operator.snapshot()
             phase = snapshot["phase"]
             if phase == "prompt":
-                if snapshot["episode"] != episode:
-                    episode = snapshot["episode"]
-                    start = EpisodeStart(
-                        experiment, episode, episode, 0, layout.objects, layout.storage
-                    )
+                if snapshot["lh_step"] != lh_step:
+                    lh_step = snapshot["lh_step"]
+                    start = EpisodeStart(experiment, lh_step, 0, layout.objects, layout.storage)
                     person.begin_episode(start)
                 refused = operator.submit(
                     snapshot["prompt"]["id"], person.respond(prompt_of(snapshot))

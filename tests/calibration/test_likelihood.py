@@ -35,7 +35,7 @@ def _episodes(params: OperatorParams, experiment: str, n: int) -> list[EpisodeRe
         SimulatedOperator(params, name="P", seed=5),
         EXPERIMENTS[experiment],
     )
-    return [session.run_episode(seed=100 + k, episode=k) for k in range(n)]
+    return [session.run_episode(seed=100 + k, lh_step=k) for k in range(n)]
 
 
 def test_answer_probabilities_match_hand_values() -> None:

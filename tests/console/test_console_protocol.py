@@ -104,7 +104,6 @@ def test_proposal_buttons_per_experiment_follow_table_2() -> None:
         "EXP-1",
         0,
         0,
-        0,
         proposal=2,
         proposed_by="autonomy",
     )
@@ -129,7 +128,6 @@ def test_the_last_action_left_cannot_be_overridden_and_the_page_says_why() -> No
         WORLD,
         "EXP-3",
         0,
-        0,
         3,
         proposal=1,
         overridden=(2,),
@@ -141,7 +139,7 @@ def test_the_last_action_left_cannot_be_overridden_and_the_page_says_why() -> No
 
 @pytest.mark.parametrize("moment", [Moment.PLAN_START, Moment.AFTER_OVERRIDE])
 def test_direction_windows_open_only_permissible_directions(moment: Moment) -> None:
-    prompt = Prompt(moment, Allowed(direct=True), WORLD, "EXP-5", 0, 0, 0, proposal=None)
+    prompt = Prompt(moment, Allowed(direct=True), WORLD, "EXP-5", 0, 0, proposal=None)
     states = button_states(prompt, EXPERIMENTS["EXP-5"], "")
     assert enabled(states) == {"Right", "Forward", "Continue"}
     assert states["Left"].hint == "Left would leave the band at ring 0, sector 3"

@@ -66,7 +66,7 @@ def test_api_state_reports_world_proposal_experiment_and_counters(make_console) 
             break
         time.sleep(0.02)
         state = api_state(console)
-    assert state["experiment"] == "EXP-1" and state["lh_step"] == 0 and state["episode"] == 0
+    assert state["experiment"] == "EXP-1" and state["lh_step"] == 0 and "episode" not in state
     assert state["world"]["cell"] == [0, 0] and state["world"]["carried"] == 0
     assert state["world"]["remaining"] == [[2, 2], [1, -3]]
     assert state["prompt"]["moment"] == "proposal"  # EXP-1 has no plan-start window

@@ -35,12 +35,12 @@ def _operator(
     params: OperatorParams = EXACT, order: tuple[int, ...] = (2, 0, 1), experiment: str = "EXP-3"
 ) -> SimulatedOperator:
     op = SimulatedOperator(replace(params, order=order), seed=1)
-    op.begin_episode(EpisodeStart(experiment, 0, 0, 0, OBJECTS, (0, -2)))
+    op.begin_episode(EpisodeStart(experiment, 0, 0, OBJECTS, (0, -2)))
     return op
 
 
 def _proposal(world: WorldView, action: int, experiment: str = "EXP-3") -> Prompt:
-    return Prompt(Moment.PROPOSAL, Allowed(True, True), world, experiment, 0, 0, 0, proposal=action)
+    return Prompt(Moment.PROPOSAL, Allowed(True, True), world, experiment, 0, 0, proposal=action)
 
 
 def _distance(a: tuple[int, int], b: tuple[int, int]) -> int:
@@ -96,7 +96,7 @@ def test_override_is_a_separate_decision_with_its_own_propensity() -> None:
     away = _proposal(_world((2, 5)), int(Action.L))
     overrides = []
     for k in range(4000):
-        op.begin_episode(EpisodeStart("EXP-1", k, 0, k, OBJECTS, (0, -2)))
+        op.begin_episode(EpisodeStart("EXP-1", 0, k, OBJECTS, (0, -2)))
         signals = op.respond(away)
         assert signals.rating == -1
         overrides.append(signals.override)
@@ -116,7 +116,7 @@ def test_leniency_is_the_share_of_plus_ones_for_approaching_non_own_actions() ->
     prompt = _proposal(_world((3, 3)), int(Action.B))
     ratings = []
     for k in range(4000):
-        op.begin_episode(EpisodeStart("EXP-1", k, 0, k, OBJECTS, (0, -2)))
+        op.begin_episode(EpisodeStart("EXP-1", 0, k, OBJECTS, (0, -2)))
         ratings.append(op.respond(prompt).rating)
     assert np.mean(np.array(ratings) > 0) == pytest.approx(0.35, abs=0.03)
 
@@ -129,9 +129,9 @@ def test_answers_never_depend_on_the_experiments_name() -> None:
     answers = []
     for name in ("EXP-1", "EXP-5"):
         op = person.operator()
-        op.begin_episode(EpisodeStart(name, 0, 1, 11, OBJECTS, (0, -2)))
+        op.begin_episode(EpisodeStart(name, 1, 11, OBJECTS, (0, -2)))
         seen = [op.respond(_proposal(world, int(a), name)) for world, a in prompts if world.mask[a]]
-        open_window = Prompt(Moment.PLAN_START, Allowed(direct=True), _world((0, 0)), name, 0, 1, 0)
+        open_window = Prompt(Moment.PLAN_START, Allowed(direct=True), _world((0, 0)), name, 1, 0)
         seen.append(op.respond(open_window))
         answers.append(seen)
     assert answers[0] == answers[1]
@@ -140,9 +140,9 @@ def test_answers_never_depend_on_the_experiments_name() -> None:
 def test_direct_actions_only_in_open_windows_and_toward_the_goal() -> None:
     op = _operator()
     world = _world((0, -2))
-    closed = Prompt(Moment.PLAN_START, Allowed(), world, "EXP-3", 0, 0, 0)
+    closed = Prompt(Moment.PLAN_START, Allowed(), world, "EXP-3", 0, 0)
     assert op.respond(closed).direct_action is None
-    opened = Prompt(Moment.PLAN_START, Allowed(direct=True), world, "EXP-4", 0, 0, 0)
+    opened = Prompt(Moment.PLAN_START, Allowed(direct=True), world, "EXP-4", 0, 0)
     picks = [op.respond(opened).direct_action for _ in range(200)]
     assert set(picks) <= {int(Action.L), int(Action.F)}  # the two moves toward (1, 4)
     assert picks.count(int(Action.L)) > picks.count(int(Action.F))  # its own route: slew first

@@ -40,7 +40,7 @@ def _transition(step: int, source: Source, rating: int = 0, **extra: object) -> 
         next_obs=obs + np.float32(0.5),
         terminated=False,
         truncated=step == 9,
-        episode=2,
+        lh_step=2,
         step=step,
         cell=(1, -2),
         rating=rating,
@@ -128,6 +128,24 @@ def test_the_state_is_an_archive_of_arrays_and_a_versioned_json_header() -> None
     head["format_version"] = RUN_STATE_VERSION + 1
     with pytest.raises(CheckpointError, match="format_version"):
         RunState.from_bytes(write_archive(head, arrays))
+
+
+def test_a_state_of_the_previous_version_is_refused_with_how_to_rerun() -> None:
+    """Version 1 named ``Transition``'s fields ``episode`` and ``satisfaction`` (now
+    ``lh_step`` and ``rating``): such a state is refused, never half-read."""
+    from shared_autonomy.policy.archive import read_archive, write_archive
+
+    assert RUN_STATE_VERSION == 2
+    head, arrays = read_archive(_filled_state().to_bytes(), "test")
+    columns = head["buffer"]["episode"]["columns"]
+    assert "lh_step" in columns and "rating" in columns and "episode" not in columns
+    columns["episode"], columns["satisfaction"] = columns.pop("lh_step"), columns.pop("rating")
+    head["format_version"] = 1
+    with pytest.raises(CheckpointError) as refused:
+        RunState.from_bytes(write_archive(head, arrays))
+    message = str(refused.value)
+    assert "format_version = 1" in message and "reads format_version 2" in message
+    assert "rerun the study into a new database (another --db)" in message
 
 
 class _WritesOnUnpickle:

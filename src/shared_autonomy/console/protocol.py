@@ -172,7 +172,7 @@ def button_states(
 
     >>> from shared_autonomy.channels import EXPERIMENTS, Allowed, WorldView
     >>> world = WorldView((0, 0), 0, 1, ((2, 2),), (0, 3), ((2, 2),), (True, True, True, False))
-    >>> start = Prompt(Moment.PLAN_START, Allowed(direct=True), world, "EXP-5", 0, 0, 0)
+    >>> start = Prompt(Moment.PLAN_START, Allowed(direct=True), world, "EXP-5", 0, 0)
     >>> states = button_states(start, EXPERIMENTS["EXP-5"], "")
     >>> [name for name, state in states.items() if state.enabled]
     ['Left', 'Right', 'Forward', 'Continue']

@@ -105,7 +105,6 @@ class WebOperator:
         self._prompt_id = 0
         self._experiment: ExperimentConfig | None = None
         self._run: RunInfo | None = None
-        self._episode: int | None = None
         self._lh_step: int | None = None
         self._world = initial_world(self.layout)
         self._counters = Counters()
@@ -136,12 +135,12 @@ class WebOperator:
     def begin_episode(self, start: EpisodeStart) -> None:
         with self._lock:
             self._experiment = get_experiment(start.experiment)
-            self._episode, self._lh_step = start.episode, start.lh_step
+            self._lh_step = start.lh_step
             self._counters = Counters()
             self._world = initial_world(self.layout)
             self._prompt = None
             self._phase = "running"
-            self._message = f"episode {start.episode + 1} begins: the robot is deciding"
+            self._message = f"episode {start.lh_step + 1} begins: the robot is deciding"
             self._changed()
 
     def respond(self, prompt: Prompt) -> Signals:
@@ -178,12 +177,12 @@ class WebOperator:
             learning = self._run.learning if self._run is not None else True
             if learning:
                 self._phase = "learning"
-                self._message = f"episode {(self._episode or 0) + 1}: {outcome}. " + (
+                self._message = f"episode {(self._lh_step or 0) + 1}: {outcome}. " + (
                     "The robot is learning from it…"
                 )
             else:
                 self._phase = "running"
-                self._message = f"episode {(self._episode or 0) + 1}: {outcome}."
+                self._message = f"episode {(self._lh_step or 0) + 1}: {outcome}."
             self._changed()
 
     # ------------------------------------------------------------------ from the page
@@ -321,7 +320,6 @@ class WebOperator:
             "experiment": None if experiment is None else experiment.name,
             "experiment_info": experiment_state(experiment),
             "progress": None if run is None else asdict(run),
-            "episode": self._episode,
             "lh_step": self._lh_step,
             "world": self._world,
             "proposal": proposal_state(prompt),

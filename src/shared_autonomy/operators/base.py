@@ -19,10 +19,10 @@ class EpisodeStart:
     """What an operator is told when an episode begins."""
 
     experiment: str
-    episode: int
     lh_step: int
+    """The episode's long-horizon step (0 the warm-up; one episode per LH step)."""
     seed: int
-    """Seed of this episode's draws (derived from study, participant, experiment, episode)."""
+    """Seed of this episode's draws (derived from study, participant, experiment, LH step)."""
     objects: tuple[tuple[int, int], ...]
     """The layout's object cells, in layout order."""
     storage: tuple[int, int]

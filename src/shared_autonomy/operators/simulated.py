@@ -134,13 +134,13 @@ class SimulatedOperator:
     >>> from shared_autonomy.channels import Allowed
     >>> op = SimulatedOperator(OperatorParams(feedback_noise=0.0, goal_change_rate=0.0,
     ...                                       override_propensity=1.0))
-    >>> op.begin_episode(EpisodeStart("EXP-1", 0, 0, 7, ((1, 1), (1, 0), (1, 4)), (0, -2)))
+    >>> op.begin_episode(EpisodeStart("EXP-1", 0, 7, ((1, 1), (1, 0), (1, 4)), (0, -2)))
     >>> world = WorldView((0, 0), 0, 1, ((1, 1), (1, 0), (1, 4)), (0, -2),
     ...                   ((1, 1), (1, 0), (1, 4)), (True, True, True, False))
     >>> ask = Allowed(rating=True, override=True)
-    >>> op.respond(Prompt(Moment.PROPOSAL, ask, world, "EXP-1", 0, 0, 0, proposal=1))
+    >>> op.respond(Prompt(Moment.PROPOSAL, ask, world, "EXP-1", 0, 0, proposal=1))
     Signals(override=True, rating=-1, direct_action=None)
-    >>> op.respond(Prompt(Moment.PROPOSAL, ask, world, "EXP-1", 0, 0, 0, proposal=0))
+    >>> op.respond(Prompt(Moment.PROPOSAL, ask, world, "EXP-1", 0, 0, proposal=0))
     Signals(override=False, rating=1, direct_action=None)
     >>> op.own_action(world, (1, 4)), op.own_action(world, (0, -2))   # slews first: L, R
     (0, 1)

@@ -96,7 +96,6 @@ class Session:
         self.experiment = experiment
         self.backend = backend
         self.shft = ShortHorizonStep(env.layout, inference)
-        self.episode = 0
         self.lh_step = 0
         self.transitions: list[Transition] = []
         self.n_direct = 0
@@ -109,11 +108,11 @@ class Session:
 
     # ------------------------------------------------------------------ episode
 
-    def reset(self, seed: int | None = None, episode: int = 0, lh_step: int = 0) -> None:
+    def reset(self, seed: int | None = None, lh_step: int = 0) -> None:
         """Start an episode: reset the world, the SH step and the records; tell the operator."""
         self.env.reset(seed=seed)
         self.shft.reset()
-        self.episode, self.lh_step = episode, lh_step
+        self.lh_step = lh_step
         self.transitions = []
         self.n_direct = 0
         self._plan_start = True
@@ -124,7 +123,6 @@ class Session:
         self.operator.begin_episode(
             EpisodeStart(
                 experiment=self.experiment.name,
-                episode=episode,
                 lh_step=lh_step,
                 seed=0 if seed is None else int(seed),
                 objects=layout.objects,
@@ -137,11 +135,9 @@ class Session:
         """The episode succeeded or reached its step limit."""
         return self._ended
 
-    def run_episode(
-        self, seed: int | None = None, episode: int = 0, lh_step: int = 0
-    ) -> EpisodeResult:
+    def run_episode(self, seed: int | None = None, lh_step: int = 0) -> EpisodeResult:
         """Reset, then step until the episode succeeds or reaches the step limit."""
-        self.reset(seed=seed, episode=episode, lh_step=lh_step)
+        self.reset(seed=seed, lh_step=lh_step)
         while not self._ended:
             self.step()
         self.operator.end_episode(self._terminated)
@@ -303,7 +299,6 @@ class Session:
             allowed,
             view,
             self.experiment.name,
-            self.episode,
             self.lh_step,
             len(self.transitions) + len(self._pending),
             **shown,  # type: ignore[arg-type]
@@ -336,7 +331,7 @@ class Session:
     ) -> Transition:
         step = len(self.transitions) + len(self._pending)
         return make_transition(
-            self.experiment, shown, action, source, behaviour, episode=self.episode, step=step,
+            self.experiment, shown, action, source, behaviour, lh_step=self.lh_step, step=step,
             **outcome,
         )  # fmt: skip
 

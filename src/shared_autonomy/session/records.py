@@ -41,7 +41,7 @@ def make_transition(
     *,
     r1: float,
     override: bool = False,
-    episode: int,
+    lh_step: int,
     step: int,
     **outcome: Any,
 ) -> Transition:
@@ -63,7 +63,7 @@ def make_transition(
         r4=terms.r4,
         reward=total_reward(terms, experiment),
         task_reward=experiment.weights[0] * terms.r1,
-        episode=episode,
+        lh_step=lh_step,
         step=step,
         cell=outcome.pop("cell"),
         rating=rating,

@@ -180,11 +180,11 @@ def check_behaviour(transitions: Sequence[Transition]) -> None:
         # NaN is left to the update's non-finite guard (rejected with a warning).
         if math.isfinite(mu) and not 0.0 < mu <= 1.0 + 1e-9:
             raise ConfigError(
-                f"transition (episode {t.episode}, step {t.step}) has behaviour_prob = {mu}; "
+                f"transition (LH step {t.lh_step}, step {t.step}) has behaviour_prob = {mu}; "
                 "it must be in (0, 1]: the probability the executed action had"
             )
         if not (0 <= int(t.action) < 4) or not bool(np.asarray(t.mask)[int(t.action)]):
             raise ConfigError(
-                f"transition (episode {t.episode}, step {t.step}) records action {t.action}, "
+                f"transition (LH step {t.lh_step}, step {t.step}) records action {t.action}, "
                 "which its mask forbids"
             )

@@ -44,7 +44,7 @@ from shared_autonomy.transitions import Source, Transition
 
 RUN_STATE_FORMAT = "shared-autonomy-run-state"
 #: Version of the run-state layout; a state of another version is refused.
-RUN_STATE_VERSION = 1
+RUN_STATE_VERSION = 2
 
 #: Why a pickled state is refused, and what to do instead.
 PICKLED_STATE = (

@@ -151,7 +151,7 @@ def _run_episode(
     (where ``learns``) and the metrics with the checkpoint, in one transaction."""
     policy, sppo, buffer = state.policy, state.sppo, state.buffer
     episode_id = store.begin_episode(run_id, lh_step, seed)
-    session.reset(seed=seed, episode=lh_step, lh_step=lh_step)
+    session.reset(seed=seed, lh_step=lh_step)
     while not session.done:
         store.add_steps(episode_id, session.step())
     result = session.result()

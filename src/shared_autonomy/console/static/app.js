@@ -366,7 +366,7 @@
     const parts = [];
     if (p) parts.push(`Experiment ${p.index + 1} of ${p.total}: ${p.experiment}`);
     else if (state.experiment) parts.push(state.experiment);
-    if (state.episode !== null && p) parts.push(`Episode ${state.episode + 1} of ${p.episodes}`);
+    if (state.lh_step !== null && p) parts.push(`Episode ${state.lh_step + 1} of ${p.episodes}`);
     if (state.lh_step !== null) parts.push(`LH step ${state.lh_step}${state.lh_step === 0 ? " (warm-up)" : ""}`);
     if (prompt) parts.push(`step ${prompt.step + 1}`);
     $("progress").textContent = parts.join(" · ") || "Waiting for the study to start…";
