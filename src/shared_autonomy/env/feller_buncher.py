@@ -85,7 +85,7 @@ def random_starts(tables: WorldTables, rng: np.random.Generator, n: int) -> NDAr
 
 
 class FellerBuncherEnv(gym.Env[ObsArray, np.int64]):
-    """Pick objects in a polar band of cells and unload them at a storage cell.
+    """Grab objects in a polar band of cells and unload them at a storage cell.
 
     ## Description
     The end-effector of a crane (a feller-buncher, or a lab arm) moves between the cells of a

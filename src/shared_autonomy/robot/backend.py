@@ -89,11 +89,11 @@ class RobotBackend(Protocol):
         ...
 
     def grab(self, cell: Cell) -> MoveOutcome:
-        """Pick the object standing at ``cell``, the current cell (O2)."""
+        """Grab the object standing at ``cell``, the current cell (O2)."""
         ...
 
     def release(self, cell: Cell) -> MoveOutcome:
-        """Place everything carried at ``cell``, the current cell (O2)."""
+        """Release everything carried at ``cell``, the current cell (O2)."""
         ...
 
     def undo(self) -> MoveOutcome:
@@ -322,11 +322,11 @@ class CellBackend(ABC):
 
     @abstractmethod
     def _grab(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
-        """Pick ``objects`` from their spots in ``cell``, ending above its key point (O2)."""
+        """Grab ``objects`` from their spots in ``cell``, ending above its key point (O2)."""
 
     @abstractmethod
     def _release(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
-        """Place the carried ``objects`` at the given spots of ``cell`` (O2)."""
+        """Release the carried ``objects`` at the given spots of ``cell`` (O2)."""
 
 
 def _as_cell(cell: Cell) -> Cell:

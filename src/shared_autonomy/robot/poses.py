@@ -13,7 +13,7 @@ has its own reach, so the band is **rescaled** onto the arm's workspace:
   ``θ_mid`` the middle of the layout's sector range. ``L`` (θ + 1) turns counter-clockwise
   seen from above;
 * **height** — the end-effector travels empty at ``travel_height``, carries at the higher
-  ``carry_height`` (so a carried object clears those still standing) and grasps or places at
+  ``carry_height`` (so a carried object clears those still standing) and grabs or releases at
   ``grasp_height``.
 
 Option O1 moves along a ring follow the **envelope of manipulation**, the circular arc
@@ -66,11 +66,11 @@ class Workspace:
     carry_height: float = 0.20
     """Height of the end-effector point while carrying, m (a carried object clears the rest)."""
     grasp_height: float = 0.06
-    """Height of the end-effector point when it grasps or places an object, m."""
+    """Height of the end-effector point when it grabs or releases an object, m."""
     arc_step: float = 0.01
     """Spacing of the Cartesian waypoints interpolated along a path, m."""
     slot_spacing: float = 0.045
-    """Distance between the spots objects are placed at inside one cell, m."""
+    """Distance between the spots objects are released at inside one cell, m."""
 
     def __post_init__(self) -> None:
         checks = (
@@ -208,7 +208,7 @@ class CellPoses:
         ]
 
     def slot(self, cell: Cell, k: int, height: float) -> Vector:
-        """Where the ``k``-th object placed in ``cell`` goes.
+        """Where the ``k``-th object released in ``cell`` goes.
 
         Spots lie on a grid of ``workspace.slot_spacing`` centred on the key point, every
         spot's centre inside the cell, taken nearest-first (the centre, then its neighbours);
