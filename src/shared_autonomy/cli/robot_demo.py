@@ -1,9 +1,9 @@
 """``shared-autonomy robot-demo``: one episode executed by the simulated Kinova Jaco arm.
 
 The autonomy decides on the cell world; every executed action becomes a move of the arm,
-every grab a ``grab`` and every unload a ``release`` of the arm (Block VIII). Writes PNG frames after each call, an
-animated GIF of the whole episode, and a per-move table (``moves.csv``) of target, reached
-cell, end-effector error and duration; prints the table and a summary.
+every grab a ``grab`` and every unload a ``release`` (Block VIII). Writes PNG frames after
+each call, an animated GIF of the whole episode, and a per-move table (``moves.csv``) of
+target, reached cell, end-effector error and duration; prints the table and a summary.
 
 Decisions are the argmax of a policy's masked probabilities: ``--policy CHECKPOINT`` when
 given, else the layout's shipped base policy π0; ``--scripted`` (or a layout without a
