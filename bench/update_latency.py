@@ -30,10 +30,11 @@ from shared_autonomy.env import FellerBuncherEnv
 from shared_autonomy.env.greedy import greedy_actions
 from shared_autonomy.policy import Policy
 from shared_autonomy.sppo import SharedPPO, SPPOConfig
+from shared_autonomy.sppo.samples import update_samples
 from shared_autonomy.transitions import Source, Transition
 
 
-def make_episode(policy: Policy, n_steps: int, rng: np.random.Generator, episode: int) -> list:
+def make_episode(policy: Policy, n_steps: int, rng: np.random.Generator, lh_step: int) -> list:
     """A protocol-like episode: rated autonomy steps, an override now and then, human
     actions."""
     env = FellerBuncherEnv(random_start=True)
@@ -46,22 +47,22 @@ def make_episode(policy: Policy, n_steps: int, rng: np.random.Generator, episode
         if rng.random() < 0.15:
             out.append(
                 Transition(
-                    obs,
-                    mask,
-                    probs,
-                    action,
-                    Source.OVERRIDDEN,
-                    float(probs[action]),
-                    0.0,
-                    0.0,
-                    0.0,
-                    1.0,
-                    -16.0,
-                    obs,
-                    False,
-                    False,
-                    episode,
-                    len(out),
+                    obs=obs,
+                    mask=mask,
+                    probs=probs,
+                    action=action,
+                    source=Source.OVERRIDDEN,
+                    behaviour_prob=float(probs[action]),
+                    r1=0.0,
+                    r2=0.0,
+                    r3=0.0,
+                    r4=1.0,
+                    reward=-16.0,
+                    next_obs=obs,
+                    terminated=False,
+                    truncated=False,
+                    lh_step=lh_step,
+                    step=len(out),
                     rating=-1,
                     override=True,
                 )
@@ -74,22 +75,22 @@ def make_episode(policy: Policy, n_steps: int, rng: np.random.Generator, episode
         r3 = 1.0 if rng.random() < 0.7 else -1.0
         out.append(
             Transition(
-                obs,
-                mask,
-                probs,
-                action,
-                source,
-                mu,
-                float(r1),
-                0.0,
-                r3,
-                0.0,
-                float(r1) + 8.0 * r3,
-                next_obs,
-                terminated,
-                truncated,
-                episode,
-                len(out),
+                obs=obs,
+                mask=mask,
+                probs=probs,
+                action=action,
+                source=source,
+                behaviour_prob=mu,
+                r1=float(r1),
+                r2=0.0,
+                r3=r3,
+                r4=0.0,
+                reward=float(r1) + 8.0 * r3,
+                next_obs=next_obs,
+                terminated=terminated,
+                truncated=truncated,
+                lh_step=lh_step,
+                step=len(out),
                 rating=0 if source is Source.HUMAN else int(r3),
             )
         )
@@ -133,7 +134,9 @@ def run_torch(
     start = time.perf_counter()
     adv, targets = ppo.advantages(trial, episode)
     retained = list(buffer.retained)
-    batch = ppo._batch(trial, episode, adv, targets, retained, buffer.priority_weights())
+    batch = update_samples(
+        config, trial, episode, adv, targets, retained, buffer.priority_weights()
+    )
     obs = torch.from_numpy(batch.obs)
     mask = torch.from_numpy(batch.mask)
     action = torch.from_numpy(batch.action)

@@ -22,26 +22,26 @@ from shared_autonomy.transitions import Source, Transition
 
 
 def sample(
-    source: Source, step: int = 0, episode: int = 0, rating: int = 0, override: bool = False
+    source: Source, step: int = 0, lh_step: int = 0, rating: int = 0, override: bool = False
 ) -> Transition:
     obs = np.zeros(3, dtype=np.float32)
     return Transition(
-        obs,
-        np.ones(4, bool),
-        np.full(4, 0.25),
-        0,
-        source,
-        0.25,
-        0.0,
-        0.0,
-        0.0,
-        0.0,
-        0.0,
-        obs,
-        False,
-        False,
-        episode,
-        step,
+        obs=obs,
+        mask=np.ones(4, bool),
+        probs=np.full(4, 0.25),
+        action=0,
+        source=source,
+        behaviour_prob=0.25,
+        r1=0.0,
+        r2=0.0,
+        r3=0.0,
+        r4=0.0,
+        reward=0.0,
+        next_obs=obs,
+        terminated=False,
+        truncated=False,
+        lh_step=lh_step,
+        step=step,
         rating=rating,
         override=override or source is Source.OVERRIDDEN,
     )
@@ -158,18 +158,18 @@ def test_capacity_evicts_lowest_priority_then_oldest() -> None:
     assert [r.transition.step for r in buffer.retained] == [1, 2]
 
 
-def paper_episode(episode: int, n: int = 30) -> list[Transition]:
+def paper_episode(lh_step: int, n: int = 30) -> list[Transition]:
     """30 protocol steps as a person answers them: mostly rated, two overrides, each
     followed by the person's own action."""
     out = []
     for k in range(n):
         if k in (5, 6, 20, 21):
             source = Source.OVERRIDDEN if k in (5, 20) else Source.HUMAN
-            out.append(sample(source, k, episode, rating=-1 if source is Source.OVERRIDDEN else 0))
+            out.append(sample(source, k, lh_step, rating=-1 if source is Source.OVERRIDDEN else 0))
         elif k % 10 == 9:
-            out.append(sample(Source.AUTONOMY, k, episode))  # not rated: leaves
+            out.append(sample(Source.AUTONOMY, k, lh_step))  # not rated: leaves
         else:
-            out.append(sample(Source.AUTONOMY, k, episode, rating=1 if k % 3 else -1))
+            out.append(sample(Source.AUTONOMY, k, lh_step, rating=1 if k % 3 else -1))
     return out
 
 

@@ -69,24 +69,24 @@ def constant_value_policy(value: float) -> Policy:
     return policy
 
 
-def step(obs, mask, probs, action, source, mu, reward, next_obs, episode, k, **kw) -> Transition:
+def step(obs, mask, probs, action, source, mu, reward, next_obs, lh_step, k, **kw) -> Transition:
     return Transition(
-        obs,
-        mask,
-        probs,
-        action,
-        source,
-        mu,
-        kw.get("r1", reward),
-        0.0,
-        0.0,
-        kw.get("r4", 0.0),
-        reward,
-        next_obs,
-        kw.get("terminated", False),
-        kw.get("truncated", False),
-        episode,
-        k,
+        obs=obs,
+        mask=mask,
+        probs=probs,
+        action=action,
+        source=source,
+        behaviour_prob=mu,
+        r1=kw.get("r1", reward),
+        r2=0.0,
+        r3=0.0,
+        r4=kw.get("r4", 0.0),
+        reward=reward,
+        next_obs=next_obs,
+        terminated=kw.get("terminated", False),
+        truncated=kw.get("truncated", False),
+        lh_step=lh_step,
+        step=k,
     )
 
 

@@ -65,9 +65,10 @@ How priority enters the update
 >>> from shared_autonomy.transitions import Source, Transition
 >>> def sample(source, step, rating=0):
 ...     obs = np.zeros(3, dtype=np.float32)
-...     return Transition(obs, np.ones(4, bool), np.full(4, 0.25), 0, source, 0.25,
-...                       0.0, 0.0, 0.0, 0.0, 0.0, obs, False, False, step=step,
-...                       rating=rating, override=source is Source.OVERRIDDEN)
+...     return Transition(obs=obs, mask=np.ones(4, bool), probs=np.full(4, 0.25), action=0,
+...                       source=source, behaviour_prob=0.25, r1=0.0, r2=0.0, r3=0.0, r4=0.0,
+...                       reward=0.0, next_obs=obs, terminated=False, truncated=False,
+...                       step=step, rating=rating, override=source is Source.OVERRIDDEN)
 >>> buffer = SharedRolloutBuffer()
 >>> buffer.extend([sample(Source.AUTONOMY, 0), sample(Source.AUTONOMY, 1, rating=1),
 ...                sample(Source.OVERRIDDEN, 2, rating=-1), sample(Source.HUMAN, 3)])

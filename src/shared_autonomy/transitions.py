@@ -53,9 +53,11 @@ class Source(StrEnum):
             ) from None
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class Transition:
-    """One protocol step, with every reward term kept separately (paper Eq. 4)."""
+    """One protocol step, with every reward term kept separately (paper Eq. 4).
+
+    Built by keyword only: sixteen fields in a row are a trap for the next reader."""
 
     obs: NDArray[np.float32]
     """Encoded state ``s`` the decision was taken in."""
