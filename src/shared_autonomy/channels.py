@@ -28,7 +28,7 @@ True
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import numpy as np
@@ -209,6 +209,9 @@ class ExperimentConfig:
     weights: tuple[float, float, float, float] = (1.0, 4.0, 8.0, 16.0)
     """``c`` of Eq. 4, the paper's §7.2 values."""
     description: str = ""
+    arbitration: str | None = None
+    """How the proposal is made (:mod:`shared_autonomy.arbitration`); ``None``: the paper's —
+    ``adapting`` (SHFT) where ``shft`` is on, else ``none`` (π0 alone)."""
 
     def __post_init__(self) -> None:
         if len(self.weights) != 4 or not all(np.isfinite(w) for w in self.weights):
@@ -220,6 +223,13 @@ class ExperimentConfig:
     @property
     def live_terms(self) -> tuple[bool, bool, bool, bool]:
         return (self.r1, self.r2, self.r3, self.r4)
+
+    @property
+    def method(self) -> str:
+        """The arbitration this experiment proposes by."""
+        if self.arbitration is not None:
+            return self.arbitration
+        return "adapting" if self.shft else "none"
 
 
 EXPERIMENTS: dict[str, ExperimentConfig] = {
@@ -258,11 +268,34 @@ EXPERIMENTS: dict[str, ExperimentConfig] = {
 
 
 def get_experiment(name: str | int) -> ExperimentConfig:
-    """An experiment by name (``EXP-3``, ``exp3``, ``3``)."""
-    text = str(name).strip().upper().replace("EXP-", "").replace("EXP", "")
+    """An experiment by name (``EXP-3``, ``exp3``, ``3``), or a variant of one that differs only
+    in its arbitration: ``EXP-5:blend`` (see :data:`shared_autonomy.arbitration.ARBITRATIONS`).
+
+    >>> get_experiment("5:hindsight").name, get_experiment("EXP-5:hindsight").method
+    ('EXP-5:hindsight', 'hindsight')
+    """
+    base, _, method = str(name).strip().partition(":")
+    text = base.strip().upper().replace("EXP-", "").replace("EXP", "")
     key = f"EXP-{text}"
     if key not in EXPERIMENTS:
         raise ConfigError(
-            f"experiment {name!r} is unknown; choose one of: {', '.join(EXPERIMENTS)}"
+            f"experiment {name!r} is unknown; choose one of: {', '.join(EXPERIMENTS)} "
+            "(optionally with an arbitration, e.g. EXP-5:blend)"
         )
-    return EXPERIMENTS[key]
+    if not method:
+        return EXPERIMENTS[key]
+    from shared_autonomy.arbitration.registry import ARBITRATIONS
+
+    method = method.strip().lower()
+    if method not in ARBITRATIONS:
+        raise ConfigError(
+            f"experiment {name!r}: arbitration {method!r} is unknown; choose one of: "
+            + ", ".join(ARBITRATIONS)
+        )
+    experiment = EXPERIMENTS[key]
+    return replace(
+        experiment,
+        name=f"{key}:{method}",
+        arbitration=method,
+        description=f"{experiment.description} Arbitration: {method}.",
+    )

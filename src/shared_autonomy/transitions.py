@@ -31,6 +31,8 @@ class Source(StrEnum):
     """``argmax`` of the base policy π0."""
     SHFT = "shft"
     """``argmax`` of the short-horizon posterior π_sh (Eq. 1)."""
+    ASSISTED = "assisted"
+    """``argmax`` of another arbitration's distribution (blending, hindsight, copilot)."""
     HUMAN = "human"
     """The human's direct action after an override (an expert sample, behaviour prob. 1)."""
     NEXT_BEST = "next_best"

@@ -50,6 +50,8 @@ class Decision:
     """``p(g* | a, s)`` when SHFT aligned the decision, else ``None``."""
     goal: Cell | None
     """g* of the open short-horizon step, if any (recorded in EXP-4 too)."""
+    assisted: bool = False
+    """The arbitration changed π0's distribution (``probs`` is not ``prior``)."""
 
     @property
     def proposal(self) -> int:
@@ -59,7 +61,9 @@ class Decision:
 
     @property
     def source(self) -> Source:
-        return Source.SHFT if self.likelihood is not None else Source.AUTONOMY
+        if self.likelihood is not None:
+            return Source.SHFT
+        return Source.ASSISTED if self.assisted else Source.AUTONOMY
 
 
 def behaviour_prob(probs: FloatArray, action: int, remaining: list[int], source: Source) -> float:

@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from shared_autonomy.arbitration import Arbitration, Situation, make_arbitration
 from shared_autonomy.channels import (
     Allowed,
     ExperimentConfig,
@@ -79,6 +80,9 @@ class Session:
         inference: settings of the short-horizon fine-tuning (paper's rule by default).
         backend: an optional robot backend that executes every move (Block VIII): a
             proposal is executed before the operator answers, and undone on an override.
+        arbitration: how the proposal is made from π0 and the human's inputs
+            (:mod:`shared_autonomy.arbitration`); default the experiment's
+            (:attr:`~shared_autonomy.channels.ExperimentConfig.method`, default settings).
     """
 
     def __init__(
@@ -89,13 +93,17 @@ class Session:
         experiment: ExperimentConfig,
         inference: InferenceConfig | None = None,
         backend: RobotBackend | None = None,
+        arbitration: Arbitration | None = None,
     ) -> None:
         self.env = env
         self.policy = policy
         self.operator = operator
         self.experiment = experiment
         self.backend = backend
-        self.shft = ShortHorizonStep(env.layout, inference)
+        if arbitration is None:
+            arbitration = make_arbitration(experiment.method, env.layout)
+        self.arbitration = arbitration
+        self.shft = ShortHorizonStep(env.layout, arbitration.inference or inference)
         self.lh_step = 0
         self.transitions: list[Transition] = []
         self.n_direct = 0
@@ -191,7 +199,7 @@ class Session:
             if human is not None:
                 self._human_acted(human)
         self._plan_start = False
-        shown = self.decide()
+        shown = self.decide(human)
         probs = shown.probs
         source = shown.source
         overridden: list[int] = []
@@ -275,22 +283,34 @@ class Session:
         pending.append(self._execute(expert, follow_up, Source.HUMAN, 1.0, 0, follow_up))
         return True
 
-    def decide(self) -> Decision:
-        """π0 at the current state, aligned by the SH step when SHFT is live and open.
+    def decide(self, human: int | None = None) -> Decision:
+        """π0 at the current state, arbitrated with the human's inputs so far (the paper's:
+        aligned by the SH step while SHFT is live and open); ``human`` is the direct action
+        given at this step, if any.
 
-        This is the per-step decision (encode, π0, SHFT posterior); it changes nothing.
+        This is the per-step decision (encode, π0, arbitration); it changes nothing.
         """
         env = self.env
         obs, mask = env.observe(), env.action_masks()
         prior = np.asarray(self.policy.probabilities(obs, mask), dtype=np.float64)
-        aligned = self.shft.aligned(env.cell, env.goal_space, prior, mask)
-        if aligned is None:
-            return Decision(obs, mask, prior, prior, None, None)
-        if not self.experiment.shft:  # EXP-4 records the inferred goal but does not align
-            return Decision(obs, mask, prior, prior, None, aligned.goal)
-        posterior = np.array(aligned.posterior)
-        likelihood = np.array(aligned.likelihoods)
-        return Decision(obs, mask, posterior, prior, likelihood, aligned.goal)
+        state = env.state
+        objects = env.layout.objects
+        situation = Situation(
+            cell=env.cell,
+            carried=int(state.carried[0]),
+            standing=tuple(
+                c for c, up in zip(objects, state.on_ground[0].tolist(), strict=True) if up
+            ),
+            goal_space=tuple(env.goal_space),
+            mask=mask,
+            prior=prior,
+            human_action=human,
+            shft=self.shft,
+        )
+        answer = self.arbitration.arbitrate(situation)
+        return Decision(
+            obs, mask, answer.probs, prior, answer.likelihood, answer.goal, answer.assisted
+        )
 
     def _ask(self, moment: Moment, allowed: Allowed, **shown: object) -> Signals:
         view = self.world_view()

@@ -27,6 +27,9 @@ A study file (every key optional; defaults are the paper's study)::
     leniency = [0.2, 0.6]             # ranges as [low, high]
     arc_first_share = 0.5
 
+    [arbitration.blend]               # settings of an arbitration the experiments use, e.g.
+    confidence_low = 0.4              # experiments = ["EXP-5", "EXP-5:blend"]
+
 >>> StudyConfig().experiments, StudyConfig().participants, StudyConfig().episodes
 (('EXP-1', 'EXP-2', 'EXP-3', 'EXP-4', 'EXP-5'), 10, 10)
 """
@@ -40,6 +43,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from shared_autonomy.arbitration.registry import settings_of
 from shared_autonomy.buffer import BufferConfig
 from shared_autonomy.channels import get_experiment
 from shared_autonomy.env.layout import load_layout
@@ -76,6 +80,9 @@ class StudyConfig:
     buffer: BufferConfig = field(default_factory=BufferConfig)
     inference: InferenceConfig = field(default_factory=InferenceConfig)
     population: PopulationConfig = field(default_factory=PopulationConfig)
+    arbitration: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    """Settings per arbitration name (``blend``, ``hindsight``, ``copilot``, …), for the
+    experiments that use it (``EXP-5:blend``); the paper's defaults where absent."""
 
     def __post_init__(self) -> None:
         if not self.experiments:
@@ -92,6 +99,8 @@ class StudyConfig:
             raise ConfigError(f"study field 'robot' = {self.robot!r} must be 'grid' or 'mujoco'")
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
             raise ConfigError(f"study field 'seed' = {self.seed!r} must be an integer >= 0")
+        for method, values in self.arbitration.items():
+            settings_of(method, values)  # names the method and the setting that is wrong
 
     def settings(self) -> dict[str, Any]:
         """The learning and inference settings, as plain values (stored with the study)."""
@@ -106,7 +115,9 @@ class StudyConfig:
             "buffer": buffer,
             "inference": asdict(self.inference),
             "population": asdict(self.population),
-        }
+            **({"arbitration": {k: dict(v) for k, v in self.arbitration.items()}}
+               if self.arbitration else {}),
+        }  # fmt: skip
 
     def with_overrides(self, **values: Any) -> StudyConfig:
         """A copy with the given top-level fields replaced (``None`` values are ignored)."""
@@ -142,6 +153,21 @@ def _section(name: str, raw: Any, source: str) -> Any:
         raise ConfigError(f"study file {source}: in [{name}]: {error}") from None
 
 
+def _arbitration_section(raw: Any, source: str) -> dict[str, dict[str, Any]]:
+    """``[arbitration.<name>]`` tables: each checked against that arbitration's settings."""
+    if not isinstance(raw, Mapping) or not all(isinstance(v, Mapping) for v in raw.values()):
+        raise ConfigError(
+            f"study file {source}: 'arbitration' must hold tables [arbitration.<name>], e.g. "
+            "[arbitration.blend]"
+        )
+    try:
+        for method, values in raw.items():
+            settings_of(method, values)
+    except ConfigError as error:
+        raise ConfigError(f"study file {source}: in [arbitration]: {error}") from None
+    return {str(k): dict(v) for k, v in raw.items()}
+
+
 def load_study_config(path: str | Path) -> StudyConfig:
     """Read a study TOML file; a bad file raises :class:`ConfigError` naming the field."""
     source = str(path)
@@ -151,16 +177,16 @@ def load_study_config(path: str | Path) -> StudyConfig:
         raise ConfigError(f"--study {source!r}: no such file") from None
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"study file {source} is not valid TOML: {error}") from None
-    unknown = sorted(set(data) - {"study", *_SECTIONS})
+    unknown = sorted(set(data) - {"study", "arbitration", *_SECTIONS})
     if unknown:
         raise ConfigError(
             f"study file {source}: unknown section [{unknown[0]}]; allowed: "
-            + ", ".join(["study", *_SECTIONS])
+            + ", ".join(["study", *_SECTIONS, "arbitration"])
         )
     top = data.get("study", {})
     if not isinstance(top, Mapping):
         raise ConfigError(f"study file {source}: 'study' must be a table [study]")
-    allowed = {f.name for f in fields(StudyConfig)} - set(_SECTIONS)
+    allowed = {f.name for f in fields(StudyConfig)} - set(_SECTIONS) - {"arbitration"}
     for key in top:
         if key not in allowed:
             raise ConfigError(
@@ -186,6 +212,8 @@ def load_study_config(path: str | Path) -> StudyConfig:
     for name in _SECTIONS:
         if name in data:
             values[name] = _section(name, data[name], source)
+    if "arbitration" in data:
+        values["arbitration"] = _arbitration_section(data["arbitration"], source)
     try:
         return StudyConfig(**values)
     except ConfigError as error:

@@ -9,6 +9,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from shared_autonomy.arbitration import make_arbitration
 from shared_autonomy.buffer import SharedRolloutBuffer
 from shared_autonomy.channels import get_experiment
 from shared_autonomy.env.feller_buncher import FellerBuncherEnv
@@ -112,8 +113,17 @@ def execute_run(
         if operator is None:
             operator = spec.participant.operator()
         backend = make_backend(config.robot, env.layout)
+        arbitration = make_arbitration(
+            experiment.method, env.layout, **config.arbitration.get(experiment.method, {})
+        )
         session = Session(
-            env, policy, operator, experiment, inference=config.inference, backend=backend
+            env,
+            policy,
+            operator,
+            experiment,
+            inference=config.inference,
+            backend=backend,
+            arbitration=arbitration,
         )
         learns = config.lhft and experiment.lhft
         for lh_step in range(first, config.episodes):
