@@ -49,6 +49,7 @@ METHODS = {
     "hindsight": "EXP-5:hindsight",
     "copilot": "EXP-5:copilot",
     "adapting-marginal": "EXP-5:adapting-marginal",
+    "route": "EXP-5:route",
     "none": "EXP-5:none",
 }
 """Method name → the experiment that runs EXP-5's channels with it."""
@@ -63,7 +64,9 @@ COST_RATIO_TARGET = 2.0
 BEYOND = {"satisfaction_lh1": 0.90, "overrides_lh1": 0.005}
 
 
-def study_means(seed: int, episodes: int, workers: int, folder: Path) -> dict[str, dict[str, float]]:
+def study_means(
+    seed: int, episodes: int, workers: int, folder: Path
+) -> dict[str, dict[str, float]]:
     """Per method: the mean over participants of each figure at LH step 1 and the last."""
     db = folder / f"arbitration-seed{seed}.sqlite"
     config = StudyConfig(seed=seed, experiments=tuple(METHODS.values()), episodes=episodes)
@@ -119,11 +122,15 @@ def main() -> None:
         keys = per_seed[0][method]
         methods[method] = {k: statistics.fmean(s[method][k] for s in per_seed) for k in keys}
         methods[method]["decision_p99_us"] = cost[method]
-    best = max(methods, key=lambda m: (methods[m]["satisfaction_lh1"], -methods[m]["overrides_lh1"]))
+    best = max(
+        methods, key=lambda m: (methods[m]["satisfaction_lh1"], -methods[m]["overrides_lh1"])
+    )
     targets = targets_of(methods, best)
     print_table(methods, seeds, best, targets)
     if args.json:
-        print(json.dumps({"seeds": list(seeds), "methods": methods, "best": best, "targets": targets}))
+        print(
+            json.dumps({"seeds": list(seeds), "methods": methods, "best": best, "targets": targets})
+        )
 
 
 def targets_of(methods: dict[str, dict[str, float]], best: str) -> dict[str, Any]:

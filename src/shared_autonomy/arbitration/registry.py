@@ -11,6 +11,7 @@ from shared_autonomy.arbitration.base import Arbitration, NoArbitration
 from shared_autonomy.arbitration.blend import BlendConfig, PolicyBlending
 from shared_autonomy.arbitration.copilot import CopilotConfig, QThresholdCopilot
 from shared_autonomy.arbitration.hindsight import HindsightConfig, HindsightOptimisation
+from shared_autonomy.arbitration.route import RouteAware
 from shared_autonomy.arbitration.values import goal_values, task_values
 from shared_autonomy.env.layout import Layout
 from shared_autonomy.errors import ConfigError
@@ -22,6 +23,7 @@ SETTINGS: dict[str, type[Any] | None] = {
     "blend": BlendConfig,
     "hindsight": HindsightConfig,
     "copilot": CopilotConfig,
+    "route": None,
 }
 """Every arbitration's name and its settings class (``None``: it has none of its own; the
 paper's method reads the study's ``[inference]`` settings through the SH step)."""
@@ -35,6 +37,7 @@ _BUILDERS: dict[str, Callable[[Layout, Any], Arbitration]] = {
     "blend": lambda layout, config: PolicyBlending(goal_values(layout), config),
     "hindsight": lambda layout, config: HindsightOptimisation(goal_values(layout), config),
     "copilot": lambda layout, config: QThresholdCopilot(task_values(layout), config),
+    "route": lambda layout, config: RouteAware(goal_values(layout)),
 }
 
 

@@ -1,0 +1,67 @@
+"""Route-aware hindsight: hindsight optimisation's goal belief, and the person's own route habit.
+
+(The project's own method, not a published one.) Two things a person at the controller shows
+the autonomy are used: *where* they are heading (the Boltzmann goal belief of their direct
+actions, as hindsight optimisation reads it) and *how* they like to get there — whether their
+direct actions slew along the ring first or reach in or out first, counted over every direct
+action where both would have approached the goal they were heading for, across the run's
+episodes (a Beta(1, 1) estimate). The proposal is the step toward the most probable goal on the
+person's preferred axis that grabs no other object on the way; where none exists, hindsight
+optimisation's action.
+
+It rests on the same two assumptions the simulated participants are built on (a goal, a route
+habit; :mod:`shared_autonomy.operators.simulated`), so its advantage on simulated people is in
+part by construction; on real people it is a hypothesis to test.
+"""
+
+from __future__ import annotations
+
+from shared_autonomy.arbitration.base import Arbitrated, Situation, one_hot, with_floor
+from shared_autonomy.arbitration.hindsight import HindsightOptimisation
+from shared_autonomy.arbitration.values import GoalValues
+from shared_autonomy.env.actions import DELTAS
+from shared_autonomy.env.geometry import manhattan, next_cell
+from shared_autonomy.inference import InferenceConfig
+
+
+class RouteAware:
+    name = "route"
+    inference: InferenceConfig | None = None
+
+    def __init__(self, values: GoalValues) -> None:
+        self.hindsight = HindsightOptimisation(values)
+        self.slews = 1.0
+        self.reaches = 1.0
+
+    def _toward(self, s: Situation, goal: tuple[int, int]) -> list[int]:
+        here = manhattan(s.cell, goal)
+        return [a for a in range(4) if s.mask[a] and manhattan(next_cell(s.cell, a), goal) < here]
+
+    def _learn(self, s: Situation, goal: tuple[int, int]) -> None:
+        toward = self._toward(s, goal)
+        axes = {DELTAS[a][1] != 0 for a in toward}
+        if s.human_action in toward and axes == {True, False}:
+            if DELTAS[s.human_action][1] != 0:
+                self.slews += 1.0
+            else:
+                self.reaches += 1.0
+
+    def arbitrate(self, situation: Situation) -> Arbitrated:
+        s = situation
+        belief = s.belief()
+        goal = max(belief, key=lambda g: belief[g])
+        if s.human_action is not None:
+            self._learn(s, goal)
+        toward = self._toward(s, goal)
+        clean = [
+            a
+            for a in toward
+            if next_cell(s.cell, a) == goal or next_cell(s.cell, a) not in s.standing
+        ]
+        if not clean:
+            return self.hindsight.arbitrate(s)
+        slew_first = self.slews >= self.reaches
+        chosen = min(clean, key=lambda a: (DELTAS[a][1] != 0) != slew_first)
+        base = self.hindsight.arbitrate(s).probs
+        probs = 0.85 * one_hot(chosen) + 0.15 * base
+        return Arbitrated(with_floor(probs / probs.sum(), s), goal=goal, assisted=True)
