@@ -81,7 +81,7 @@ def test_hindsight_with_a_point_posterior_takes_the_optimal_action_to_that_goal(
 def test_copilot_alpha_zero_is_the_autonomy_optimal_action_and_one_the_human() -> None:
     shft = ShortHorizonStep(LAYOUT)
     q = task_values(LAYOUT).q(LAYOUT.start, 0, LAYOUT.objects)
-    optimal = {a for a in range(4) if q[a] >= q.max() - 1e-9}
+    optimal = {a for a in range(4) if q[a] >= max(q) - 1e-9}
     assert int(optimal_plan(LAYOUT).actions[0]) in optimal
     strict = make_arbitration("copilot", LAYOUT, alpha=0.0)
     for human in (None, int(Action.L), int(Action.R)):

@@ -20,6 +20,7 @@ itself. Each implementation is a small class with a ``name`` and :meth:`Arbitrat
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -110,16 +111,17 @@ class NoArbitration:
         return Arbitrated(s.prior, None if aligned is None else aligned.goal)
 
 
-def with_floor(probs: FloatArray, situation: Situation) -> FloatArray:
-    """``(1 − ε) p + ε π0`` over the permissible actions (:data:`POSITIVE_FLOOR`)."""
-    mixed = (1.0 - POSITIVE_FLOOR) * probs + POSITIVE_FLOOR * situation.prior
-    mixed = np.where(situation.mask, mixed, 0.0)
-    out: FloatArray = mixed / mixed.sum()
-    return out
+def with_floor(probs: Sequence[float], situation: Situation) -> FloatArray:
+    """``(1 − ε) p + ε π0`` over the permissible actions (:data:`POSITIVE_FLOOR`), normalised."""
+    keep, eps = 1.0 - POSITIVE_FLOOR, POSITIVE_FLOOR
+    prior, mask = situation.prior.tolist(), situation.mask.tolist()
+    mixed = [keep * p + eps * q if m else 0.0 for p, q, m in zip(probs, prior, mask, strict=True)]
+    total = sum(mixed)
+    return np.array([m / total for m in mixed])
 
 
-def one_hot(action: int) -> FloatArray:
-    probs = np.zeros(4)
+def one_hot(action: int) -> list[float]:
+    probs = [0.0, 0.0, 0.0, 0.0]
     probs[action] = 1.0
     return probs
 

@@ -72,7 +72,7 @@ class PolicyBlending:
 
     def arbitrate(self, situation: Situation) -> Arbitrated:
         s = situation
-        user = s.prior if s.human_action is None else one_hot(s.human_action)
+        user = s.prior.tolist() if s.human_action is None else one_hot(s.human_action)
         if not s.shft.belief:  # no direct action yet: nothing to predict from
             return Arbitrated(with_floor(user, s))
         belief = s.belief()
@@ -80,5 +80,6 @@ class PolicyBlending:
         if goal == s.cell:
             return Arbitrated(with_floor(user, s), goal=goal)
         alpha = self.config.alpha(belief[goal])
-        blended = alpha * self.values.best(s.cell, goal) + (1.0 - alpha) * user
+        toward = self.values.best(s.cell, goal)
+        blended = [alpha * p + (1.0 - alpha) * u for p, u in zip(toward, user, strict=True)]
         return Arbitrated(with_floor(blended, s), goal=goal, assisted=alpha > 0.0)

@@ -20,8 +20,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from shared_autonomy.arbitration.base import Arbitrated, Situation, with_floor
 from shared_autonomy.arbitration.values import TaskValues
 from shared_autonomy.env.geometry import deviation
@@ -57,7 +55,8 @@ class QThresholdCopilot:
         """The actions within ``α`` of the best task value at ``s``."""
         s = situation
         q = self.values.q(s.cell, s.carried, s.standing)
-        allowed = [a for a in range(4) if s.mask[a] and math.isfinite(q[a])]
+        mask = s.mask.tolist()
+        allowed = [a for a in range(4) if mask[a] and math.isfinite(q[a])]
         low, high = min(q[a] for a in allowed), max(q[a] for a in allowed)
         bar = (1.0 - self.config.alpha) * (high - low)
         return [a for a in allowed if q[a] - low >= bar - 1e-12]
@@ -76,8 +75,8 @@ class QThresholdCopilot:
             (a for a in range(4) if s.mask[a] and a != chosen),
             key=lambda a: (a not in feasible, -prior[a]),
         )
-        probs = np.zeros(4)
+        probs = [0.0, 0.0, 0.0, 0.0]
         for weight, action in zip(_RANK_WEIGHTS, [chosen, *rest], strict=False):
             probs[action] = weight
-        probs = np.where(s.mask, probs, 0.0)
-        return Arbitrated(with_floor(probs / probs.sum(), s), assisted=True)
+        total = sum(probs)
+        return Arbitrated(with_floor([p / total for p in probs], s), assisted=True)

@@ -18,10 +18,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from shared_autonomy.arbitration.base import Arbitrated, Situation, with_floor
 from shared_autonomy.arbitration.values import GoalValues
+from shared_autonomy.env.layout import Cell
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.inference import InferenceConfig
 
@@ -52,12 +51,25 @@ class HindsightOptimisation:
     def arbitrate(self, situation: Situation) -> Arbitrated:
         s = situation
         belief = s.belief()
-        expected = np.zeros(4)
+        return Arbitrated(with_floor(self.ranking(s, belief), s), goal=_top(belief), assisted=True)
+
+    def ranking(self, situation: Situation, belief: dict[Cell, float]) -> list[float]:
+        """The softmax of ``Σ_g p(g) Q_g(s, ·)`` over the permissible actions."""
+        s = situation
+        expected = [0.0, 0.0, 0.0, 0.0]
         for goal, p in belief.items():
             if p > 0.0:
-                expected += p * self.values.q(s.cell, goal)
-        expected = np.where(s.mask, expected, -np.inf)
-        scores = np.exp((expected - expected.max()) / self.config.temperature)
-        probs = scores / scores.sum()
-        goal = max(belief, key=lambda g: belief[g])
-        return Arbitrated(with_floor(probs, s), goal=goal, assisted=True)
+                q = self.values.q(s.cell, goal)
+                expected = [e + p * v for e, v in zip(expected, q, strict=True)]
+        mask = s.mask.tolist()
+        best = max(e for e, m in zip(expected, mask, strict=True) if m)
+        t = self.config.temperature
+        scores = [
+            math.exp((e - best) / t) if m else 0.0 for e, m in zip(expected, mask, strict=True)
+        ]
+        total = sum(scores)
+        return [x / total for x in scores]
+
+
+def _top(belief: dict[Cell, float]) -> Cell:
+    return max(belief, key=lambda g: belief[g])

@@ -19,9 +19,11 @@ from __future__ import annotations
 from shared_autonomy.arbitration.base import Arbitrated, Situation, one_hot, with_floor
 from shared_autonomy.arbitration.hindsight import HindsightOptimisation
 from shared_autonomy.arbitration.values import GoalValues
-from shared_autonomy.env.actions import DELTAS
 from shared_autonomy.env.geometry import manhattan, next_cell
 from shared_autonomy.inference import InferenceConfig
+
+_SLEWS = (True, True, False, False)
+"""Whether each action L, R, F, B slews along the ring (else it reaches in or out)."""
 
 
 class RouteAware:
@@ -39,9 +41,9 @@ class RouteAware:
 
     def _learn(self, s: Situation, goal: tuple[int, int]) -> None:
         toward = self._toward(s, goal)
-        axes = {DELTAS[a][1] != 0 for a in toward}
+        axes = {_SLEWS[a] for a in toward}
         if s.human_action in toward and axes == {True, False}:
-            if DELTAS[s.human_action][1] != 0:
+            if _SLEWS[s.human_action]:
                 self.slews += 1.0
             else:
                 self.reaches += 1.0
@@ -58,10 +60,10 @@ class RouteAware:
             for a in toward
             if next_cell(s.cell, a) == goal or next_cell(s.cell, a) not in s.standing
         ]
+        base = self.hindsight.ranking(s, belief)
         if not clean:
-            return self.hindsight.arbitrate(s)
+            return Arbitrated(with_floor(base, s), goal=goal, assisted=True)
         slew_first = self.slews >= self.reaches
-        chosen = min(clean, key=lambda a: (DELTAS[a][1] != 0) != slew_first)
-        base = self.hindsight.arbitrate(s).probs
-        probs = 0.85 * one_hot(chosen) + 0.15 * base
-        return Arbitrated(with_floor(probs / probs.sum(), s), goal=goal, assisted=True)
+        chosen = min(clean, key=lambda a: (_SLEWS[a]) != slew_first)
+        probs = [0.85 * h + 0.15 * b for h, b in zip(one_hot(chosen), base, strict=True)]
+        return Arbitrated(with_floor(probs, s), goal=goal, assisted=True)

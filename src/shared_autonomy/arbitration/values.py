@@ -38,19 +38,21 @@ class GoalValues:
         # cost[s, a, g] = move time of a + fastest time from s ⊕ a to g; inf where a leaves
         cost = tables.move_time[:, :, None] + times[safe]
         self._cost = np.where((nxt >= 0)[:, :, None], cost, np.inf)
+        self._index = {cell: k for k, cell in enumerate(tables.cell_tuples)}
+        # Per decision only four numbers are read: plain lists beat numpy indexing at that size.
+        self._rows: list[list[list[float]]] = (-self._cost).transpose(0, 2, 1).tolist()
 
-    def q(self, cell: Cell, goal: Cell) -> FloatArray:
-        """``Q_g(s, ·)`` (−seconds; −inf on impermissible actions)."""
-        s, g = self.layout.cell_index(cell), self.layout.cell_index(goal)
-        out: FloatArray = -self._cost[s, :, g]
-        return out
+    def q(self, cell: Cell, goal: Cell) -> list[float]:
+        """``Q_g(s, ·)`` (−seconds; −inf on impermissible actions), in action order."""
+        return self._rows[self._index[cell]][self._index[goal]]
 
-    def best(self, cell: Cell, goal: Cell) -> FloatArray:
+    def best(self, cell: Cell, goal: Cell) -> list[float]:
         """The optimal actions toward ``goal``, as a distribution (ties shared)."""
         q = self.q(cell, goal)
-        top = q >= q.max() - 1e-9
-        out: FloatArray = top / top.sum()
-        return out
+        top = max(q) - 1e-9
+        hits = [1.0 if v >= top else 0.0 for v in q]
+        n = sum(hits)
+        return [h / n for h in hits]
 
 
 class TaskValues:
@@ -61,18 +63,19 @@ class TaskValues:
         self.layout = layout
         values = optimal_values(layout)
         allowed = space.next_state >= 0
-        self._q = np.where(allowed, space.reward + values[np.maximum(space.next_state, 0)], -np.inf)
+        q = np.where(allowed, space.reward + values[np.maximum(space.next_state, 0)], -np.inf)
+        self._q: list[list[float]] = q.tolist()
+        self._index = {cell: k for k, cell in enumerate(space.tables.cell_tuples)}
         self._objects = {cell: k for k, cell in enumerate(layout.objects)}
         self._k = len(layout.objects)
 
-    def q(self, cell: Cell, carried: int, standing: tuple[Cell, ...]) -> FloatArray:
+    def q(self, cell: Cell, carried: int, standing: tuple[Cell, ...]) -> list[float]:
         """``Q(s, ·)`` at the task state (cell, load, objects standing); −inf where the action
         is impermissible."""
         bits = sum(1 << self._objects[c] for c in standing)
-        cell_index = self.layout.cell_index(cell)
+        cell_index = self._index[cell]
         row = (cell_index * (self.layout.capacity + 1) + carried) * (1 << self._k) + bits
-        out: FloatArray = self._q[row]
-        return out
+        return self._q[row]
 
 
 @lru_cache(maxsize=16)
