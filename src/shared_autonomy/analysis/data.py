@@ -157,7 +157,7 @@ class StudyData:
             order = tuple(sorted(seen, key=natural_key))
         if not order:
             raise ConfigError(f"episodes of {source or 'the study'} are empty: nothing to analyse")
-        ref = order[-1] if reference is None else str(reference)
+        ref = default_reference(order) if reference is None else str(reference)
         if ref not in order:
             raise ConfigError(
                 f"reference experiment {ref!r} is not one of {list(order)}: pick one of them"
@@ -277,3 +277,14 @@ def _normalise_steps(frame: pd.DataFrame | None, source: str) -> pd.DataFrame | 
     out["experiment"] = out["experiment"].astype(str)
     out["source"] = out["source"].astype(str).str.strip().str.lower().str.replace("-", "_")
     return out.reset_index(drop=True)
+
+
+def default_reference(order: Sequence[str]) -> str:
+    """The experiment every other is compared with by default: the last of the paper's own
+    (a name without an arbitration suffix such as ``:blend``), else the last one.
+
+    >>> default_reference(["EXP-1", "EXP-5"]), default_reference(["EXP-5", "EXP-5:blend"])
+    ('EXP-5', 'EXP-5')
+    """
+    plain = [e for e in order if ":" not in e]
+    return plain[-1] if plain else order[-1]
