@@ -55,7 +55,7 @@ METHODS = {
 """Method name → the experiment that runs EXP-5's channels with it."""
 FIGURES = {
     "satisfaction": "satisfaction",
-    "overrides": "overrides",
+    "overrides": "override_rate",
     "task_return": "task_return",
     "episode_length": "episode_length",
 }

@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from shared_autonomy.arbitration import Arbitration, Situation, make_arbitration
+from shared_autonomy.arbitration import Arbitration, make_arbitration
 from shared_autonomy.channels import (
     Allowed,
     ExperimentConfig,
@@ -62,7 +62,7 @@ from shared_autonomy.inference import InferenceConfig, ShortHorizonStep
 from shared_autonomy.operators.base import EpisodeStart, Operator
 from shared_autonomy.robot.backend import RobotBackend
 from shared_autonomy.session.decision import Decision, PolicyLike, behaviour_prob
-from shared_autonomy.session.records import make_transition, world_view_of
+from shared_autonomy.session.records import make_transition, situation_of, world_view_of
 from shared_autonomy.session.result import EpisodeResult
 from shared_autonomy.transitions import Source, Transition
 
@@ -293,20 +293,7 @@ class Session:
         env = self.env
         obs, mask = env.observe(), env.action_masks()
         prior = np.asarray(self.policy.probabilities(obs, mask), dtype=np.float64)
-        state = env.state
-        objects = env.layout.objects
-        situation = Situation(
-            cell=env.cell,
-            carried=int(state.carried[0]),
-            standing=tuple(
-                c for c, up in zip(objects, state.on_ground[0].tolist(), strict=True) if up
-            ),
-            goal_space=tuple(env.goal_space),
-            mask=mask,
-            prior=prior,
-            human_action=human,
-            shft=self.shft,
-        )
+        situation = situation_of(env, prior, mask, human, self.shft)
         answer = self.arbitration.arbitrate(situation)
         return Decision(
             obs, mask, answer.probs, prior, answer.likelihood, answer.goal, answer.assisted

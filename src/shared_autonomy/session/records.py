@@ -5,8 +5,13 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
+from shared_autonomy.arbitration import Situation
 from shared_autonomy.channels import ExperimentConfig, WorldView
 from shared_autonomy.env.feller_buncher import FellerBuncherEnv
+from shared_autonomy.inference import ShortHorizonStep
 from shared_autonomy.rewards import reward_terms, total_reward
 from shared_autonomy.session.decision import Decision
 from shared_autonomy.transitions import Source, Transition
@@ -27,6 +32,28 @@ def world_view_of(env: FellerBuncherEnv) -> WorldView:
         storage=env.layout.storage,
         goal_space=tuple(env.goal_space),
         mask=tables.mask_tuples[cell],
+    )
+
+
+def situation_of(
+    env: FellerBuncherEnv,
+    prior: NDArray[np.float64],
+    mask: NDArray[np.bool_],
+    human: int | None,
+    shft: ShortHorizonStep,
+) -> Situation:
+    """What the arbitration sees at the current state of ``env``."""
+    state = env.state
+    objects = env.layout.objects
+    return Situation(
+        cell=env.cell,
+        carried=int(state.carried[0]),
+        standing=tuple(c for c, up in zip(objects, state.on_ground[0].tolist(), strict=True) if up),
+        goal_space=tuple(env.goal_space),
+        mask=mask,
+        prior=prior,
+        human_action=human,
+        shft=shft,
     )
 
 

@@ -11,7 +11,7 @@ import numpy as np
 
 from shared_autonomy.arbitration import make_arbitration
 from shared_autonomy.buffer import SharedRolloutBuffer
-from shared_autonomy.channels import get_experiment
+from shared_autonomy.channels import ExperimentConfig, get_experiment
 from shared_autonomy.env.feller_buncher import FellerBuncherEnv
 from shared_autonomy.env.layout import load_layout
 from shared_autonomy.errors import ConfigError
@@ -107,24 +107,10 @@ def execute_run(
         keys = (config.seed, spec.participant_index, spec.experiment_index)
         resumed, start = _start_state(store, spec)
         first = 0 if resumed is None else resumed + 1
-        policy = start.policy
         experiment = get_experiment(spec.experiment)
-        env = FellerBuncherEnv(layout=config.layout, encoder=policy.encoder_name)
         if operator is None:
             operator = spec.participant.operator()
-        backend = make_backend(config.robot, env.layout)
-        arbitration = make_arbitration(
-            experiment.method, env.layout, **config.arbitration.get(experiment.method, {})
-        )
-        session = Session(
-            env,
-            policy,
-            operator,
-            experiment,
-            inference=config.inference,
-            backend=backend,
-            arbitration=arbitration,
-        )
+        session = _session(config, experiment, start, operator)
         learns = config.lhft and experiment.lhft
         for lh_step in range(first, config.episodes):
             seed = derive_seed(*keys, lh_step, "episode")
@@ -146,6 +132,24 @@ def execute_run(
         )
     finally:
         store.close()
+
+
+def _session(
+    config: StudyConfig, experiment: ExperimentConfig, start: RunState, operator: Operator
+) -> Session:
+    """The per-step protocol of a run: its world, policy, operator, robot and arbitration."""
+    policy = start.policy
+    env = FellerBuncherEnv(layout=config.layout, encoder=policy.encoder_name)
+    method = experiment.method
+    return Session(
+        env,
+        policy,
+        operator,
+        experiment,
+        inference=config.inference,
+        backend=make_backend(config.robot, env.layout),
+        arbitration=make_arbitration(method, env.layout, **config.arbitration.get(method, {})),
+    )
 
 
 def _run_episode(
