@@ -113,3 +113,17 @@ def test_settings_are_checked_by_name() -> None:
         settings_of("blend", {"beta": 1})
     with pytest.raises(ConfigError, match="has no settings"):
         settings_of("adapting", {"alpha": 1})
+
+
+def test_route_learns_whether_the_person_slews_or_reaches_first() -> None:
+    route = make_arbitration("route", LAYOUT)
+    cell, goal = (2, 2), (1, 4)  # both L (slew) and B (reach in) approach it, grabbing nothing
+    where = {"cell": cell, "goal_space": (goal,), "mask": np.ones(4, bool)}
+    where["prior"] = np.full(4, 0.25)
+    # counts start at 1 : 1; two reaches lead 3 : 1, two slews bring 3 : 3 (a tie slews first)
+    steps = [(Action.B, Action.B)] * 2 + [(Action.L, Action.B), (Action.L, Action.L)]
+    for first, expected in steps:
+        shft = ShortHorizonStep(LAYOUT)
+        shft.open(cell, first, [goal])
+        answer = route.arbitrate(situation(shft, human=int(first), **where))
+        assert int(np.argmax(answer.probs)) == int(expected)

@@ -5,9 +5,10 @@ the autonomy are used: *where* they are heading (the Boltzmann goal belief of th
 actions, as hindsight optimisation reads it) and *how* they like to get there — whether their
 direct actions slew along the ring first or reach in or out first, counted over every direct
 action where both would have approached the goal they were heading for, across the run's
-episodes (a Beta(1, 1) estimate). The proposal is the step toward the most probable goal on the
-person's preferred axis that grabs no other object on the way; where none exists, hindsight
-optimisation's action.
+episodes (a Beta(1, 1) estimate). The proposal is the action most likely to be the person's
+own next step: the one that approaches the most goals by belief, ``Σ_g p(g | history)`` over the
+goals it approaches without grabbing another object on the way, ties broken toward the person's
+preferred axis; where no action approaches any likely goal, hindsight optimisation's ranking.
 
 It rests on the same two assumptions the simulated participants are built on (a goal, a route
 habit; :mod:`shared_autonomy.operators.simulated`), so its advantage on simulated people is in
@@ -27,6 +28,8 @@ _SLEWS = (True, True, False, False)
 
 
 class RouteAware:
+    """Hindsight's goal belief, and the person's route habit learned from their direct actions."""
+
     name = "route"
     inference: InferenceConfig | None = None
 
@@ -49,17 +52,20 @@ class RouteAware:
                 self.reaches += 1.0
 
     def arbitrate(self, situation: Situation) -> Arbitrated:
+        """See the module docstring."""
         s = situation
         belief = s.belief()
         goal = max(belief, key=lambda g: belief[g])
         if s.human_action is not None:
             self._learn(s, goal)
-        toward = self._toward(s, goal)
-        clean = [
-            a
-            for a in toward
-            if next_cell(s.cell, a) == goal or next_cell(s.cell, a) not in s.standing
-        ]
+        score = [0.0, 0.0, 0.0, 0.0]
+        for g, p in belief.items():
+            for a in self._toward(s, g):
+                there = next_cell(s.cell, a)
+                if there == g or there not in s.standing:
+                    score[a] += p
+        best = max(score)
+        clean = [a for a in range(4) if best > 0.0 and score[a] >= best - 1e-12]
         base = self.hindsight.ranking(s, belief)
         if not clean:
             return Arbitrated(with_floor(base, s), goal=goal, assisted=True)
