@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from typing import Any
 
 import httpx
 import pytest
@@ -98,6 +99,16 @@ def close_code(url: str, origin: str | None) -> int | None:
     return closed.value.rcvd.code
 
 
+def _next_reply(socket: Any) -> dict[str, Any]:
+    """The next message that is not a state broadcast (the hub pushes state whenever the
+    session moves, e.g. when the first episode begins, so one may arrive before the reply)."""
+    for _ in range(20):
+        message: dict[str, Any] = json.loads(socket.recv(timeout=10))
+        if message["type"] != "state":
+            return message
+    raise AssertionError("no reply after 20 state broadcasts")
+
+
 def test_websocket_with_wrong_token_or_foreign_origin_is_closed_1008(make_console) -> None:  # type: ignore[no-untyped-def]
     console = make_console("EXP-5")
     own = f"http://127.0.0.1:{console.settings.port}"
@@ -114,7 +125,7 @@ def test_websocket_with_wrong_token_or_foreign_origin_is_closed_1008(make_consol
             "greeted": False,
         }
         socket.send(json.dumps({"type": "signals", "prompt": 1}))
-        refused = json.loads(socket.recv(timeout=10))
+        refused = _next_reply(socket)
         assert refused == {
             "type": "refused",
             "request": "signals",
