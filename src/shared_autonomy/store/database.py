@@ -244,10 +244,14 @@ class StudyStore:
         metrics: EpisodeMetrics,
         update_stats: dict[str, Any] | None,
         checkpoint: tuple[str, bytes, bytes],
+        steps: Sequence[Transition] = (),
     ) -> None:
-        """Metrics, update statistics and checkpoint of an episode, in one transaction."""
+        """Metrics, update statistics and checkpoint of an episode, in one transaction, with
+        ``steps`` (the episode's records, when they were not committed step by step)."""
         sha, policy_bytes, state = checkpoint
         with self.session() as s:
+            if steps:
+                s.execute(insert(schema.Step), [_step_row(episode_id, t) for t in steps])
             if update_stats is not None:
                 s.add(
                     schema.Update(

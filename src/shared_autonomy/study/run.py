@@ -108,13 +108,14 @@ def execute_run(
         resumed, start = _start_state(store, spec)
         first = 0 if resumed is None else resumed + 1
         experiment = get_experiment(spec.experiment)
+        per_step = operator is not None  # the console's operator: a person, commit as they go
         if operator is None:
             operator = spec.participant.operator()
         session = _session(config, experiment, start, operator)
         learns = config.lhft and experiment.lhft
         for lh_step in range(first, config.episodes):
             seed = derive_seed(*keys, lh_step, "episode")
-            _run_episode(store, spec.run_id, lh_step, seed, session, start, learns)
+            _run_episode(store, spec.run_id, lh_step, seed, session, start, learns, per_step)
             if on_episode is not None:
                 on_episode(lh_step)
         if questionnaire is None:
@@ -160,19 +161,27 @@ def _run_episode(
     session: Session,
     state: RunState,
     learns: bool,
+    per_step: bool,
 ) -> None:
-    """One LH step: the episode, step by step into the database; then the long-horizon update
-    (where ``learns``) and the metrics with the checkpoint, in one transaction."""
+    """One LH step: the episode, then the long-horizon update (where ``learns``), the metrics
+    and the checkpoint in one transaction. With ``per_step`` (a real person at the console)
+    every protocol step is committed as it happens; a simulated participant's episode is
+    deterministic given its seeds, so its steps go in with the metrics, in the same
+    transaction — a crash mid-episode leaves only the episode's ``running`` row, which the
+    resumed run deletes and replays, exactly as a half-written one."""
     policy, sppo, buffer = state.policy, state.sppo, state.buffer
     episode_id = store.begin_episode(run_id, lh_step, seed)
     session.reset(seed=seed, lh_step=lh_step)
     while not session.done:
-        store.add_steps(episode_id, session.step())
+        records = session.step()
+        if per_step:
+            store.add_steps(episode_id, records)
     result = session.result()
     session.operator.end_episode(result.success)
     stats = sppo.update(policy, buffer, result.transitions).as_dict() if learns else None
     checkpoint = (policy.weights_sha256(), policy.to_bytes(), state.to_bytes())
-    store.finish_episode(episode_id, metrics_of(result), stats, checkpoint)
+    steps = () if per_step else result.transitions
+    store.finish_episode(episode_id, metrics_of(result), stats, checkpoint, steps)
 
 
 def _start_state(store: StudyStore, spec: RunSpec) -> tuple[int | None, RunState]:
