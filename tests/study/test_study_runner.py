@@ -24,7 +24,13 @@ from shared_autonomy.env import WorldTables, get_encoder, load_layout
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.policy import Policy
 from shared_autonomy.store import StudyStore, export_study, read_study_frames
-from shared_autonomy.study import StudyConfig, load_study_config, run_study
+from shared_autonomy.study import (
+    StudyConfig,
+    execute_run,
+    load_study_config,
+    prepare_study,
+    run_study,
+)
 
 VOLATILE = {
     "episode_id",
@@ -321,6 +327,19 @@ def test_sigkill_at_random_points_then_resume_equals_uninterrupted(
     final = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
     assert final.returncode == 0, final.stderr
     assert kills >= 2, kills
+    assert_same_study(db, serial_db)
+
+
+def test_step_by_step_commits_equal_the_whole_episode_ones(
+    serial_db: str, policy_path: str, tmp_path: Path
+) -> None:
+    """A simulated participant's episode is written in one transaction; given an operator (as
+    the console gives its WebOperator) every step is committed as it happens. Same rows."""
+    db = str(tmp_path / "per_step.sqlite")
+    store, _, specs = prepare_study(small(policy_path), db)
+    store.close()
+    for spec in specs:
+        execute_run(spec, operator=spec.participant.operator())
     assert_same_study(db, serial_db)
 
 
