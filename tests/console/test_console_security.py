@@ -57,6 +57,8 @@ def test_foreign_host_or_origin_is_refused(make_console) -> None:  # type: ignor
     assert httpx.get(base(console) + "/api/state", headers={**headers, "Origin": own}).is_success
     outside = httpx.get(base(console) + "/report/../../etc/passwd", headers=headers)
     assert outside.status_code == 404
+    nul = httpx.get(base(console) + "/report/report%00.html", headers=headers)
+    assert nul.status_code == 404 and "NUL byte" in nul.json()["error"]
 
 
 def test_api_state_reports_world_proposal_experiment_and_counters(make_console) -> None:  # type: ignore[no-untyped-def]
@@ -131,6 +133,9 @@ def test_websocket_with_wrong_token_or_foreign_origin_is_closed_1008(make_consol
             "request": "signals",
             "reason": "send hello first: the console does not know this tab yet",
         }
+        socket.send("[" * 1000 + "]" * 1000)  # deep, yet within the size cap: refused unread
+        deep = _next_reply(socket)
+        assert deep["type"] == "refused" and "deeper than 8" in deep["reason"]
         socket.send(json.dumps({"type": "hello", "client": "python-client-1"}))
         while True:
             message = json.loads(socket.recv(timeout=10))

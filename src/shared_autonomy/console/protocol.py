@@ -29,6 +29,10 @@ from shared_autonomy.study.questionnaire import ITEMS, SCALE
 #: Longest message the console reads, bytes; anything longer is refused unread.
 MAX_MESSAGE_BYTES = 4096
 
+#: Deepest nesting of arrays and objects a message may have (the page sends depth 2); deeper
+#: ones are refused before parsing, so no JSON of any shape can exhaust the parser's recursion.
+MAX_MESSAGE_DEPTH = 8
+
 #: The controller's buttons, by accessible name; directions in action-code order L, R, F, B.
 DIRECTIONS = ("Left", "Right", "Forward", "Back")
 BUTTONS = ("Override", "Good", "Bad", *DIRECTIONS, "Continue")
@@ -97,6 +101,8 @@ def parse_message(raw: str | bytes) -> ClientMessage | str:
     """The message in ``raw``, or the reason it is refused."""
     if len(raw) > MAX_MESSAGE_BYTES:
         return f"message of {len(raw)} bytes is longer than {MAX_MESSAGE_BYTES}: not read"
+    if _depth(raw) > MAX_MESSAGE_DEPTH:
+        return f"message nests arrays or objects deeper than {MAX_MESSAGE_DEPTH}: not read"
     try:
         data = json.loads(raw)
     except (ValueError, UnicodeDecodeError):
@@ -110,6 +116,34 @@ def parse_message(raw: str | bytes) -> ClientMessage | str:
         return _ADAPTER.validate_python(data)
     except ValidationError as error:
         return _reason(error, data)
+
+
+def _depth(raw: str | bytes) -> int:
+    """The deepest bracket nesting of ``raw``, brackets inside strings not counted (an upper
+    bound of the JSON's depth, found without parsing).
+
+    >>> _depth('{"a": [[1]], "b": "[[[["}')
+    3
+    """
+    text = raw.decode("utf-8", "replace") if isinstance(raw, bytes) else raw
+    depth = deepest = 0
+    in_string = escaped = False
+    for char in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif char == "\\":
+                escaped = True
+            elif char == '"':
+                in_string = False
+        elif char == '"':
+            in_string = True
+        elif char in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif char in "]}":
+            depth -= 1
+    return deepest
 
 
 def _reason(error: ValidationError, data: dict[str, Any]) -> str:

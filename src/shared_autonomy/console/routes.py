@@ -89,6 +89,8 @@ def _static(name: str) -> Path:
 def _report_file(folder: Path | None, path: str) -> Response:
     if folder is None:
         return refuse(404, "this console writes no report")
+    if "\x00" in path:  # a NUL byte names no file (and os.stat raises on it)
+        return refuse(404, "no report file with a NUL byte in its name")
     root = folder.resolve()
     target = (root / path).resolve()
     if not target.is_relative_to(root) or not target.is_file():
