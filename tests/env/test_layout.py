@@ -62,7 +62,11 @@ def _with(path: str, value: Any) -> dict[str, Any]:
 
 
 BAD_CASES = [
-    ("grid.rings", 0, r"'grid\.rings' = 0 must be at least 1"),
+    ("grid.rings", 0, r"'grid\.rings' = 0 must be in 1\.\.64"),
+    ("grid.rings", 10**9, r"'grid\.rings' = 1000000000 must be in 1\.\.64"),
+    ("grid.sectors", [-50, 50], r"'grid\.sectors' = \[-50, 50\] spans more than 72 sectors"),
+    ("name", "x/../../../escaped", r"field 'name' = 'x/\.\./\.\./\.\./escaped' must be 1 to 64"),
+    ("name", 5, r"field 'name' = 5 must be 1 to 64 letters"),
     ("grid.sectors", [4, 2], r"'grid\.sectors' = \[4, 2\] is an empty sector range"),
     ("grid.sectors", [1], r"'grid\.sectors' = \[1\] must be a cell"),
     ("task.storage", [0, 9], r"'task\.storage' = \[0, 9\] is outside the band \(r in 0\.\.3"),
@@ -76,7 +80,7 @@ BAD_CASES = [
     ("task.objects", [[1.5, 2]], r"'task\.objects\[0\]' = \[1\.5, 2\] must be a cell"),
     ("task.capacity", 0, r"'task\.capacity' = 0 must be at least 1"),
     ("task.capacity", "two", r"'task\.capacity' = 'two' must be an integer"),
-    ("task.max_steps", 0, r"'task\.max_steps' = 0 must be at least 1"),
+    ("task.max_steps", 0, r"'task\.max_steps' = 0 must be in 1\.\.10000"),
     ("task.colour", "red", r"unknown field 'task\.colour'"),
     ("geometry.speed", -1.0, r"'geometry\.speed' = -1\.0 must be a positive number"),
     ("geometry.sector_width_deg", 40.0, r"exceeds 360 degrees"),
@@ -91,6 +95,16 @@ BAD_CASES = [
 def test_bad_layout_names_field_value_and_range(path: str, value: Any, message: str) -> None:
     with pytest.raises(LayoutError, match=message):
         layout_from_dict(_with(path, value), source="bad.toml")
+
+
+def test_too_many_objects_and_a_non_utf8_file_are_named(tmp_path: Path) -> None:
+    many = [[3, t] for t in range(-3, 7)] + [[2, 5], [2, 6], [2, 4]]
+    with pytest.raises(LayoutError, match=r"'task\.objects' has 13 cells; at most 12"):
+        layout_from_dict(_with("task.objects", many), source="bad.toml")
+    latin = tmp_path / "latin.toml"
+    latin.write_bytes('name = "caf\xe9"\n'.encode("latin-1"))
+    with pytest.raises(LayoutError, match=r"latin\.toml' is not UTF-8 text \(byte 11\)"):
+        load_layout(latin)
 
 
 def test_missing_sections_and_fields() -> None:

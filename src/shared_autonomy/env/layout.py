@@ -43,6 +43,7 @@ File format (every section but ``[grid]`` and ``[task]`` is optional)::
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
@@ -162,12 +163,37 @@ class Layout:
         return (r, offset + self.sectors[0])
 
 
+MAX_RINGS = 64
+"""Largest ``grid.rings``: with :data:`MAX_SECTORS` and :data:`MAX_OBJECTS` the planner's
+state space stays within a few hundred MB (cells × (capacity + 1) × 2^objects)."""
+MAX_SECTORS = 72
+"""Largest number of sectors ``θ_max − θ_min + 1``."""
+MAX_OBJECTS = 12
+"""Most objects in ``task.objects`` (the planner and pre-training enumerate 2^objects)."""
+MAX_STEPS = 10_000
+"""Largest ``task.max_steps``."""
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+"""A layout name: it becomes part of file names (cached base policies), so no path parts."""
+
+
 def _validate(layout: Layout) -> None:
     where = f"layout {layout.name!r}"
-    if not isinstance(layout.name, str) or not layout.name:
-        raise LayoutError(f"{where}: field 'name' = {layout.name!r} must be a non-empty string")
-    if layout.rings < 1:
-        raise LayoutError(f"{where}: field 'grid.rings' = {layout.rings} must be at least 1")
+    if not isinstance(layout.name, str) or not NAME_PATTERN.fullmatch(layout.name):
+        raise LayoutError(
+            f"{where}: field 'name' = {layout.name!r} must be 1 to 64 letters, digits, '_', '.' "
+            "or '-', starting with a letter or digit (it names files)"
+        )
+    if layout.rings < 1 or layout.rings > MAX_RINGS:
+        raise LayoutError(f"{where}: field 'grid.rings' = {layout.rings} must be in 1..{MAX_RINGS}")
+    if layout.sectors[1] - layout.sectors[0] + 1 > MAX_SECTORS:
+        raise LayoutError(
+            f"{where}: field 'grid.sectors' = {list(layout.sectors)} spans more than "
+            f"{MAX_SECTORS} sectors"
+        )
+    if len(layout.objects) > MAX_OBJECTS:
+        raise LayoutError(
+            f"{where}: field 'task.objects' has {len(layout.objects)} cells; at most {MAX_OBJECTS}"
+        )
     lo, hi = layout.sectors
     if lo > hi:
         raise LayoutError(
@@ -185,9 +211,9 @@ def _validate(layout: Layout) -> None:
     _validate_objects(layout, where, band)
     if layout.capacity < 1:
         raise LayoutError(f"{where}: field 'task.capacity' = {layout.capacity} must be at least 1")
-    if layout.max_steps < 1:
+    if layout.max_steps < 1 or layout.max_steps > MAX_STEPS:
         raise LayoutError(
-            f"{where}: field 'task.max_steps' = {layout.max_steps} must be at least 1"
+            f"{where}: field 'task.max_steps' = {layout.max_steps} must be in 1..{MAX_STEPS}"
         )
     _validate_numbers(layout, where)
 
@@ -314,7 +340,7 @@ def _grid_and_task(
 
 def layout_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Layout:
     """Build a :class:`Layout` from the parsed contents of a layout file."""
-    name = data.get("name", Path(source).stem)
+    name = data.get("name", re.sub(r"[^A-Za-z0-9_.-]", "_", Path(source).stem) or "layout")
     where = f"layout {name!r} ({source})"
     grid, task = _grid_and_task(data, where)
     rings = grid["rings"]
@@ -338,7 +364,7 @@ def layout_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Layout:
         raise LayoutError(f"{where}: field 'description' = {description!r} must be a string")
     try:
         return Layout(
-            name=str(name),
+            name=name,
             rings=rings,
             sectors=sectors,
             start=_cell(task["start"], "task.start", where),
@@ -392,4 +418,8 @@ def load_layout(name_or_path: str | Path | Layout) -> Layout:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as error:
         raise LayoutError(f"layout file {str(path)!r} is not valid TOML: {error}") from None
+    except UnicodeDecodeError as error:
+        raise LayoutError(
+            f"layout file {str(path)!r} is not UTF-8 text (byte {error.start}): save it as UTF-8"
+        ) from None
     return layout_from_dict(data, source=str(path))
