@@ -54,7 +54,7 @@ class PPOConfig:
 
     def __post_init__(self) -> None:
         checks: list[tuple[str, bool, str]] = [
-            ("learning_rate", self.learning_rate > 0, "positive"),
+            ("learning_rate", self.learning_rate > 0, "a finite positive number"),
             ("clip_range", 0 < self.clip_range < 1, "in (0, 1)"),
             ("gamma", 0 <= self.gamma <= 1, "in [0, 1]"),
             ("gae_lambda", 0 <= self.gae_lambda <= 1, "in [0, 1]"),
@@ -65,7 +65,8 @@ class PPOConfig:
         ]
         for name, ok, rule in checks:
             value = getattr(self, name)
-            if not ok or (isinstance(value, float) and math.isnan(value)):
+            finite = name == "max_grad_norm" or math.isfinite(value)  # inf disables the clip
+            if not ok or not finite or (isinstance(value, float) and math.isnan(value)):
                 raise ConfigError(f"{type(self).__name__}.{name} = {value} must be {rule}")
 
 

@@ -405,6 +405,10 @@ def test_postgresql_store_equals_sqlite(
         ("[study]\ncolour = 'red'\n", r"unknown field 'study\.colour'"),
         ("[sppo]\nlearning_rate = -1.0\n", r"in \[sppo\]: SPPOConfig\.learning_rate = -1\.0"),
         ("[sppo]\nlr = 0.1\n", r"unknown field 'sppo\.lr'"),
+        ("[sppo]\nlearning_rate = inf\n", r"learning_rate = inf must be a finite positive"),
+        ("[sppo]\nplateau_tol = inf\n", r"plateau_tol = inf must be finite"),
+        ("[inference]\naccumulate = 'no'\n", r"'inference\.accumulate' = 'no' must be true or"),
+        ("[buffer]\ncapacity = 1.5\n", r"capacity = 1\.5 must be an integer"),
         ("[extra]\n", r"unknown section \[extra\]"),
         ("[study]\nseed = 'x'\n", r"field 'study\.seed' = 'x' must be int"),
         ("[study\n", r"not valid TOML"),
@@ -419,6 +423,15 @@ def test_bad_study_file_names_the_field(tmp_path: Path, text: str, message: str)
     path.write_text(text)
     with pytest.raises(ConfigError, match=message):
         load_study_config(path)
+
+
+def test_a_study_file_that_is_a_folder_or_not_utf8_is_named(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"is a folder: give the study's \.toml file"):
+        load_study_config(tmp_path)
+    latin = tmp_path / "latin.toml"
+    latin.write_bytes('[study]\nname = "caf\xe9"\n'.encode("latin-1"))
+    with pytest.raises(ConfigError, match=r"latin\.toml is not UTF-8 text \(byte 19\)"):
+        load_study_config(latin)
 
 
 def test_bad_study_file_on_the_command_line_exits_2(tmp_path: Path) -> None:

@@ -79,7 +79,7 @@ class SPPOConfig(PPOConfig):
             ),
             ("max_epochs", _whole(self.max_epochs) and self.max_epochs >= 1, "an integer >= 1"),
             ("target_kl", self.target_kl > 0, "positive (use math.inf to disable)"),
-            ("plateau_tol", self.plateau_tol >= 0, ">= 0 (0 disables)"),
+            ("plateau_tol", 0 <= self.plateau_tol < math.inf, "finite and >= 0 (0 disables)"),
             ("reuse_weight_cap", self.reuse_weight_cap > 0, "positive"),
         ]
         for name, ok, rule in checks:

@@ -143,6 +143,12 @@ def _section(name: str, raw: Any, source: str) -> Any:
                 f"study file {source}: unknown field '{name}.{key}'; allowed: "
                 + ", ".join(sorted(allowed))
             )
+    types = {f.name: str(f.type) for f in fields(cls)}
+    for key, value in raw.items():
+        if types[key] == "bool" and not isinstance(value, bool):
+            raise ConfigError(
+                f"study file {source}: field '{name}.{key}' = {value!r} must be true or false"
+            )
     values = {
         k: tuple(v) if isinstance(v, list) else (dict(v) if isinstance(v, Mapping) else v)
         for k, v in raw.items()
@@ -175,6 +181,12 @@ def load_study_config(path: str | Path) -> StudyConfig:
         data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"--study {source!r}: no such file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"--study {source!r} is a folder: give the study's .toml file") from None
+    except UnicodeDecodeError as error:
+        raise ConfigError(
+            f"study file {source} is not UTF-8 text (byte {error.start}): save it as UTF-8"
+        ) from None
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"study file {source} is not valid TOML: {error}") from None
     unknown = sorted(set(data) - {"study", "arbitration", *_SECTIONS})
