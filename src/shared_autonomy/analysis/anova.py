@@ -53,6 +53,8 @@ def rm_anova(wide: pd.DataFrame) -> AnovaResult:
             f"needs at least 2 participants with every experiment and 2 experiments "
             f"(have {n} and {k})",
         )
+    if values.size == 0 or not np.isfinite(values).any():
+        return _untestable_anova(n, k, "the metric has no values in these cells")
     if is_constant(values):
         return _untestable_anova(
             n, k, f"the metric is constant ({values.flat[0]:g}) in every cell: no variance"
@@ -157,6 +159,8 @@ def interaction_anova(
     values = complete.to_numpy(dtype=float)
     if len(complete) < 2:
         return untestable(f"needs at least 2 participants with every cell (have {len(complete)})")
+    if values.size == 0 or not np.isfinite(values).any():
+        return untestable("the metric has no values in these cells")
     if is_constant(values):
         return untestable(f"the metric is constant ({values.flat[0]:g}) in every cell: no variance")
     keep = rows["participant"].isin(set(complete.index)) & rows["experiment"].isin(

@@ -28,6 +28,7 @@ import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
+import numpy as np
 import pandas as pd
 
 from shared_autonomy.analysis.metrics import METRICS, PER_LENGTH_METRICS
@@ -229,9 +230,21 @@ def _normalise_episodes(frame: pd.DataFrame, source: str) -> pd.DataFrame:
             f"episode metrics of {source or 'the study'}: every lh_step must be an integer "
             "(0 is the warm-up episode); fix the empty or fractional values"
         )
+    if (steps < 0).any():
+        raise ConfigError(
+            f"episode metrics of {source or 'the study'}: lh_step = {int(steps.min())} in row "
+            f"{steps.idxmin()}: LH steps count from 0 (the warm-up episode)"
+        )
     out["lh_step"] = steps.astype(int)
     for metric in (*METRICS, *(m for m in PER_LENGTH_METRICS if m in out.columns)):
-        out[metric] = _numeric(out, metric, "episode metrics", source).astype(float)
+        values = _numeric(out, metric, "episode metrics", source).astype(float)
+        infinite = values[np.isinf(values)]
+        if len(infinite):
+            raise ConfigError(
+                f"episode metrics of {source or 'the study'}: {metric} = {infinite.iloc[0]} in "
+                f"row {infinite.index[0]}: give a finite number, or leave the cell empty"
+            )
+        out[metric] = values
     if "success" in out.columns:
         out["success"] = out["success"].map(_as_bool)
     keys = ["participant", "experiment", "lh_step"]

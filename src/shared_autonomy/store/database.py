@@ -36,7 +36,7 @@ from sqlalchemy import (
     select,
     update,
 )
-from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import DatabaseError, OperationalError
 from sqlalchemy.orm import Session
 
 from shared_autonomy.errors import ConfigError
@@ -113,6 +113,11 @@ class StudyStore:
         except OperationalError as error:
             self.engine.dispose()
             raise ConfigError(f"cannot open the study database {shown}: {error.orig}") from None
+        except DatabaseError as error:  # e.g. a text file named study.sqlite
+            self.engine.dispose()
+            raise ConfigError(
+                f"{shown} is not a study database ({error.orig}): give the file `study` wrote"
+            ) from None
 
     def close(self) -> None:
         self.engine.dispose()
