@@ -318,7 +318,7 @@ def _row(
     label: str, paper: Any, overall: Any, per_seed: Sequence[Any], signed: bool = False
 ) -> str:
     values = [paper, overall, *per_seed]
-    return f"{label:<36}" + "".join(f"{_text(v, signed):>11}" for v in values)
+    return f"{label:<38}" + "".join(f"{_text(v, signed):>11}" for v in values)
 
 
 def print_table(figures: dict[str, Any], targets: Mapping[str, Mapping[str, Any]]) -> None:
@@ -328,7 +328,7 @@ def print_table(figures: dict[str, Any], targets: Mapping[str, Mapping[str, Any]
         f"(--workers {figures['workers']})"
     )
     print(
-        f"{'figure':<36}{'paper':>11}{'all seeds':>11}"
+        f"{'figure':<38}{'paper':>11}{'all seeds':>11}"
         + "".join(f"{f'seed {s}':>11}" for s in seeds)
     )
     for e, rates in figures["lh1"].items():
