@@ -33,6 +33,7 @@ import pandas as pd
 
 from shared_autonomy.analysis.metrics import METRICS, PER_LENGTH_METRICS
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.vocabulary import EPISODE_RENAMES, STEP_RENAMES
 
 EPISODE_COLUMNS: tuple[str, ...] = ("participant", "experiment", "lh_step", *METRICS)
 """Required columns of the episode metrics (``success`` and :data:`PER_LENGTH_METRICS` are
@@ -48,19 +49,7 @@ STEP_COLUMNS: tuple[str, ...] = ("participant", "experiment", "lh_step", "step",
 """Required columns of the step records; SHFT steps add ``prior_0..3``, ``likelihood_0..3``,
 ``posterior_0..3``, ``goal_r`` and ``goal_theta``."""
 
-OLD_HEADERS: dict[str, dict[str, str]] = {
-    "episodes": {
-        "executed": "n_executed",
-        "positives": "n_positive",
-        "negatives": "n_negative",
-        "overrides_count": "n_overrides",
-        "direct_actions": "n_direct",
-        "shown": "n_shown",
-        "overrides": "override_rate",
-        "overrides_per_length": "override_rate_per_length",
-    },
-    "steps": {"satisfaction": "rating"},
-}
+OLD_HEADERS: dict[str, dict[str, str]] = {"episodes": EPISODE_RENAMES, "steps": STEP_RENAMES}
 """Per frame, the headers exports written before issue 16's vocabulary carry: old name →
 today's (the study database's own renames are in ``shared_autonomy.store.upgrade``). A
 column is renamed only where the frame lacks today's name."""

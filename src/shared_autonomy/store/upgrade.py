@@ -34,19 +34,11 @@ from sqlalchemy import (
 
 from shared_autonomy.store import schema
 from shared_autonomy.transitions import Source
+from shared_autonomy.vocabulary import EPISODE_RENAMES, STEP_RENAMES
 
 RENAMED_COLUMNS: dict[str, dict[str, str]] = {
-    schema.Episode.__tablename__: {
-        "executed": "n_executed",
-        "positives": "n_positive",
-        "negatives": "n_negative",
-        "overrides_count": "n_overrides",
-        "direct_actions": "n_direct",
-        "shown": "n_shown",
-        "overrides": "override_rate",
-        "overrides_per_length": "override_rate_per_length",
-    },
-    schema.Step.__tablename__: {"satisfaction": "rating"},
+    schema.Episode.__tablename__: EPISODE_RENAMES,
+    schema.Step.__tablename__: STEP_RENAMES,
 }
 """Per table, the columns earlier versions wrote under another name: old name → today's."""
 
