@@ -71,6 +71,11 @@ class Situation:
         return {g: w / total for g, w in zip(self.goal_space, weights, strict=True)}
 
 
+def most_probable(belief: dict[Cell, float]) -> Cell:
+    """The goal of highest belief (the first of equals, in goal-space order)."""
+    return max(belief, key=lambda g: belief[g])
+
+
 @dataclass(frozen=True, eq=False)
 class Arbitrated:
     """An arbitration's answer at ``s``."""

@@ -24,7 +24,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from shared_autonomy.arbitration.base import Arbitrated, Situation, one_hot, with_floor
+from shared_autonomy.arbitration.base import (
+    Arbitrated,
+    Situation,
+    most_probable,
+    one_hot,
+    with_floor,
+)
 from shared_autonomy.arbitration.values import GoalValues
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.inference import InferenceConfig
@@ -76,7 +82,7 @@ class PolicyBlending:
         if not s.shft.belief:  # no direct action yet: nothing to predict from
             return Arbitrated(with_floor(user, s))
         belief = s.belief()
-        goal = max(belief, key=lambda g: belief[g])
+        goal = most_probable(belief)
         if goal == s.cell:
             return Arbitrated(with_floor(user, s), goal=goal)
         alpha = self.config.alpha(belief[goal])

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from shared_autonomy.arbitration.base import Arbitrated, Situation, with_floor
+from shared_autonomy.arbitration.base import Arbitrated, Situation, most_probable, with_floor
 from shared_autonomy.arbitration.values import GoalValues
 from shared_autonomy.env.layout import Cell
 from shared_autonomy.errors import ConfigError
@@ -51,7 +51,9 @@ class HindsightOptimisation:
     def arbitrate(self, situation: Situation) -> Arbitrated:
         s = situation
         belief = s.belief()
-        return Arbitrated(with_floor(self.ranking(s, belief), s), goal=_top(belief), assisted=True)
+        return Arbitrated(
+            with_floor(self.ranking(s, belief), s), goal=most_probable(belief), assisted=True
+        )
 
     def ranking(self, situation: Situation, belief: dict[Cell, float]) -> list[float]:
         """The softmax of ``Σ_g p(g) Q_g(s, ·)`` over the permissible actions."""
@@ -69,7 +71,3 @@ class HindsightOptimisation:
         ]
         total = sum(scores)
         return [x / total for x in scores]
-
-
-def _top(belief: dict[Cell, float]) -> Cell:
-    return max(belief, key=lambda g: belief[g])

@@ -17,7 +17,13 @@ part by construction; on real people it is a hypothesis to test.
 
 from __future__ import annotations
 
-from shared_autonomy.arbitration.base import Arbitrated, Situation, one_hot, with_floor
+from shared_autonomy.arbitration.base import (
+    Arbitrated,
+    Situation,
+    most_probable,
+    one_hot,
+    with_floor,
+)
 from shared_autonomy.arbitration.hindsight import HindsightOptimisation
 from shared_autonomy.arbitration.values import GoalValues
 from shared_autonomy.env.geometry import manhattan, next_cell
@@ -55,7 +61,7 @@ class RouteAware:
         """See the module docstring."""
         s = situation
         belief = s.belief()
-        goal = max(belief, key=lambda g: belief[g])
+        goal = most_probable(belief)
         if s.human_action is not None:
             self._learn(s, goal)
         score = [0.0, 0.0, 0.0, 0.0]

@@ -18,7 +18,6 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-from shared_autonomy.env.actions import N_ACTIONS
 from shared_autonomy.env.layout import Cell, Layout
 from shared_autonomy.env.world import WorldTables
 from shared_autonomy.planner import optimal_values, state_space_model, travel_times
@@ -88,4 +87,4 @@ def task_values(layout: Layout) -> TaskValues:
     return TaskValues(layout)
 
 
-__all__ = ["N_ACTIONS", "GoalValues", "TaskValues", "goal_values", "task_values"]
+__all__ = ["GoalValues", "TaskValues", "goal_values", "task_values"]

@@ -6,6 +6,7 @@ obstacles, so the shortest-path distance between cells is the Manhattan distance
 in a one-cell form (plain Python, for the per-step paths) and an array form (numpy, broadcast,
 for the batched world and the updates); both give the same numbers.
 
+>>> from shared_autonomy.env.actions import Action
 >>> manhattan((0, 1), (2, 4)), next_cell((0, 0), Action.L), deviation(Action.L, Action.F)
 (5, (0, 1), 0.5)
 >>> manhattan_many((0, 1), [(1, 1), (1, 4)]).tolist(), deviations([0, 0, 2], [0, 1, 0]).tolist()
@@ -17,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from shared_autonomy.env.actions import DELTAS, Action
+from shared_autonomy.env.actions import DELTAS
 
 Cell = tuple[int, int]
 IntArray = NDArray[np.int64]
@@ -71,7 +72,6 @@ def deviations(autonomous: ArrayLike, human: ArrayLike) -> FloatArray:
 
 __all__ = [
     "PERPENDICULAR_DEVIATION",
-    "Action",
     "deviation",
     "deviations",
     "manhattan",
