@@ -36,10 +36,10 @@ class GoalValues:
         safe = np.maximum(nxt, 0)
         # cost[s, a, g] = move time of a + fastest time from s ⊕ a to g; inf where a leaves
         cost = tables.move_time[:, :, None] + times[safe]
-        self._cost = np.where((nxt >= 0)[:, :, None], cost, np.inf)
+        cost = np.where((nxt >= 0)[:, :, None], cost, np.inf)
         self._index = {cell: k for k, cell in enumerate(tables.cell_tuples)}
         # Per decision only four numbers are read: plain lists beat numpy indexing at that size.
-        self._rows: list[list[list[float]]] = (-self._cost).transpose(0, 2, 1).tolist()
+        self._rows: list[list[list[float]]] = (-cost).transpose(0, 2, 1).tolist()
 
     def q(self, cell: Cell, goal: Cell) -> list[float]:
         """``Q_g(s, ·)`` (−seconds; −inf on impermissible actions), in action order."""
