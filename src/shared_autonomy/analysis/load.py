@@ -59,6 +59,7 @@ __all__ = [
     "StudyData",
     "load_study",
     "natural_key",
+    "study_from_frames",
 ]
 
 DATABASE_SUFFIXES = (".sqlite", ".sqlite3", ".db")
@@ -133,7 +134,7 @@ def _from_directory(path: Path) -> StudyData:
             frames["study"] = json.loads(study.read_text(encoding="utf-8"))
         except json.JSONDecodeError as error:
             raise ConfigError(f"{str(study)!r} is not valid JSON ({error}): fix it") from None
-    return _from_frames(frames, str(path))
+    return study_from_frames(frames, str(path))
 
 
 def _from_database(url: str) -> StudyData:
@@ -162,10 +163,12 @@ def _from_database(url: str) -> StudyData:
         raise ConfigError(
             f"shared_autonomy.store.read_study_frames({url!r}) returned no 'episodes' frame"
         )
-    return _from_frames(frames, url)
+    return study_from_frames(frames, url)
 
 
-def _from_frames(frames: Mapping[str, Any], source: str) -> StudyData:
+def study_from_frames(frames: Mapping[str, Any], source: str) -> StudyData:
+    """The :class:`StudyData` of the frames ``read_study_frames`` returns (``study`` describes
+    the experiments and settings)."""
     study = frames.get("study") or {}
     if not isinstance(study, Mapping):
         raise ConfigError(f"study description of {source!r} must be a JSON object")

@@ -44,6 +44,12 @@ def add_parser(commands: Any) -> None:
         "--backend", choices=("process", "ray"), default="process", help="parallel engine"
     )
     parser.add_argument("--ray-address", help="join this Ray cluster (with --backend ray)")
+    parser.add_argument(
+        "--steps",
+        choices=("all", "none"),
+        default="all",
+        help="store every protocol step (all, default) or only episode metrics and updates",
+    )
     parser.add_argument("--no-analysis", action="store_true", help="skip the analysis")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.set_defaults(run=run)
@@ -93,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
         backend=args.backend,
         ray_address=args.ray_address,
         progress=bars,
+        steps=args.steps,
     )
     resumed = [s for s in outcome.runs if s.resumed_from is not None or s.replayed]
     print(f"done in {outcome.wall_s:.1f} s: {len(outcome.runs)} runs", end="")

@@ -45,8 +45,13 @@ def _runs(store: StudyStore) -> pd.DataFrame:
     return _frame(store, query)
 
 
-def study_frames(store: StudyStore) -> dict[str, Any]:
-    """Every table of the study as a data frame, plus ``study`` (a dict) for the report."""
+def study_frames(store: StudyStore, steps: bool = True) -> dict[str, Any]:
+    """Every table of the study as a data frame, plus ``study`` (a dict) for the report.
+
+    ``steps=False`` leaves the per-step records out (``steps`` is then ``None``): what a
+    power analysis reads of each replicate. A database written before the ``shown`` column
+    needs them for today's metrics, so they are read there anyway.
+    """
     runs = _runs(store)
     keys = ["run_id", "participant", "experiment"]
     stored = stored_columns(store.engine, schema.Episode.__tablename__)
@@ -62,9 +67,9 @@ def study_frames(store: StudyStore) -> dict[str, Any]:
     )
     keyed = episodes[["episode_id", "participant", "experiment", "lh_step"]]
 
-    steps = _steps(store, keyed)
-    if "n_shown" not in stored:
-        episodes = with_rates_per_shown(episodes, steps)
+    step_frame = _steps(store, keyed) if steps or "n_shown" not in stored else None
+    if "n_shown" not in stored and step_frame is not None:
+        episodes = with_rates_per_shown(episodes, step_frame)
 
     updates = keyed.merge(
         _frame(store, select(schema.Update)).rename(columns={"id": "update_id"}), on="episode_id"
@@ -85,7 +90,7 @@ def study_frames(store: StudyStore) -> dict[str, Any]:
         "participants": participants,
         "runs": runs,
         "episodes": episodes.reset_index(drop=True),
-        "steps": steps.reset_index(drop=True),
+        "steps": None if step_frame is None or not steps else step_frame.reset_index(drop=True),
         "updates": updates,
         "checkpoints": checkpoints,
         "questionnaire": questionnaire.sort_values(["participant", "experiment", "item"]),
@@ -159,15 +164,16 @@ def with_rates_per_shown(episodes: pd.DataFrame, steps: pd.DataFrame) -> pd.Data
     return out
 
 
-def read_study_frames(url: str | Path) -> dict[str, Any]:
-    """The frames of the study database at ``url`` (what ``shared-autonomy analyze`` reads).
+def read_study_frames(url: str | Path, steps: bool = True) -> dict[str, Any]:
+    """The frames of the study database at ``url`` (what ``shared-autonomy analyze`` reads);
+    ``steps=False`` leaves the per-step records out (:func:`study_frames`).
 
     Raises:
         ConfigError: no database at ``url``, or one that holds no study.
     """
     store = StudyStore(url, create=False)
     try:
-        return study_frames(store)
+        return study_frames(store, steps)
     finally:
         store.close()
 

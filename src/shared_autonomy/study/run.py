@@ -45,6 +45,9 @@ class RunSpec:
     experiment: str
     experiment_index: int
     config: StudyConfig
+    record_steps: bool = True
+    """Store every protocol step's records (``False``: only the episodes' metrics, updates
+    and checkpoints, what a power analysis needs; ``--steps none``)."""
 
 
 @dataclass(frozen=True)
@@ -115,7 +118,10 @@ def execute_run(
         learns = config.lhft and experiment.lhft
         for lh_step in range(first, config.episodes):
             seed = derive_seed(*keys, lh_step, "episode")
-            _run_episode(store, spec.run_id, lh_step, seed, session, start, learns, per_step)
+            _run_episode(
+                store, spec.run_id, lh_step, seed, session, start, learns, per_step,
+                spec.record_steps,
+            )  # fmt: skip
             if on_episode is not None:
                 on_episode(lh_step)
         if questionnaire is None:
@@ -162,13 +168,15 @@ def _run_episode(
     state: RunState,
     learns: bool,
     per_step: bool,
+    record_steps: bool = True,
 ) -> None:
     """One LH step: the episode, then the long-horizon update (where ``learns``), the metrics
     and the checkpoint in one transaction. With ``per_step`` (a real person at the console)
     every protocol step is committed as it happens; a simulated participant's episode is
     deterministic given its seeds, so its steps go in with the metrics, in the same
     transaction — a crash mid-episode leaves only the episode's ``running`` row, which the
-    resumed run deletes and replays, exactly as a half-written one."""
+    resumed run deletes and replays, exactly as a half-written one. Without
+    ``record_steps`` a simulated episode's steps are not stored at all."""
     policy, sppo, buffer = state.policy, state.sppo, state.buffer
     episode_id = store.begin_episode(run_id, lh_step, seed)
     session.reset(seed=seed, lh_step=lh_step)
@@ -180,7 +188,7 @@ def _run_episode(
     session.operator.end_episode(result.success)
     stats = sppo.update(policy, buffer, result.transitions).as_dict() if learns else None
     checkpoint = (policy.weights_sha256(), policy.to_bytes(), state.to_bytes())
-    steps = () if per_step else result.transitions
+    steps = () if per_step or not record_steps else result.transitions
     store.finish_episode(episode_id, metrics_of(result), stats, checkpoint, steps)
 
 

@@ -36,6 +36,9 @@ from shared_autonomy.study.executors import Progress
 from shared_autonomy.study.run import RunSpec, RunSummary, execute_run, metrics_of
 from shared_autonomy.study.seeding import HUMAN_KEY_BASE, HumanParticipant, derive_seed, human_key
 
+STEP_RECORDS = ("all", "none")
+"""What ``--steps`` may say: store every protocol step's records, or none of them."""
+
 
 @dataclass(frozen=True)
 class StudyOutcome:
@@ -76,8 +79,11 @@ def _open_study(config: StudyConfig, db: str | Path) -> tuple[StudyStore, int, i
     return store, study_id, len(layout.objects)
 
 
-def prepare_study(config: StudyConfig, db: str | Path) -> tuple[StudyStore, int, list[RunSpec]]:
-    """Create (or find) the study, its participants and runs; return the runs to execute."""
+def prepare_study(
+    config: StudyConfig, db: str | Path, record_steps: bool = True
+) -> tuple[StudyStore, int, list[RunSpec]]:
+    """Create (or find) the study, its participants and runs; return the runs to execute
+    (``record_steps=False``: they store no per-step records)."""
     config = with_base_policy(config)
     store, study_id, n_objects = _open_study(config, db)
     people = draw_population(
@@ -100,6 +106,7 @@ def prepare_study(config: StudyConfig, db: str | Path) -> tuple[StudyStore, int,
                     experiment=experiment,
                     experiment_index=e_index,
                     config=config,
+                    record_steps=record_steps,
                 )
             )
     return store, study_id, specs
@@ -145,6 +152,7 @@ def run_study(
     backend: str = "process",
     ray_address: str | None = None,
     progress: Progress | None = None,
+    steps: str = "all",
 ) -> StudyOutcome:
     """Run every run of the study (resuming what the database already holds).
 
@@ -154,13 +162,18 @@ def run_study(
             joins a cluster, default a local Ray with ``workers`` CPUs).
         progress: called with the store, the runs and a ``done()`` probe; it may poll the
             database to draw progress bars (see :mod:`shared_autonomy.cli.study`).
+        steps: ``all`` stores every protocol step's records; ``none`` only the episodes'
+            metrics, updates and checkpoints (the analysis's tests need nothing more; the
+            SHFT figure and the step export are then empty).
     """
     if workers < 1:
         raise ConfigError(f"--workers {workers} must be at least 1")
     if backend not in {"process", "ray"}:
         raise ConfigError(f"--backend {backend!r} must be 'process' or 'ray'")
+    if steps not in STEP_RECORDS:
+        raise ConfigError(f"--steps {steps!r} must be one of {', '.join(STEP_RECORDS)}")
     start = time.perf_counter()
-    store, study_id, specs = prepare_study(config, db)
+    store, study_id, specs = prepare_study(config, db, record_steps=steps == "all")
     summaries: list[RunSummary] = []
     try:
         if backend == "ray":
@@ -180,6 +193,7 @@ def run_study(
 
 __all__ = [
     "HUMAN_KEY_BASE",
+    "STEP_RECORDS",
     "HumanParticipant",
     "Progress",
     "RunSpec",

@@ -1,0 +1,184 @@
+"""``run_power``: every replicate (resuming what the folder holds), then the power files.
+
+The output folder holds ``power_settings.json`` (what the analysis is, checked on a rerun),
+``replicates/`` (one database and, once finished, one record per replicate), and the answer:
+``power.json``, ``power.csv`` and ``power.png``. Interrupting and rerunning the same command
+continues: finished replicates are read from their records, an unfinished one resumes in its
+database from its last complete episode, exactly as ``shared-autonomy study`` does.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from shared_autonomy.errors import ConfigError, DependencyNotInstalled
+from shared_autonomy.power.config import PowerConfig
+from shared_autonomy.power.figure import write_power_figure
+from shared_autonomy.power.replicate import (
+    ReplicateSpec,
+    read_record,
+    run_replicate,
+    write_atomically,
+)
+from shared_autonomy.power.summary import PowerResult, summarise
+
+Progress = Callable[[int, int], None]
+"""Called with (replicates finished, replicates in all) as replicates finish."""
+
+SETTINGS_FILE = "power_settings.json"
+
+
+@dataclass(frozen=True)
+class PowerOutcome:
+    result: PowerResult
+    files: tuple[Path, ...]
+    ran: int
+    """Replicates run (or resumed) by this call; the others were read from their records."""
+
+
+def run_power(
+    config: PowerConfig,
+    out: str | Path,
+    workers: int = 1,
+    backend: str = "process",
+    ray_address: str | None = None,
+    progress: Progress | None = None,
+) -> PowerOutcome:
+    """Run the replicates the folder ``out`` does not hold yet, then write the power files.
+
+    Args:
+        workers: replicates at once (each in its own process).
+        backend: ``process`` (a local process pool) or ``ray`` (one Ray task per replicate;
+            ``ray_address`` joins a cluster).
+    """
+    if workers < 1:
+        raise ConfigError(f"--workers {workers} must be at least 1")
+    if backend not in {"process", "ray"}:
+        raise ConfigError(f"--backend {backend!r} must be 'process' or 'ray'")
+    folder = Path(out)
+    replicates = folder / "replicates"
+    _claim(folder, config)
+    replicates.mkdir(exist_ok=True)
+    specs = [ReplicateSpec(config, i, str(replicates)) for i in range(config.replicates)]
+    records: dict[int, dict[str, Any]] = {}
+    for spec in specs:
+        record = read_record(spec.record)
+        if record is not None:
+            records[spec.index] = record
+    todo = [s for s in specs if s.index not in records]
+    total = len(specs)
+
+    def finished(spec: ReplicateSpec, record: dict[str, Any]) -> None:
+        records[spec.index] = record
+        if progress is not None:
+            progress(len(records), total)
+
+    if progress is not None:
+        progress(len(records), total)
+    if backend == "ray":
+        _run_ray(todo, workers, ray_address, finished)
+    elif workers == 1 or len(todo) <= 1:
+        for spec in todo:
+            finished(spec, run_replicate(spec))
+    else:
+        _run_pool(todo, workers, finished)
+    result = summarise(config, [records[i] for i in range(total)])
+    return PowerOutcome(result, write_power_files(result, folder), len(todo))
+
+
+def _claim(folder: Path, config: PowerConfig) -> None:
+    """Make ``folder`` this analysis's, or check that it already is."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ConfigError(f"--out {str(folder)!r}: cannot create the folder ({error})") from None
+    path = folder / SETTINGS_FILE
+    identity = json.loads(json.dumps(config.identity()))
+    if path.exists():
+        try:
+            stored = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            stored = None
+        if stored != identity:
+            differ = sorted(
+                k for k in identity if not isinstance(stored, dict) or stored.get(k) != identity[k]
+            )
+            raise ConfigError(
+                f"--out {str(folder)!r} holds a power analysis with other settings (they differ "
+                f"in: {', '.join(differ) or 'the file itself'}): rerun with the same settings to "
+                "continue it, or give another --out"
+            )
+        return
+    if any(folder.iterdir()):
+        raise ConfigError(
+            f"--out {str(folder)!r} is not empty and holds no power analysis: give an empty or "
+            "new folder"
+        )
+    write_atomically(path, identity)
+
+
+def _run_pool(
+    specs: Sequence[ReplicateSpec],
+    workers: int,
+    finished: Callable[[ReplicateSpec, dict[str, Any]], None],
+) -> None:
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
+    try:
+        running: dict[Future[dict[str, Any]], ReplicateSpec] = {
+            pool.submit(run_replicate, spec): spec for spec in specs
+        }
+        while running:
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                finished(running.pop(future), future.result())
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_ray(
+    specs: Sequence[ReplicateSpec],
+    workers: int,
+    address: str | None,
+    finished: Callable[[ReplicateSpec, dict[str, Any]], None],
+) -> None:
+    try:
+        import ray
+    except ModuleNotFoundError:
+        raise DependencyNotInstalled("Ray", "ray", "needed by --backend ray") from None
+    started = not ray.is_initialized()
+    if started:
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+    try:
+        task = ray.remote(num_cpus=1)(run_replicate)
+        running = {task.remote(spec): spec for spec in specs}
+        while running:
+            ready, _ = ray.wait(list(running), num_returns=1)
+            for ref in ready:
+                finished(running.pop(ref), ray.get(ref))
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def write_power_files(result: PowerResult, folder: Path) -> tuple[Path, ...]:
+    """``power.json``, ``power.csv`` and ``power.png`` of ``result`` into ``folder``."""
+    json_path = folder / "power.json"
+    write_atomically(json_path, result.to_json())
+    csv_path = folder / "power.csv"
+    rows = result.rows()
+    with csv_path.open("w", newline="", encoding="utf-8") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    figure = write_power_figure(result, folder / "power.png")
+    return json_path, csv_path, figure
