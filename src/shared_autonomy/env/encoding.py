@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shared_autonomy.env.actions import N_ACTIONS
-from shared_autonomy.env.world import WorldState, WorldTables, goal_members, goal_membership
+from shared_autonomy.env.world import WorldState, WorldTables, goal_membership
 from shared_autonomy.errors import ConfigError
 
 ObsArray = NDArray[np.float32]
@@ -48,26 +48,26 @@ def nearest_goal(tables: WorldTables, state: WorldState) -> NDArray[np.int64]:
     return np.where(members.any(axis=1), nearest, -1)
 
 
-def _nearest_goal_one(tables: WorldTables, state: WorldState) -> int:
+def _nearest_goal_one(tables: WorldTables, cell: int, carried: int, standing: list[bool]) -> int:
     """:func:`nearest_goal` of a single copy, in plain Python (first minimum on ties)."""
-    members = goal_members(tables, state)
+    members = [k for k, up in enumerate(standing) if up] if carried < tables.layout.capacity else []
+    if carried > 0:
+        members.append(tables.n_objects)
     if not members:
         return -1
-    distance = tables.goal_distance_rows[int(state.cell[0])]
-    return min(members, key=distance.__getitem__)
+    return min(members, key=tables.goal_distance_rows[cell].__getitem__)
 
 
-def _task_and_human_one(tables: WorldTables, state: WorldState, out: ObsArray) -> tuple[int, int]:
-    """:func:`_task_and_human` for a single copy (``out`` of shape ``(1, size)``); returns the
-    next free column and the nearest goal (−1: none)."""
+def _task_and_human_one(tables: WorldTables, state: WorldState, row: ObsArray) -> tuple[int, int]:
+    """:func:`_task_and_human` for copy 0 into the zeroed row ``row`` of shape ``(size,)``;
+    returns the next free column and the nearest goal (−1: none)."""
     layout = tables.layout
     n_cells = layout.n_cells
-    row = out[0]
     cell = int(state.cell[0])
-    row.fill(0.0)  # (the ``rich`` columns after these are all written next)
+    carried = int(state.carried[0])
     row[cell] = 1.0
-    row[n_cells] = int(state.carried[0]) / layout.capacity
-    goal = _nearest_goal_one(tables, state)
+    row[n_cells] = carried / layout.capacity
+    goal = _nearest_goal_one(tables, cell, carried, state.on_ground[0].tolist())
     if goal >= 0:
         d_theta = tables.goal_tuples[goal][1] - tables.cell_tuples[cell][1]
         row[n_cells + 1] = d_theta / max(layout.n_sectors - 1, 1)
@@ -95,25 +95,26 @@ def _task_and_human(tables: WorldTables, state: WorldState, out: ObsArray) -> in
     return col + N_ACTIONS + 1
 
 
+def _paper_one(tables: WorldTables, state: WorldState, row: ObsArray) -> None:
+    _task_and_human_one(tables, state, row)
+
+
+def _rich_one(tables: WorldTables, state: WorldState, row: ObsArray) -> None:
+    col, goal = _task_and_human_one(tables, state, row)
+    for j, standing in enumerate(state.on_ground[0].tolist()):
+        if standing:  # (the row is zeroed)
+            row[col + j] = 1.0
+    if goal >= 0:
+        d_r = tables.goal_tuples[goal][0] - tables.cell_tuples[int(state.cell[0])][0]
+        row[col + tables.n_objects] = d_r / max(tables.layout.rings - 1, 1)
+
+
 def _paper(tables: WorldTables, state: WorldState, out: ObsArray) -> None:
-    if out.shape[0] == 1:
-        _task_and_human_one(tables, state, out)
-    else:
-        _task_and_human(tables, state, out)
+    _task_and_human(tables, state, out)
 
 
 def _rich(tables: WorldTables, state: WorldState, out: ObsArray) -> None:
     k = tables.n_objects
-    if out.shape[0] == 1:
-        col, one = _task_and_human_one(tables, state, out)
-        row = out[0]
-        for j, standing in enumerate(state.on_ground[0].tolist()):
-            if standing:  # (the row was zeroed)
-                row[col + j] = 1.0
-        if one >= 0:
-            d_r = tables.goal_tuples[one][0] - tables.cell_tuples[int(state.cell[0])][0]
-            row[col + k] = d_r / max(tables.layout.rings - 1, 1)
-        return
     col = _task_and_human(tables, state, out)
     out[:, col : col + k] = state.on_ground
     goal = nearest_goal(tables, state)
@@ -124,11 +125,15 @@ def _rich(tables: WorldTables, state: WorldState, out: ObsArray) -> None:
 
 @dataclass(frozen=True)
 class Encoder:
-    """A named observation encoder: its width, its bounds and its batched fill function."""
+    """A named observation encoder: its width, its bounds and its fill functions, batched
+    (``fill``, numpy over the copies) and for one copy (``fill_one``, plain Python; the two
+    write the same numbers)."""
 
     name: str
     extra: Callable[[WorldTables], int]
     fill: Callable[[WorldTables, WorldState, ObsArray], None]
+    fill_one: Callable[[WorldTables, WorldState, ObsArray], None]
+    """Write copy 0's observation into a zeroed row ``(size,)``."""
 
     def size(self, tables: WorldTables) -> int:
         """Width of one observation for this layout."""
@@ -149,8 +154,19 @@ class Encoder:
         """Observations of every copy, ``(N, size)`` float32 (written into ``out`` if given)."""
         if out is None:
             out = np.empty((state.cell.shape[0], self.size(tables)), dtype=np.float32)
-        self.fill(tables, state, out)
+        if out.shape[0] == 1:
+            out.fill(0.0)
+            self.fill_one(tables, state, out[0])
+        else:
+            self.fill(tables, state, out)
         return out
+
+    def encode_one(self, tables: WorldTables, state: WorldState, size: int = 0) -> ObsArray:
+        """The observation of copy 0, ``(size,)`` float32: a row of :meth:`encode` (``size``,
+        when given, saves computing :meth:`size` on the per-step path)."""
+        row = np.zeros(size or self.size(tables), dtype=np.float32)
+        self.fill_one(tables, state, row)
+        return row
 
 
 def _no_extra(tables: WorldTables) -> int:
@@ -162,8 +178,8 @@ def _rich_extra(tables: WorldTables) -> int:
 
 
 ENCODERS: dict[str, Encoder] = {
-    "paper": Encoder("paper", _no_extra, _paper),
-    "rich": Encoder("rich", _rich_extra, _rich),
+    "paper": Encoder("paper", _no_extra, _paper, _paper_one),
+    "rich": Encoder("rich", _rich_extra, _rich, _rich_one),
 }
 
 

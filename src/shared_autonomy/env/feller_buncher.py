@@ -17,10 +17,11 @@ from shared_autonomy.env.layout import Cell, Layout, load_layout
 from shared_autonomy.env.render import render_rgb, render_text
 from shared_autonomy.env.world import (
     NO_HUMAN_ACTION,
+    OneStep,
     WorldState,
     WorldTables,
     goal_space,
-    step_world,
+    step_one,
 )
 from shared_autonomy.errors import ConfigError, InvalidActionError
 
@@ -49,6 +50,17 @@ class MaskedDiscrete(spaces.Discrete):
         state = dict(self.__dict__)
         state.pop("_owner", None)
         return state
+
+
+class Advance(NamedTuple):
+    """One executed action of :meth:`FellerBuncherEnv.advance`: ``step()``'s results with the
+    step's events in place of the info dict."""
+
+    obs: ObsArray
+    reward: float
+    terminated: bool
+    truncated: bool
+    events: OneStep
 
 
 class WorldConfig(NamedTuple):
@@ -154,6 +166,7 @@ class FellerBuncherEnv(gym.Env[ObsArray, np.int64]):
         self.action_space: MaskedDiscrete = MaskedDiscrete(N_ACTIONS)
         self.action_space.bind(self)
         self.state = WorldState.initial(self.tables, n=1)
+        self._obs_size = self.encoder.size(self.tables)
 
     # ------------------------------------------------------------------ gymnasium API
 
@@ -170,19 +183,18 @@ class FellerBuncherEnv(gym.Env[ObsArray, np.int64]):
     def step(
         self, action: int | np.integer[Any]
     ) -> tuple[ObsArray, SupportsFloat, bool, bool, dict[str, Any]]:
-        if self.state.done(self.tables)[0]:
+        obs, reward, terminated, truncated, events = self.advance(action)
+        return obs, reward, terminated, truncated, self._info(events)
+
+    def advance(self, action: int | np.integer[Any]) -> Advance:
+        """:meth:`step` without building the info dict (the per-step protocol's path)."""
+        state, tables = self.state, self.tables
+        if int(state.stored[0]) == tables.n_objects:
             raise InvalidActionError("the episode has ended (every object is stored): call reset()")
-        actions = np.array([int(action)], dtype=np.int64)
-        events = step_world(self.tables, self.state, actions)
-        terminated = bool(self.state.done(self.tables)[0])
-        truncated = not terminated and int(self.state.steps[0]) >= self.max_steps
-        return (
-            self._observation(),
-            float(events.reward[0]),
-            terminated,
-            truncated,
-            self._info(events),
-        )
+        events = step_one(tables, state, int(action))
+        terminated = int(state.stored[0]) == tables.n_objects
+        truncated = not terminated and int(state.steps[0]) >= self.max_steps
+        return Advance(self._observation(), events.reward, terminated, truncated, events)
 
     def render(self) -> Any:
         if self.render_mode == "rgb_array":
@@ -233,13 +245,12 @@ class FellerBuncherEnv(gym.Env[ObsArray, np.int64]):
     # ------------------------------------------------------------------ helpers
 
     def _observation(self) -> ObsArray:
-        obs: ObsArray = self.encoder.encode(self.tables, self.state)[0]
-        return obs
+        return self.encoder.encode_one(self.tables, self.state, self._obs_size)
 
-    def _info(self, events: Any) -> dict[str, Any]:
+    def _info(self, events: OneStep | None) -> dict[str, Any]:
         state = self.state
-        grabbed = bool(events.grabbed[0]) if events is not None else False
-        unloaded = int(events.unloaded[0]) if events is not None else 0
+        grabbed = events.grabbed if events is not None else False
+        unloaded = events.unloaded if events is not None else 0
         return {
             "action_mask": self.action_masks(),
             "cell": self.cell,
@@ -248,7 +259,7 @@ class FellerBuncherEnv(gym.Env[ObsArray, np.int64]):
             "remaining": int(state.on_ground[0].sum()),
             "goal_space": self.goal_space,
             "option": "O1+O2" if grabbed or unloaded else ("O1" if events is not None else ""),
-            "duration": float(events.duration[0]) if events is not None else 0.0,
+            "duration": events.duration if events is not None else 0.0,
             "elapsed": float(state.elapsed[0]),
             "grabbed": grabbed,
             "unloaded": unloaded,

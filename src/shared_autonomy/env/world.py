@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -68,6 +69,12 @@ class WorldTables:
     """``goal_distance`` as plain tuples."""
     goal_tuples: tuple[Cell, ...] = ()
     """The goal candidates' cells ``(r, θ)``: objects, then storage."""
+    next_cell_rows: tuple[tuple[int, ...], ...] = ()
+    """``next_cell`` as plain tuples."""
+    move_time_rows: tuple[tuple[float, ...], ...] = ()
+    """``move_time`` as plain tuples."""
+    object_slots: tuple[int, ...] = ()
+    """``object_at`` as a plain tuple."""
 
     @property
     def n_objects(self) -> int:
@@ -122,6 +129,9 @@ def _tables(layout: Layout) -> WorldTables:
         mask_tuples=tuple(tuple(bool(m) for m in row) for row in inside),  # type: ignore[misc]
         goal_distance_rows=tuple(tuple(int(d) for d in row) for row in goal_distance),
         goal_tuples=(*layout.objects, layout.storage),
+        next_cell_rows=tuple(tuple(row) for row in next_cell.tolist()),
+        move_time_rows=tuple(tuple(row) for row in move_time.tolist()),
+        object_slots=tuple(object_at.tolist()),
     )
 
 
@@ -268,6 +278,60 @@ def step_world(tables: WorldTables, state: WorldState, actions: IntArray) -> Ste
     return StepEvents(
         duration=duration, grabbed=grabbed, unloaded=unloaded, success=success, reward=r1
     )
+
+
+class OneStep(NamedTuple):
+    """What :func:`step_one` did: :class:`StepEvents` of the single copy, as plain scalars."""
+
+    duration: float
+    grabbed: bool
+    unloaded: int
+    success: bool
+    reward: float
+
+
+def step_one(tables: WorldTables, state: WorldState, action: int) -> OneStep:
+    """:func:`step_world` of copy 0 for one action, in plain Python: the same rules and the same
+    floating-point operations in the same order, without numpy's per-call cost on one-element
+    arrays (the per-step protocol's path; ``tests/env`` checks it against :func:`step_world`).
+
+    Raises:
+        InvalidActionError: the action is out of range or masked; the state is left unchanged.
+    """
+    here = int(state.cell[0])
+    action = int(action)
+    if not (0 <= action < N_ACTIONS and tables.mask_tuples[here][action]):
+        check_actions(tables, state, np.array([action], dtype=np.int64))  # raises, naming it
+    layout = tables.layout
+    duration = tables.move_time_rows[here][action]
+    cell = tables.next_cell_rows[here][action]
+    state.cell[0] = cell
+
+    carried = int(state.carried[0])
+    slot = tables.object_slots[cell]
+    grabbed = slot >= 0 and bool(state.on_ground[0, slot]) and carried < layout.capacity
+    if grabbed:
+        state.on_ground[0, slot] = False
+        carried += 1
+    unloaded = carried if cell == tables.storage else 0
+    stored = int(state.stored[0]) + unloaded
+    state.carried[0] = carried - unloaded
+    state.stored[0] = stored
+    success = unloaded > 0 and stored == tables.n_objects
+
+    duration = duration + grabbed * layout.durations.grab + (unloaded > 0) * layout.durations.unload
+    reward = layout.reward
+    r1 = (
+        -reward.time_cost * duration
+        + reward.grab_bonus * grabbed
+        + reward.unload_bonus * unloaded
+        + reward.success_bonus * success
+    )
+    state.steps[0] += 1
+    state.elapsed[0] += duration
+    if grabbed or unloaded > 0:  # a new plan: see step_world
+        state.human_action[0] = NO_HUMAN_ACTION
+    return OneStep(duration, grabbed, unloaded, success, r1)
 
 
 def goal_membership(tables: WorldTables, state: WorldState) -> BoolArray:

@@ -379,13 +379,13 @@ class Session:
     ) -> Transition:
         env = self.env
         cell = env.cell
-        next_obs, r1, terminated, truncated, info = env.step(action)
+        next_obs, r1, terminated, truncated, events = env.advance(action)
         if self.backend is not None:
-            if info["grabbed"]:
+            if events.grabbed:
                 self.backend.grab(env.cell)
-            if info["unloaded"]:
+            if events.unloaded:
                 self.backend.release(env.cell)
-        self._plan_start = bool(info["unloaded"])
+        self._plan_start = events.unloaded > 0
         self._terminated, self._truncated = terminated, truncated
         self._ended = terminated or truncated
         return self._record(
@@ -395,15 +395,15 @@ class Session:
             behaviour,
             rating=rating,
             human=human,
-            r1=float(r1),
+            r1=r1,
             cell=cell,
             next_obs=next_obs,
             terminated=terminated,
             truncated=truncated,
             info={
-                "task_r1": float(r1),
-                "grabbed": bool(info["grabbed"]),
-                "unloaded": int(info["unloaded"]),
-                "duration": float(info["duration"]),
+                "task_r1": r1,
+                "grabbed": events.grabbed,
+                "unloaded": events.unloaded,
+                "duration": events.duration,
             },
         )
