@@ -18,6 +18,11 @@ CASES = [
     (["demo", "--seed", "-1"], "--seed -1 must be an integer >= 0"),
     (["serve", "--port", "99999"], "--port 99999 must be a TCP port"),
     (["export", "{tmp}/none.sqlite", "--out", "{tmp}/x"], "does not exist"),
+    (["power", "--participants", "1,10"], "--participants 1 is below 2"),
+    (["power", "--participants", "6,x"], "--participants '6,x' must be comma-separated"),
+    (["power", "--replicates", "0"], "--replicates 0 must be a whole number >= 1"),
+    (["power", "--hypotheses", "H1a,H3"], "names H3: choose from H1a, H1b, H2"),
+    (["power", "--episodes", "1"], "--episodes 1 leaves no LH step after the warm-up"),
 ]
 
 
@@ -27,7 +32,7 @@ def test_bad_input_exits_2_naming_the_argument(
 ) -> None:
     out = tmp_path / "out"
     argv = [a.format(tmp=tmp_path) for a in args]
-    if argv[0] == "study":
+    if argv[0] in ("study", "power"):
         argv += ["--out", str(out), "--quiet"]
     result = subprocess.run(
         [sys.executable, "-m", "shared_autonomy", *argv],

@@ -1,0 +1,172 @@
+"""The power analysis: intervals and analytic power against reference software, and a small
+simulated power analysis run, resumed and extended."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from sqlalchemy import func, select
+from statsmodels.stats.proportion import proportion_confint
+
+from shared_autonomy.analysis.anova import rm_anova
+from shared_autonomy.errors import ConfigError
+from shared_autonomy.power import (
+    Effect,
+    PowerConfig,
+    ReplicateSpec,
+    analytic_power,
+    clopper_pearson,
+    effect_of,
+    run_power,
+)
+from shared_autonomy.power.replicate import read_record
+from shared_autonomy.store.database import StudyStore
+from shared_autonomy.store.schema import Step
+from shared_autonomy.study import StudyConfig, run_study
+
+
+@pytest.mark.parametrize(("k", "n"), [(0, 20), (1, 20), (7, 20), (19, 20), (20, 20), (3, 7)])
+def test_clopper_pearson_is_statsmodels_beta_interval(k: int, n: int) -> None:
+    low, high = proportion_confint(k, n, alpha=0.05, method="beta")
+    assert clopper_pearson(k, n) == pytest.approx((low, high), abs=1e-12)
+
+
+def test_analytic_power_is_pingouins_worked_example() -> None:
+    # pingouin.power_rm_anova's documentation: eta² 0.1, m = 3, n = 20, corr 0.5 → 0.8913.
+    assert analytic_power(Effect(0.1, 0.5, 20), m=3, n=20, alpha=0.05) == pytest.approx(
+        0.8913, abs=5e-5
+    )
+
+
+def _compound_symmetry(
+    rng: np.random.Generator, n: int, means: np.ndarray, sd: float, rho: float
+) -> np.ndarray:
+    """Participants × conditions: a shared participant effect plus independent noise."""
+    person = rng.normal(0.0, sd * np.sqrt(rho), size=(n, 1))
+    noise = rng.normal(0.0, sd * np.sqrt(1.0 - rho), size=(n, means.size))
+    return means + person + noise
+
+
+def test_effect_of_recovers_a_known_population() -> None:
+    means, sd, rho = np.array([0.0, 0.2, 0.4, 0.1]), 1.0, 0.6
+    f_squared = np.mean((means - means.mean()) ** 2) / sd**2
+    effect = effect_of(_compound_symmetry(np.random.default_rng(0), 40_000, means, sd, rho))
+    assert effect is not None
+    assert effect.eta_squared == pytest.approx(f_squared / (1 + f_squared), rel=0.03)
+    assert effect.corr == pytest.approx(rho, abs=0.01)
+
+
+def test_analytic_power_matches_the_rejection_rate_of_our_rm_anova() -> None:
+    """Under compound symmetry and normal errors the analytic power is the Monte Carlo one."""
+    rng = np.random.default_rng(1)
+    means, sd, rho, n, draws = np.array([0.0, 0.6, 0.3]), 1.0, 0.5, 12, 400
+    columns = ["A", "B", "C"]
+    rejected = 0
+    for _ in range(draws):
+        wide = pd.DataFrame(_compound_symmetry(rng, n, means, sd, rho), columns=columns)
+        rejected += rm_anova(wide).p < 0.05
+    f_squared = np.mean((means - means.mean()) ** 2) / sd**2
+    effect = Effect(f_squared / (1 + f_squared), rho, n)
+    expected = analytic_power(effect, m=3, n=n, alpha=0.05)
+    assert 0.2 < expected < 0.8  # a case where power is neither trivial nor saturated
+    assert rejected / draws == pytest.approx(expected, abs=3 * np.sqrt(0.25 / draws))
+
+
+@pytest.mark.parametrize(
+    ("values", "message"),
+    [
+        ({"participants": (1, 10)}, "--participants 1 is below 2"),
+        ({"participants": (10, 10)}, "lists a count twice"),
+        ({"replicates": 0}, "--replicates 0 must be a whole number >= 1"),
+        ({"hypotheses": ("H4",)}, "names H4"),
+        ({"steps": "some"}, "--steps 'some' must be one of all, none"),
+    ],
+)
+def test_bad_settings_name_the_field(values: dict[str, object], message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        PowerConfig(**values)  # type: ignore[arg-type]
+
+
+TINY = StudyConfig(experiments=("EXP-1", "EXP-5"), episodes=2)
+
+
+@pytest.fixture(scope="module")
+def first_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, PowerConfig, str]:
+    out = tmp_path_factory.mktemp("power")
+    config = PowerConfig(TINY, participants=(3, 2), replicates=2, steps="none")
+    outcome = run_power(config, out)
+    assert outcome.ran == 2
+    return out, config, (out / "power.json").read_text()
+
+
+def test_power_files_hold_every_test_per_count(first_run: tuple[Path, PowerConfig, str]) -> None:
+    out, _, text = first_run
+    power = json.loads(text)
+    assert [s["participants"] for s in power["settings"]] == [2, 3]  # sorted
+    records = [read_record(out / "replicates" / f"r00{i}.json") for i in (1, 2)]
+    assert all(r is not None for r in records)
+    for setting in power["settings"]:
+        n = str(setting["participants"])
+        assert {"H1a", "H1b", "H2", "anova/satisfaction/lh1"} <= set(setting["power"])
+        for test, share in setting["power"].items():
+            hits = sum(r["significant"][n][test] for r in records if r is not None)
+            assert share == hits / 2
+            assert setting["ci"][test] == pytest.approx(list(clopper_pearson(hits, 2)))
+        assert set(setting["analytic"]) <= set(setting["power"])
+    csv = pd.read_csv(out / "power.csv")
+    assert len(csv) == 2 * len(power["settings"][0]["power"])
+    assert (out / "power.png").stat().st_size > 10_000
+
+
+def test_a_replicates_first_participants_are_the_smaller_study(
+    first_run: tuple[Path, PowerConfig, str], tmp_path: Path
+) -> None:
+    """Common random numbers: the test at n = 2 is the study of 2 participants, same seed."""
+    out, config, _ = first_run
+    spec = ReplicateSpec(config, 0, str(out / "replicates"))
+    small = spec.study().with_overrides(participants=2)
+    run_study(small, tmp_path / "small.sqlite", steps="none")
+
+    def metrics(db: str | Path) -> pd.DataFrame:
+        from shared_autonomy.store import read_study_frames
+
+        episodes = read_study_frames(db, steps=False)["episodes"]
+        kept = episodes[episodes["participant"].isin(["P01", "P02"])]
+        columns = ["participant", "experiment", "lh_step", "satisfaction", "task_return"]
+        return kept[columns].reset_index(drop=True)
+
+    pd.testing.assert_frame_equal(metrics(spec.db), metrics(tmp_path / "small.sqlite"))
+    store = StudyStore(spec.db)
+    try:
+        with store.session() as session:  # --steps none: no per-step rows at all
+            assert session.execute(select(func.count()).select_from(Step)).scalar_one() == 0
+    finally:
+        store.close()
+
+
+def test_rerun_continues_and_extends(first_run: tuple[Path, PowerConfig, str]) -> None:
+    out, config, text = first_run
+    again = run_power(config, out)
+    assert again.ran == 0 and (out / "power.json").read_text() == text
+    # An interrupted replicate: its record lost, its database kept. It resumes, and one more
+    # replicate is added; the resumed replicate's record is what it was.
+    record = out / "replicates" / "r002.json"
+    before = json.loads(record.read_text())
+    record.unlink()
+    more = run_power(PowerConfig(TINY, participants=(2, 3), replicates=3, steps="none"), out)
+    assert more.ran == 2
+    assert json.loads(record.read_text()) == before
+    assert json.loads((out / "power.json").read_text())["replicates"] == 3
+
+
+def test_other_settings_in_the_same_folder_are_refused(
+    first_run: tuple[Path, PowerConfig, str],
+) -> None:
+    out, _, _ = first_run
+    other = PowerConfig(TINY.with_overrides(seed=5), participants=(2, 3), replicates=2)
+    with pytest.raises(ConfigError, match="holds a power analysis with other settings"):
+        run_power(other, out)
