@@ -1,0 +1,149 @@
+"""Simulated episodes per second of the whole protocol, today's path beside the issue-17 one.
+
+The full protocol of the default study — the `paper` layout, EXP-1..EXP-5 × 10 episodes, the
+long-horizon update after every episode, every episode's metrics, update and checkpoint in
+the study database — with 4 simulated participants (200 episodes; ``--quick``: 1, 50), run:
+
+- **baseline**: the code as it was when issue 17 was filed (commit ``BASELINE``, extracted
+  with ``git archive`` into a temporary folder; every protocol step its own transaction);
+- **now**, ``--steps all`` (every step's records, in one transaction per episode) and
+  ``--steps none`` (only what the tests read, what ``power --steps none`` stores), each in one
+  process and with ``--workers 2``.
+
+Each configuration runs in a fresh Python process, after a warm-up study in that process (so
+numba's cache load and the imports are not timed; a pool's worker start-up is timed, as the
+user waits for it). Then the wall time of a power analysis of 4 participant counts × 20
+replicates of the default study is projected from the ``--steps none`` rate with 2 workers:
+each replicate runs the largest count (24), so 20 × 24 × 50 = 24,000 episodes.
+
+Targets (issue 17): ≥ 100 episodes/s on 2 cores with the database, ≥ 4× the baseline side by
+side, and that power analysis in ≤ 10 minutes.
+
+``--json`` prints one object on the last line: ``episodes_per_s``, ``episodes_per_s_workers2``,
+``baseline_episodes_per_s``, ``steps_none_episodes_per_s``,
+``steps_none_episodes_per_s_workers2``, ``power_projected_s``.
+
+    python bench/study_throughput.py [--quick] [--json] [--participants N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tarfile
+import tempfile
+from io import BytesIO
+from pathlib import Path
+
+BASELINE = "ea2ba95^"
+"""The last commit before the fast path (ea2ba95 put a simulated episode in one transaction)."""
+ROOT = Path(__file__).resolve().parent.parent
+POWER_EPISODES = 20 * 24 * 50
+"""Episodes of the power analysis the target names: 20 replicates × 24 participants × 50."""
+
+MEASURE = r"""
+import json, sys, tempfile, time, inspect
+from pathlib import Path
+from shared_autonomy.study import StudyConfig, run_study
+participants, workers, steps = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+extra = {} if steps == "-" else {"steps": steps}
+config = StudyConfig(participants=participants)
+with tempfile.TemporaryDirectory() as tmp:
+    warm = config.with_overrides(participants=1, episodes=2, experiments=("EXP-1", "EXP-5"))
+    run_study(warm, Path(tmp) / "warm.sqlite", **extra)
+    start = time.perf_counter()
+    run_study(config, Path(tmp) / "study.sqlite", workers=workers, **extra)
+    wall = time.perf_counter() - start
+episodes = participants * len(config.experiments) * config.episodes
+print(json.dumps({"episodes": episodes, "wall_s": wall}))
+"""
+
+
+def baseline_source(folder: Path) -> Path | None:
+    """``src/`` of the baseline commit, extracted into ``folder``; ``None`` without history."""
+    try:
+        archive = subprocess.run(
+            ["git", "-C", str(ROOT), "archive", "--format=tar", BASELINE, "src"],
+            capture_output=True,
+            check=True,
+        ).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    with tarfile.open(fileobj=BytesIO(archive)) as tar:
+        tar.extractall(folder, filter="data")
+    return folder / "src"
+
+
+def measure(source: Path, participants: int, workers: int, steps: str) -> dict[str, float]:
+    env = {**os.environ, "PYTHONPATH": str(source)}
+    done = subprocess.run(
+        [sys.executable, "-c", MEASURE, str(participants), str(workers), steps],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=False,
+    )
+    if done.returncode != 0:
+        raise SystemExit(f"measurement failed ({source}, {workers}, {steps}):\n{done.stderr}")
+    figures: dict[str, float] = json.loads(done.stdout.strip().splitlines()[-1])
+    figures["episodes_per_s"] = figures["episodes"] / figures["wall_s"]
+    return figures
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="1 participant (50 episodes)")
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON last")
+    parser.add_argument("--participants", type=int, help="simulated participants (default 4)")
+    args = parser.parse_args()
+    participants = args.participants or (1 if args.quick else 4)
+    now = ROOT / "src"
+    rows: list[tuple[str, int, dict[str, float]]] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        old = baseline_source(Path(tmp))
+        if old is None:
+            print(f"(no git history: the baseline {BASELINE} is not measured)")
+        else:
+            rows.append(("baseline (per-step commits)", 1, measure(old, participants, 1, "-")))
+    for workers in (1, 2):
+        for steps in ("all", "none"):
+            rows.append(
+                (f"now, --steps {steps}", workers, measure(now, participants, workers, steps))
+            )
+    base = rows[0][2]["episodes_per_s"] if old is not None else None
+    print(f"simulated study throughput: default protocol, {participants} participants")
+    print(f"{'path':<30}{'workers':>8}{'episodes':>10}{'wall s':>9}{'eps/s':>9}{'× base':>8}")
+    for label, workers, f in rows:
+        ratio = f"{f['episodes_per_s'] / base:.2f}" if base else "-"
+        print(
+            f"{label:<30}{workers:>8}{int(f['episodes']):>10}{f['wall_s']:>9.1f}"
+            f"{f['episodes_per_s']:>9.1f}{ratio:>8}"
+        )
+    rate = {(label, w): f["episodes_per_s"] for label, w, f in rows}
+    figures = {
+        "episodes_per_s": rate[("now, --steps all", 1)],
+        "episodes_per_s_workers2": rate[("now, --steps all", 2)],
+        "baseline_episodes_per_s": base,
+        "steps_none_episodes_per_s": rate[("now, --steps none", 1)],
+        "steps_none_episodes_per_s_workers2": rate[("now, --steps none", 2)],
+    }
+    figures["power_projected_s"] = POWER_EPISODES / figures["steps_none_episodes_per_s_workers2"]
+    best = max(figures["episodes_per_s"], figures["episodes_per_s_workers2"])
+    print(f"target ≥ 100 episodes/s on 2 cores with the database: {best:.1f}, "
+          f"{'met' if best >= 100 else 'NOT met'}")  # fmt: skip
+    if base:
+        print(f"target ≥ 4× the baseline side by side: {best / base:.2f}×, "
+              f"{'met' if best >= 4 * base else 'NOT met'}")  # fmt: skip
+    projected = figures["power_projected_s"]
+    verdict = "met" if projected <= 600 else "NOT met"
+    print(f"projected power analysis (4 counts × 20 replicates, --steps none, 2 workers): "
+          f"{projected / 60:.1f} min, target ≤ 10 min: {verdict}")  # fmt: skip
+    if args.json:
+        print(json.dumps({k: None if v is None else round(v, 2) for k, v in figures.items()}))
+
+
+if __name__ == "__main__":
+    main()
