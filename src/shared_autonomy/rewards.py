@@ -63,15 +63,26 @@ class RewardTerms:
 
 def live_terms(terms: RewardTerms, experiment: ExperimentConfig) -> RewardTerms:
     """The terms with those the experiment does not use set to 0."""
-    live = experiment.live_terms
-    values = [value if on else 0.0 for value, on in zip(terms.as_tuple(), live, strict=True)]
-    return RewardTerms(*values)
+    on1, on2, on3, on4 = experiment.live_terms
+    return RewardTerms(
+        terms.r1 if on1 else 0.0,
+        terms.r2 if on2 else 0.0,
+        terms.r3 if on3 else 0.0,
+        terms.r4 if on4 else 0.0,
+    )
 
 
 def total_reward(terms: RewardTerms, experiment: ExperimentConfig) -> float:
     """``R = cᵀR`` over the experiment's live terms."""
-    kept = live_terms(terms, experiment).as_tuple()
-    return float(sum(c * r for c, r in zip(experiment.weights, kept, strict=True)))
+    c1, c2, c3, c4 = experiment.weights
+    on1, on2, on3, on4 = experiment.live_terms
+    weighted = (
+        c1 * (terms.r1 if on1 else 0.0),
+        c2 * (terms.r2 if on2 else 0.0),
+        c3 * (terms.r3 if on3 else 0.0),
+        c4 * (terms.r4 if on4 else 0.0),
+    )
+    return float(sum(weighted))
 
 
 def reward_terms(
@@ -84,13 +95,13 @@ def reward_terms(
 ) -> RewardTerms:
     """The live terms of one step: task reward ``r1``, the deviation of ``action`` from the
     human's direct action, the rating and the override, with the experiment's off terms 0."""
-    raw = RewardTerms(
-        r1=r1,
-        r2=deviation_term(action, human),
-        r3=rating_term(rating),
-        r4=override_term(override),
+    on1, on2, on3, on4 = experiment.live_terms
+    return RewardTerms(
+        r1=r1 if on1 else 0.0,
+        r2=deviation_term(action, human) if on2 else 0.0,
+        r3=rating_term(rating) if on3 else 0.0,
+        r4=override_term(override) if on4 else 0.0,
     )
-    return live_terms(raw, experiment)
 
 
 __all__ = [

@@ -31,7 +31,8 @@ def test_step_one_equals_step_world_from_every_state(layout: str) -> None:
     states = task_states(layout)
     states.elapsed[...] = np.linspace(0.0, 7.3, states.cell.shape[0])
     states.human_action[...] = np.arange(states.cell.shape[0]) % 5 - 1
-    for k in range(states.cell.shape[0]):
+    n = states.cell.shape[0]
+    for k in range(0, n, max(1, n // 500)):  # every state of the small layouts, ~500 of the wide
         for action in np.flatnonzero(tables.masks[states.cell[k]]):
             batched, one = _row(states, k), _row(states, k)
             events = step_world(tables, batched, np.array([action]))

@@ -101,6 +101,9 @@ class OperatorParams:
             )
 
 
+_RADIAL: tuple[bool, ...] = tuple(dtheta == 0 for _, dtheta in DELTAS.tolist())
+"""``_RADIAL[a]``: action ``a`` moves between rings (F, B), not along one (L, R)."""
+
 _PROBABILITIES = (
     "leniency",
     "override_propensity",
@@ -218,16 +221,18 @@ class SimulatedOperator:
     def own_action(self, world: WorldView, goal: Cell) -> int | None:
         """The first step of this person's route to ``goal`` (None when already there)."""
         here = world.cell
+        distance = manhattan(here, goal)
         toward = [
             a
             for a in range(N_ACTIONS)
-            if world.mask[a] and manhattan(next_cell(here, a), goal) < manhattan(here, goal)
+            if world.mask[a] and manhattan(next_cell(here, a), goal) < distance
         ]
         clean = [a for a in toward if not grabs_other(world, a, goal)] or toward
         if not clean:
             return None
+        # The first action of the person's style: radial ones last when they slew first.
         slew_first = self.params.arc_first
-        return min(clean, key=lambda a: (DELTAS[a][1] == 0) == slew_first)
+        return min(clean, key=lambda a: _RADIAL[a] == slew_first)
 
     def opinion(self, world: WorldView, proposal: int, goal: Cell) -> tuple[int, bool]:
         """The person's true judgement of ``proposal`` (+1/−1, before a slip of the thumb)

@@ -185,8 +185,7 @@ class CellBackend(ABC):
 
     def home(self) -> MoveOutcome:
         self._reset_books()
-        outcome = self._home()
-        return replace(outcome, motion=Motion.HOME, target=self._layout.start)
+        return _as(self._home(), Motion.HOME, self._layout.start)
 
     def move(self, from_cell: Cell, to_cell: Cell) -> MoveOutcome:
         from_cell, to_cell = _as_cell(from_cell), _as_cell(to_cell)
@@ -209,7 +208,7 @@ class CellBackend(ABC):
         outcome = self._move(from_cell, to_cell, bool(self._carried))
         self._cell = to_cell
         self._history.append(_Step(start=from_cell, end=to_cell))
-        return replace(outcome, motion=Motion.MOVE, target=to_cell)
+        return _as(outcome, Motion.MOVE, to_cell)
 
     def grab(self, cell: Cell) -> MoveOutcome:
         cell = self._here(cell, "grab")
@@ -327,6 +326,14 @@ class CellBackend(ABC):
     @abstractmethod
     def _release(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
         """Release the carried ``objects`` at the given spots of ``cell`` (O2)."""
+
+
+def _as(outcome: MoveOutcome, motion: Motion, target: Cell) -> MoveOutcome:
+    """``outcome`` reported as the call ``motion`` to ``target`` (a copy only where a hook
+    reported otherwise: the instant backend's outcomes already say so)."""
+    if outcome.motion is motion and outcome.target == target:
+        return outcome
+    return replace(outcome, motion=motion, target=target)
 
 
 def _as_cell(cell: Cell) -> Cell:

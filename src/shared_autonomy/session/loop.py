@@ -68,6 +68,13 @@ from shared_autonomy.transitions import Source, Transition
 
 FloatArray = NDArray[np.float64]
 
+# The channels the protocol opens at its prompts (the same few every step).
+_DIRECT = Allowed(direct=True)
+_RATE_OR_OVERRIDE = Allowed(rating=True, override=True)
+_RATE_LAST = Allowed(
+    rating=True, hint="this is the last permissible action not yet overridden here"
+)
+
 
 class Session:
     """One operator, one policy, one experiment: runs episodes step by step.
@@ -113,6 +120,7 @@ class Session:
         self._truncated = False
         self._robot_moves = 0
         self._pending: list[Transition] = []
+        self._view: WorldView | None = None
 
     # ------------------------------------------------------------------ episode
 
@@ -177,6 +185,9 @@ class Session:
         pending: list[Transition] = []
         self._pending = pending
         self._robot_moves = 0
+        # The operator's view is the same at every prompt of the step: the world changes only
+        # when the step's action is executed, at its end.
+        self._view = world_view_of(self.env)
         try:
             self._protocol_step(pending)
         except SignalRefused:
@@ -188,6 +199,8 @@ class Session:
                 if self.backend is not None:
                     self.backend.undo()
             raise
+        finally:
+            self._view = None
         self.transitions.extend(pending)
         return pending
 
@@ -195,28 +208,23 @@ class Session:
         exp = self.experiment
         human: int | None = None
         if self._plan_start and exp.direct_after_unload:
-            human = self._ask(Moment.PLAN_START, Allowed(direct=True)).direct_action
+            human = self._ask(Moment.PLAN_START, _DIRECT).direct_action
             if human is not None:
                 self._human_acted(human)
         self._plan_start = False
-        shown = self.decide(human)
+        shown = self._decide(human, self._view)
         probs = shown.probs
         source = shown.source
         overridden: list[int] = []
         proposal = shown.proposal
+        mask = shown.mask.tolist()
         while True:
-            remaining = [a for a in range(N_ACTIONS) if shown.mask[a] and a not in overridden]
+            remaining = [a for a in range(N_ACTIONS) if mask[a] and a not in overridden]
             last = len(remaining) == 1
             self._robot_move(proposal)
             signals = self._ask(
                 Moment.PROPOSAL,
-                Allowed(
-                    rating=True,
-                    override=not last,
-                    hint="this is the last permissible action not yet overridden here"
-                    if last
-                    else "",
-                ),
+                _RATE_LAST if last else _RATE_OR_OVERRIDE,
                 proposal=proposal,
                 proposed_by=source.value,
                 probs=probs,
@@ -238,7 +246,7 @@ class Session:
             if done:
                 return
             ranked = [int(a) for a in np.argsort(-probs, kind="stable")]
-            proposal = next(a for a in ranked if shown.mask[a] and a not in overridden)
+            proposal = next(a for a in ranked if mask[a] and a not in overridden)
             source = Source.NEXT_BEST
 
     # ------------------------------------------------------------------ pieces
@@ -260,7 +268,7 @@ class Session:
         if self.experiment.direct_after_override:
             follow_up = self._ask(
                 Moment.AFTER_OVERRIDE,
-                Allowed(direct=True),
+                _DIRECT,
                 proposal=proposal,
                 proposed_by=source.value,
                 overridden=overridden,
@@ -290,17 +298,20 @@ class Session:
 
         This is the per-step decision (encode, π0, arbitration); it changes nothing.
         """
+        return self._decide(human, self.world_view())
+
+    def _decide(self, human: int | None, view: WorldView | None) -> Decision:
         env = self.env
         obs, mask = env.observe(), env.action_masks()
         prior = np.asarray(self.policy.probabilities(obs, mask), dtype=np.float64)
-        situation = situation_of(env, prior, mask, human, self.shft)
+        situation = situation_of(env, prior, mask, human, self.shft, view)
         answer = self.arbitration.arbitrate(situation)
         return Decision(
             obs, mask, answer.probs, prior, answer.likelihood, answer.goal, answer.assisted
         )
 
     def _ask(self, moment: Moment, allowed: Allowed, **shown: object) -> Signals:
-        view = self.world_view()
+        view = self._view if self._view is not None else self.world_view()
         prompt = Prompt(
             moment,
             allowed,

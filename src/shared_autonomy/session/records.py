@@ -19,18 +19,23 @@ from shared_autonomy.transitions import Source, Transition
 
 def world_view_of(env: FellerBuncherEnv) -> WorldView:
     """The world of ``env`` as the operator sees it now."""
-    state, tables = env.state, env.tables
-    standing = tuple(
-        c for c, up in zip(env.layout.objects, state.on_ground[0].tolist(), strict=True) if up
-    )
+    state, tables, layout = env.state, env.tables, env.layout
+    up = state.on_ground[0].tolist()
+    carried = int(state.carried[0])
     cell = int(state.cell[0])
+    objects = layout.objects
+    standing = tuple(c for c, u in zip(objects, up, strict=True) if u)
+    # The goal space G by the rule of world.goal_membership, from the flags just read.
+    goal_space = standing if carried < layout.capacity else ()
+    if carried > 0:
+        goal_space = (*goal_space, layout.storage)
     return WorldView(
         cell=tables.cell_tuples[cell],
-        carried=int(state.carried[0]),
-        capacity=env.layout.capacity,
+        carried=carried,
+        capacity=layout.capacity,
         standing=standing,
-        storage=env.layout.storage,
-        goal_space=tuple(env.goal_space),
+        storage=layout.storage,
+        goal_space=goal_space,
         mask=tables.mask_tuples[cell],
     )
 
@@ -41,15 +46,17 @@ def situation_of(
     mask: NDArray[np.bool_],
     human: int | None,
     shft: ShortHorizonStep,
+    view: WorldView | None = None,
 ) -> Situation:
-    """What the arbitration sees at the current state of ``env``."""
-    state = env.state
-    objects = env.layout.objects
+    """What the arbitration sees at the current state of ``env`` (``view``: its
+    :func:`world_view_of`, when the caller has it already)."""
+    if view is None:
+        view = world_view_of(env)
     return Situation(
-        cell=env.cell,
-        carried=int(state.carried[0]),
-        standing=tuple(c for c, up in zip(objects, state.on_ground[0].tolist(), strict=True) if up),
-        goal_space=tuple(env.goal_space),
+        cell=view.cell,
+        carried=view.carried,
+        standing=view.standing,
+        goal_space=view.goal_space,
         mask=mask,
         prior=prior,
         human_action=human,
