@@ -98,6 +98,9 @@ def gae(
     delta = rewards + np.where(terminated, 0.0, gamma * next_values) - values
     keep = np.where(terminated | truncated, 0.0, gamma * lam)
     branch = None if overridden is None else np.asarray(overridden, bool)
+    if delta.ndim == 1:  # one sequence: the chain over Python floats (the same arithmetic)
+        advantages = np.array(_chain(delta.tolist(), keep.tolist(), branch), dtype=np.float64)
+        return advantages, advantages + values
     advantages = np.empty_like(delta)
     carry = np.zeros(delta.shape[1:])
     for t in range(delta.shape[0] - 1, -1, -1):
@@ -111,7 +114,20 @@ def gae(
     return advantages, advantages + values
 
 
-@lru_cache(maxsize=1)
+def _chain(delta: list[float], keep: list[float], branch: Bools | None) -> list[float]:
+    """:func:`gae`'s backward recursion along one sequence."""
+    branched = [False] * len(delta) if branch is None else branch.tolist()
+    advantages = [0.0] * len(delta)
+    carry = 0.0
+    for t in range(len(delta) - 1, -1, -1):
+        if branched[t]:
+            advantages[t] = delta[t]
+        else:
+            carry = delta[t] + keep[t] * carry
+            advantages[t] = carry
+    return advantages
+
+
 @lru_cache(maxsize=1)
 def _blas_controller() -> Any:
     try:

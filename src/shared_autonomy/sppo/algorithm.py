@@ -19,14 +19,8 @@ from shared_autonomy.policy import Policy
 from shared_autonomy.ppo import gae, single_threaded_blas
 from shared_autonomy.sppo.config import SPPOConfig, UpdateRejectedWarning, UpdateStats
 from shared_autonomy.sppo.engine import Engine, LossTerms
-from shared_autonomy.sppo.samples import (
-    UpdateSamples,
-    check_behaviour,
-    human_part,
-    stack_obs,
-    update_samples,
-)
-from shared_autonomy.transitions import Source, Transition
+from shared_autonomy.sppo.samples import Columns, UpdateSamples, columns, stack_obs, update_samples
+from shared_autonomy.transitions import Transition
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
@@ -57,13 +51,17 @@ class SharedPPO:
         sppo.updates = int(state["updates"])
         return sppo
 
-    def advantages(self, policy: Policy, episode: Sequence[Transition]) -> tuple[F64, F64]:
+    def advantages(
+        self, policy: Policy, episode: Sequence[Transition], cols: Columns | None = None
+    ) -> tuple[F64, F64]:
         """Advantages and the critic's λ-return targets of one episode under ``policy``'s
-        ``V_φ`` (see :attr:`SPPOConfig.human_credit`)."""
+        ``V_φ`` (see :attr:`SPPOConfig.human_credit`); ``cols``: the episode's
+        :class:`Columns`, if already built."""
         cfg = self.config
-        values = np.asarray(policy.value(stack_obs(episode, "obs")), dtype=np.float64)
+        if cols is None:
+            cols = columns(cfg, episode)
+        values = np.asarray(policy.value(cols.obs), dtype=np.float64)
         next_values = np.asarray(policy.value(stack_obs(episode, "next_obs")), dtype=np.float64)
-        human = human_part(cfg, episode)
         if cfg.human_credit == "immediate":
             rewards = np.array(
                 [t.reward if t.task_reward is None else t.task_reward for t in episode],
@@ -73,7 +71,6 @@ class SharedPPO:
             rewards = np.array([t.reward for t in episode], dtype=np.float64)
         terminated = np.array([t.terminated for t in episode], dtype=bool)
         truncated = np.array([t.truncated for t in episode], dtype=bool)
-        overridden = np.array([t.source is Source.OVERRIDDEN for t in episode], dtype=bool)
         advantages, targets = gae(
             rewards,
             values,
@@ -82,9 +79,9 @@ class SharedPPO:
             truncated,
             cfg.gamma,
             cfg.gae_lambda,
-            overridden,
+            cols.overridden,
         )
-        return advantages + human, targets
+        return advantages + cols.human, targets
 
     def update(
         self,
@@ -106,22 +103,22 @@ class SharedPPO:
                 "update: episode_transitions differs from the transitions already added to "
                 "the buffer's current episode; pass one or the other"
             )
-        check_behaviour(episode)
+        fresh = columns(self.config, episode)
         retained = list(buffer.retained)
-        check_behaviour([r.transition for r in retained])
+        reused = columns(self.config, [r.transition for r in retained])
         self.updates += 1
         if not episode and not retained:
             buffer.commit(np.zeros(0), episode)
             return _stats(True, "no_samples", 0, 0, 0, 0, None, 0.0, 0.0, start)
-        if episode:
-            with single_threaded_blas():
-                advantages, targets = self.advantages(policy, episode)
-        else:
-            advantages = targets = np.zeros(0)
         with single_threaded_blas():
+            if episode:
+                advantages, targets = self.advantages(policy, episode, fresh)
+            else:
+                advantages = targets = np.zeros(0)
+            stored = np.array([r.target for r in retained], dtype=np.float64)
             batch = update_samples(
-                self.config, policy, episode, advantages, targets, retained,
-                buffer.priority_weights(),
+                self.config, policy, fresh, advantages, targets, reused,
+                buffer.priority_weights(), retained_targets=stored,
             )  # fmt: skip
             stats = self._train(policy, batch, len(episode), len(retained), start)
         buffer.commit(targets, episode)

@@ -1,6 +1,6 @@
 """The engine of the long-horizon update: the policy's actor and critic as one flat float32
 parameter vector, a hand-written backward pass and Adam in compiled kernels
-(:mod:`shared_autonomy._kernels`), and full-batch loss evaluations in numpy."""
+(:mod:`shared_autonomy.sppo._fast`), and full-batch loss evaluations in numpy."""
 
 from __future__ import annotations
 
@@ -8,13 +8,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import torch
 from numpy.typing import NDArray
 from torch import nn
 
-from shared_autonomy import _kernels
 from shared_autonomy._kernels import layer_table
 from shared_autonomy.policy import Policy
+from shared_autonomy.sppo import _fast
 from shared_autonomy.sppo.config import SPPOConfig
 from shared_autonomy.sppo.samples import UpdateSamples
 
@@ -29,7 +28,7 @@ class Engine:
     """The policy's actor and critic over one flat float32 parameter vector, with Adam.
 
     The minibatch work (forward, the hand-written backward pass, the norm clip and the Adam
-    step) runs in the compiled kernels of :mod:`shared_autonomy._kernels`, one call per pass
+    step) runs in the compiled kernels of :mod:`shared_autonomy.sppo._fast`, one call per pass
     over the samples; the gradients equal torch autograd's. Gradients and Adam moments are
     a float64 flat vector beside the parameters; the Adam moments are float32, as torch keeps
     them.
@@ -50,10 +49,14 @@ class Engine:
         self.m = np.zeros(size, dtype=np.float32)
         self.v = np.zeros(size, dtype=np.float32)
         self.step_count = 0
+        self._layers: list[list[tuple[F32, F32]]] = []
+        """Per tower, each layer's weight ``(in, out)`` and bias as views into θ."""
         for table, modules in ((self.actor, actor), (self.critic, critic)):
-            for row, module in zip(table, modules, strict=True):
-                self.weight(row)[...] = module.weight.detach().numpy().T
-                self.theta[row[3] : row[3] + row[1]] = module.bias.detach().numpy()
+            views = [(self.weight(row), self.theta[row[3] : row[3] + row[1]]) for row in table]
+            for (weight, bias), module in zip(views, modules, strict=True):
+                weight[...] = module.weight.detach().numpy().T
+                bias[...] = module.bias.detach().numpy()
+            self._layers.append(views)
 
     def weight(self, row: NDArray[np.int64], flat: NDArray[Any] | None = None) -> NDArray[Any]:
         """The ``(in, out)`` weight of layer ``row`` as a view into ``flat`` (θ by default)."""
@@ -64,12 +67,12 @@ class Engine:
         """Logits ``(N, 4)`` and values ``(N,)`` on a whole batch (numpy: on hundreds of
         rows, BLAS beats the per-row kernels)."""
         towers = []
-        for table in (self.actor, self.critic):
+        for layers in self._layers:
             x = obs
-            for k, row in enumerate(table):
-                x = x @ self.weight(row)
-                x += self.theta[row[3] : row[3] + row[1]]
-                if k < len(table) - 1:
+            for k, (weight, bias) in enumerate(layers):
+                x = x @ weight
+                x += bias
+                if k < len(layers) - 1:
                     x = np.maximum(x, 0.0) if self.relu else np.tanh(x, out=x)
             towers.append(x)
         return towers[0], towers[1][:, 0]
@@ -78,7 +81,7 @@ class Engine:
         """Write the loss gradient on ``batch[samples]`` into :attr:`grad`; return the share
         of those samples the clip cut off. (Losses are evaluated per epoch, by
         :meth:`evaluate`; a non-finite input shows up as a non-finite gradient.)"""
-        cut = _kernels.minibatch_gradient(
+        cut = _fast.minibatch_gradient(
             self.theta, self.actor, self.critic, self.relu, samples, *batch,
             *self._loss_settings(), self.grad,
         )  # fmt: skip
@@ -88,7 +91,7 @@ class Engine:
         """One pass over ``batch`` in ``order``, in minibatches: ``(steps, ok, summed clip
         fraction)``; ``ok`` is False when a gradient was not finite (the pass stopped)."""
         cfg = self.config
-        steps, failed, clipped = _kernels.run_epoch(
+        steps, failed, clipped = _fast.run_epoch(
             self.theta, self.grad, self.m, self.v, self.step_count, self.actor, self.critic,
             self.relu, order, cfg.minibatch_size, *batch, *self._loss_settings(),
             cfg.learning_rate, cfg.adam_eps, cfg.max_grad_norm,
@@ -113,14 +116,11 @@ class Engine:
     def write_back(self) -> None:
         """Copy the flat parameters into the policy's torch modules and refresh its cache."""
         net = self.policy.net
-        with torch.no_grad():
-            for table, modules in zip(
-                (self.actor, self.critic), _linears(net.actor, net.critic), strict=True
-            ):
-                for row, module in zip(table, modules, strict=True):
-                    module.weight.copy_(torch.from_numpy(np.ascontiguousarray(self.weight(row).T)))
-                    bias = self.theta[row[3] : row[3] + row[1]]
-                    module.bias.copy_(torch.from_numpy(bias.copy()))
+        for layers, modules in zip(self._layers, _linears(net.actor, net.critic), strict=True):
+            for (weight, bias), module in zip(layers, modules, strict=True):
+                # Through numpy views of the tensors' own memory: no autograd graph is open.
+                module.weight.detach().numpy()[...] = weight.T
+                module.bias.detach().numpy()[...] = bias
         self.policy.refresh()
 
 

@@ -59,24 +59,94 @@ class UpdateSamples(NamedTuple):
         return mask
 
 
+class Columns(NamedTuple):
+    """The fields of some transitions that an update reads, one array each (built once per
+    update by :func:`columns`, rather than once per use)."""
+
+    obs: F32
+    mask: NDArray[np.bool_]
+    action: NDArray[np.int64]
+    behaviour_prob: F64
+    overridden: NDArray[np.bool_]
+    """Source ``overridden``: the action the person stopped."""
+    human_chosen: NDArray[np.bool_]
+    """Executed actions the person chose: their direct action, or the next best they left."""
+    human: F64
+    """The human's reward terms, credited to the sample (:func:`human_part`)."""
+
+    @property
+    def size(self) -> int:
+        return int(self.action.shape[0])
+
+
+_CHOSEN = (Source.HUMAN, Source.NEXT_BEST)
+
+
+def columns(config: SPPOConfig, transitions: Sequence[Transition]) -> Columns:
+    """The :class:`Columns` of ``transitions``; raises :class:`ConfigError` as
+    :func:`check_behaviour` does for a behaviour probability or an action that cannot be."""
+    try:
+        sources = [t.source for t in transitions]
+        mask = np.array([t.mask for t in transitions], dtype=bool)
+        cols = Columns(
+            obs=stack_obs(transitions, "obs"),
+            mask=mask if transitions else np.zeros((0, 4), dtype=bool),
+            action=np.array([t.action for t in transitions], dtype=np.int64),
+            behaviour_prob=np.array([t.behaviour_prob for t in transitions], dtype=np.float64),
+            overridden=np.array([s is Source.OVERRIDDEN for s in sources], dtype=bool),
+            human_chosen=np.array([s in _CHOSEN for s in sources], dtype=bool),
+            human=human_part(config, transitions),
+        )
+    except (TypeError, ValueError):
+        check_behaviour(transitions)  # names the transition, if one is at fault
+        raise
+    if not _plausible(cols):
+        check_behaviour(transitions)
+    return cols
+
+
+def _plausible(cols: Columns) -> bool:
+    """:func:`check_behaviour`'s test on all of ``cols`` at once (False: look closer)."""
+    mu, action, mask = cols.behaviour_prob, cols.action, cols.mask
+    if mask.shape != (cols.size, 4):
+        return False
+    with np.errstate(invalid="ignore"):
+        bad_mu = np.isfinite(mu) & ~((mu > 0.0) & (mu <= 1.0 + 1e-9))
+    allowed = mask[np.arange(cols.size), np.clip(action, 0, 3)]
+    return not bad_mu.any() and bool(((action >= 0) & (action < 4) & allowed).all())
+
+
 def update_samples(
     config: SPPOConfig,
     policy: Policy,
-    episode: Sequence[Transition],
+    episode: Sequence[Transition] | Columns,
     advantages: F64,
     targets: F64,
-    retained: Sequence[Retained],
+    retained: Sequence[Retained] | Columns,
     priority: F64 | None = None,
+    retained_targets: F64 | None = None,
 ) -> UpdateSamples:
     """The samples of an update on ``episode`` (fresh, with its ``advantages`` and λ-return
     ``targets``) and the ``retained`` ones (re-used), ``priority`` their priority weight ``u``
-    (default 1); see :mod:`shared_autonomy.sppo` for the ratio's anchor and the weights."""
+    (default 1); see :mod:`shared_autonomy.sppo` for the ratio's anchor and the weights.
+
+    Either may be given as its :class:`Columns` instead; retained samples given so need
+    their stored return targets as ``retained_targets``."""
     cfg = config
+    fresh = episode if isinstance(episode, Columns) else columns(cfg, episode)
+    if isinstance(retained, Columns):
+        reused = retained
+        if retained_targets is None:
+            raise ValueError("update_samples: retained Columns need their retained_targets")
+        stored = np.asarray(retained_targets, dtype=np.float64)
+    else:
+        reused = columns(cfg, [r.transition for r in retained])
+        stored = np.array([r.target for r in retained], dtype=np.float64)
     parts: list[UpdateSamples] = []
-    if episode:
-        parts.append(_fresh(cfg, policy, episode, advantages, targets))
-    if retained:
-        parts.append(_reused(cfg, policy, retained, priority))
+    if fresh.size:
+        parts.append(_fresh(cfg, policy, fresh, advantages, targets))
+    if reused.size:
+        parts.append(_reused(cfg, policy, reused, stored, priority))
     joined = UpdateSamples(*(np.concatenate(column) for column in zip(*parts, strict=True)))
     adv = joined.advantage
     if cfg.normalize_advantage and adv.size:
@@ -84,7 +154,6 @@ def update_samples(
         if math.isfinite(rms) and rms > 1e-8:
             adv = adv / rms
     return joined._replace(
-        obs=joined.obs.astype(np.float32),
         advantage=adv.astype(np.float32),
         anchor=np.maximum(joined.anchor, 1e-12).astype(np.float32),
         weight=joined.weight.astype(np.float32),
@@ -94,61 +163,45 @@ def update_samples(
 
 
 def _fresh(
-    cfg: SPPOConfig,
-    policy: Policy,
-    episode: Sequence[Transition],
-    advantages: F64,
-    targets: F64,
+    cfg: SPPOConfig, policy: Policy, cols: Columns, advantages: F64, targets: F64
 ) -> UpdateSamples:
-    obs = stack_obs(episode, "obs")
-    mask = np.stack([np.asarray(t.mask, dtype=bool) for t in episode])
-    action = np.array([t.action for t in episode], dtype=np.int64)
-    mu = np.array([t.behaviour_prob for t in episode], dtype=np.float64)
+    mu = cols.behaviour_prob
     if cfg.human_choice_anchor == "policy":
-        chosen = _human_chosen(episode)
+        chosen = cols.human_chosen
         if chosen.any():
-            pi_old = policy.probabilities(obs, mask)[np.arange(len(episode)), action]
+            pi_old = policy.probabilities(cols.obs, cols.mask)[np.arange(cols.size), cols.action]
             mu = np.where(chosen, pi_old, mu)
-    ones = np.ones(len(episode))
-    return _part(obs, mask, action, advantages, mu, ones, targets, _value_weight(episode))
+    ones = np.ones(cols.size)
+    value_weight = (~cols.overridden).astype(np.float64)
+    return _part(cols, advantages, mu, ones, targets, value_weight)
 
 
 def _reused(
-    cfg: SPPOConfig, policy: Policy, retained: Sequence[Retained], priority: F64 | None
+    cfg: SPPOConfig, policy: Policy, cols: Columns, target: F64, priority: F64 | None
 ) -> UpdateSamples:
-    items = [r.transition for r in retained]
-    u = np.ones(len(items)) if priority is None else np.asarray(priority, np.float64)
-    if u.shape != (len(items),):
-        raise ValueError(f"{u.shape[0]} priority weights for {len(items)} samples")
-    obs = stack_obs(items, "obs")
-    mask = np.stack([np.asarray(t.mask, dtype=bool) for t in items])
-    action = np.array([t.action for t in items], dtype=np.int64)
-    mu = np.array([t.behaviour_prob for t in items], dtype=np.float64)
-    target = np.array([r.target for r in retained], dtype=np.float64)
-    pi_old = policy.probabilities(obs, mask)[np.arange(len(items)), action]
-    values = np.asarray(policy.value(obs), dtype=np.float64)
-    weight = np.minimum(cfg.reuse_weight_cap, pi_old / mu)
+    n = cols.size
+    u = np.ones(n) if priority is None else np.asarray(priority, np.float64)
+    if u.shape != (n,):
+        raise ValueError(f"{u.shape[0]} priority weights for {n} samples")
+    pi_old = policy.probabilities(cols.obs, cols.mask)[np.arange(n), cols.action]
+    values = np.asarray(policy.value(cols.obs), dtype=np.float64)
+    weight = np.minimum(cfg.reuse_weight_cap, pi_old / cols.behaviour_prob)
     if cfg.human_choice_anchor == "policy":
-        weight = np.where(_human_chosen(items), 1.0, weight)
+        weight = np.where(cols.human_chosen, 1.0, weight)
     weight = weight * u
-    value_weight = _value_weight(items) * u
-    advantage = target - values + human_part(cfg, items)
-    return _part(obs, mask, action, advantage, pi_old, weight, target, value_weight)
+    value_weight = (~cols.overridden).astype(np.float64) * u
+    advantage = target - values + cols.human
+    return _part(cols, advantage, pi_old, weight, target, value_weight)
 
 
 def _part(
-    obs: F32,
-    mask: NDArray[np.bool_],
-    action: NDArray[np.int64],
-    advantage: F64,
-    anchor: F64,
-    weight: F64,
-    target: F64,
-    value_weight: F64,
+    cols: Columns, advantage: F64, anchor: F64, weight: F64, target: F64, value_weight: F64
 ) -> UpdateSamples:
     """One group of samples (fresh or re-used), before they are joined and cast."""
-    mask_add = np.where(mask, 0.0, _MASKED).astype(np.float32)
-    return UpdateSamples(obs, mask_add, action, advantage, anchor, weight, target, value_weight)
+    mask_add = np.where(cols.mask, 0.0, _MASKED).astype(np.float32)
+    return UpdateSamples(
+        cols.obs, mask_add, cols.action, advantage, anchor, weight, target, value_weight
+    )
 
 
 def human_part(config: SPPOConfig, transitions: Sequence[Transition]) -> F64:
@@ -156,22 +209,16 @@ def human_part(config: SPPOConfig, transitions: Sequence[Transition]) -> F64:
     if config.human_credit != "immediate":
         return np.zeros(len(transitions))
     return np.array(
-        [0.0 if t.task_reward is None else t.reward - t.task_reward for t in transitions]
+        [0.0 if t.task_reward is None else t.reward - t.task_reward for t in transitions],
+        dtype=np.float64,
     )
 
 
-def _human_chosen(transitions: Sequence[Transition]) -> NDArray[np.bool_]:
-    """Executed actions the person chose: their direct action, or the next best they left."""
-    chosen = (Source.HUMAN, Source.NEXT_BEST)
-    return np.array([t.source in chosen for t in transitions], dtype=bool)
-
-
-def _value_weight(transitions: Sequence[Transition]) -> F64:
-    return np.array([t.source is not Source.OVERRIDDEN for t in transitions], dtype=np.float64)
-
-
 def stack_obs(transitions: Sequence[Transition], name: str) -> F32:
-    return np.stack([np.asarray(getattr(t, name), dtype=np.float32) for t in transitions])
+    """The observations ``name`` (``obs`` or ``next_obs``) of ``transitions`` as ``(N, D)``."""
+    if not transitions:
+        return np.zeros((0, 0), dtype=np.float32)
+    return np.array([getattr(t, name) for t in transitions], dtype=np.float32)
 
 
 def check_behaviour(transitions: Sequence[Transition]) -> None:
