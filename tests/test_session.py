@@ -307,3 +307,32 @@ def test_robot_backend_follows_the_world_through_overrides_and_undo() -> None:
         assert robot.cell == env.cell
     assert any(t.source is Source.HUMAN for t in session.transitions)
     assert sum(t.override for t in session.transitions) == 2
+
+
+class WatchingPolicy(UniformPolicy):
+    """Uniform, and notes whether each observation it is given is the env's, encoded anew."""
+
+    def __init__(self, env: FellerBuncherEnv) -> None:
+        self.env = env
+        self.fresh: list[bool] = []
+
+    def probabilities(
+        self, obs: NDArray[np.float32], mask: NDArray[np.bool_]
+    ) -> NDArray[np.float64]:
+        self.fresh.append(np.array_equal(obs, self.env.observe()))
+        return super().probabilities(obs, mask)
+
+
+@pytest.mark.parametrize("encoder", ["paper", "rich"])
+def test_every_decision_reads_the_observation_of_the_world_it_is_in(encoder: str) -> None:
+    """The observation an executed action returned is handed to the next decision (not
+    encoded twice) only while it is still the world's: a direct action or a new episode
+    re-encode."""
+    env = FellerBuncherEnv(encoder=encoder)
+    people = draw_population(3, n_objects=3, seed=5)
+    for person, name in zip(people, ("EXP-1", "EXP-4", "EXP-5"), strict=True):
+        policy = WatchingPolicy(env)
+        session = Session(env, policy, person.operator(), EXPERIMENTS[name])
+        for seed in range(3):
+            session.run_episode(seed=seed)
+        assert len(policy.fresh) > 20 and all(policy.fresh)

@@ -58,20 +58,21 @@ def _nearest_goal_one(tables: WorldTables, cell: int, carried: int, standing: li
     return min(members, key=tables.goal_distance_rows[cell].__getitem__)
 
 
-def _task_and_human_one(tables: WorldTables, state: WorldState, row: ObsArray) -> tuple[int, int]:
-    """:func:`_task_and_human` for copy 0 into the zeroed row ``row`` of shape ``(size,)``;
-    returns the next free column and the nearest goal (−1: none)."""
+def _task_and_human_one(
+    tables: WorldTables, row: ObsArray, cell: int, carried: int, standing: list[bool], human: int
+) -> tuple[int, int]:
+    """:func:`_task_and_human` for one copy (its cell, load, standing flags and human action)
+    into the zeroed row ``row`` of shape ``(size,)``; returns the next free column and the
+    nearest goal (−1: none)."""
     layout = tables.layout
     n_cells = layout.n_cells
-    cell = int(state.cell[0])
-    carried = int(state.carried[0])
     row[cell] = 1.0
     row[n_cells] = carried / layout.capacity
-    goal = _nearest_goal_one(tables, cell, carried, state.on_ground[0].tolist())
+    goal = _nearest_goal_one(tables, cell, carried, standing)
     if goal >= 0:
         d_theta = tables.goal_tuples[goal][1] - tables.cell_tuples[cell][1]
         row[n_cells + 1] = d_theta / max(layout.n_sectors - 1, 1)
-    row[n_cells + 2 + int(state.human_action[0]) % (N_ACTIONS + 1)] = 1.0
+    row[n_cells + 2 + human % (N_ACTIONS + 1)] = 1.0
     return n_cells + 2 + N_ACTIONS + 1, goal
 
 
@@ -96,17 +97,21 @@ def _task_and_human(tables: WorldTables, state: WorldState, out: ObsArray) -> in
 
 
 def _paper_one(tables: WorldTables, state: WorldState, row: ObsArray) -> None:
-    _task_and_human_one(tables, state, row)
+    standing = state.on_ground[0].tolist()
+    cell, carried, human = int(state.cell[0]), int(state.carried[0]), int(state.human_action[0])
+    _task_and_human_one(tables, row, cell, carried, standing, human)
 
 
 def _rich_one(tables: WorldTables, state: WorldState, row: ObsArray) -> None:
-    col, goal = _task_and_human_one(tables, state, row)
-    for j, standing in enumerate(state.on_ground[0].tolist()):
-        if standing:  # (the row is zeroed)
+    standing = state.on_ground[0].tolist()
+    cell, carried, human = int(state.cell[0]), int(state.carried[0]), int(state.human_action[0])
+    col, goal = _task_and_human_one(tables, row, cell, carried, standing, human)
+    for j, up in enumerate(standing):
+        if up:  # (the row is zeroed)
             row[col + j] = 1.0
     if goal >= 0:
-        d_r = tables.goal_tuples[goal][0] - tables.cell_tuples[int(state.cell[0])][0]
-        row[col + tables.n_objects] = d_r / max(tables.layout.rings - 1, 1)
+        d_r = tables.goal_tuples[goal][0] - tables.cell_tuples[cell][0]
+        row[col + len(standing)] = d_r / max(tables.layout.rings - 1, 1)
 
 
 def _paper(tables: WorldTables, state: WorldState, out: ObsArray) -> None:

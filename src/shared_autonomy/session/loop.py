@@ -39,7 +39,6 @@ and the whole protocol step is rolled back: world, robot and records are as befo
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -62,7 +61,13 @@ from shared_autonomy.inference import InferenceConfig, ShortHorizonStep
 from shared_autonomy.operators.base import EpisodeStart, Operator
 from shared_autonomy.robot.backend import RobotBackend
 from shared_autonomy.session.decision import Decision, PolicyLike, behaviour_prob
-from shared_autonomy.session.records import make_transition, situation_of, world_view_of
+from shared_autonomy.session.records import (
+    LastObservation,
+    make_transition,
+    overridden_transition,
+    situation_of,
+    world_view_of,
+)
 from shared_autonomy.session.result import EpisodeResult
 from shared_autonomy.transitions import Source, Transition
 
@@ -121,6 +126,7 @@ class Session:
         self._robot_moves = 0
         self._pending: list[Transition] = []
         self._view: WorldView | None = None
+        self._after = LastObservation()
 
     # ------------------------------------------------------------------ episode
 
@@ -131,6 +137,7 @@ class Session:
         self.lh_step = lh_step
         self.transitions = []
         self.n_direct = 0
+        self._after.clear()
         self._plan_start = True
         self._ended = self._terminated = self._truncated = False
         if self.backend is not None:
@@ -302,7 +309,7 @@ class Session:
 
     def _decide(self, human: int | None, view: WorldView | None) -> Decision:
         env = self.env
-        obs, mask = env.observe(), env.action_masks()
+        obs, mask = self._after.observe(env), env.action_masks()
         prior = np.asarray(self.policy.probabilities(obs, mask), dtype=np.float64)
         situation = situation_of(env, prior, mask, human, self.shft, view)
         answer = self.arbitration.arbitrate(situation)
@@ -344,15 +351,6 @@ class Session:
             self.backend.undo()
             self._robot_moves -= 1
 
-    def _record(
-        self, shown: Decision, action: int, source: Source, behaviour: float, **outcome: Any
-    ) -> Transition:
-        step = len(self.transitions) + len(self._pending)
-        return make_transition(
-            self.experiment, shown, action, source, behaviour, lh_step=self.lh_step, step=step,
-            **outcome,
-        )  # fmt: skip
-
     def _overridden(
         self,
         shown: Decision,
@@ -362,22 +360,11 @@ class Session:
         rating: int,
         human: int | None,
     ) -> Transition:
-        return self._record(
-            shown,
-            action,
-            Source.OVERRIDDEN,
-            behaviour,
-            rating=rating,
-            human=human,
-            r1=0.0,
-            cell=self.env.cell,
-            next_obs=shown.obs,
-            terminated=False,
-            truncated=False,
-            override=True,
-            proposed_by=proposed_by,
-            info={"task_r1": 0.0},
-        )
+        step = len(self.transitions) + len(self._pending)
+        return overridden_transition(
+            self.experiment, shown, action, proposed_by, behaviour, rating, human,
+            cell=self.env.cell, lh_step=self.lh_step, step=step,
+        )  # fmt: skip
 
     def _execute(
         self,
@@ -391,6 +378,7 @@ class Session:
         env = self.env
         cell = env.cell
         next_obs, r1, terminated, truncated, events = env.advance(action)
+        self._after.keep(env, next_obs)
         if self.backend is not None:
             if events.grabbed:
                 self.backend.grab(env.cell)
@@ -399,14 +387,17 @@ class Session:
         self._plan_start = events.unloaded > 0
         self._terminated, self._truncated = terminated, truncated
         self._ended = terminated or truncated
-        return self._record(
+        return make_transition(
+            self.experiment,
             shown,
             action,
             source,
             behaviour,
-            rating=rating,
-            human=human,
+            rating,
+            human,
             r1=r1,
+            lh_step=self.lh_step,
+            step=len(self.transitions) + len(self._pending),
             cell=cell,
             next_obs=next_obs,
             terminated=terminated,

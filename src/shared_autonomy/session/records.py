@@ -10,7 +10,9 @@ from numpy.typing import NDArray
 
 from shared_autonomy.arbitration import Situation
 from shared_autonomy.channels import ExperimentConfig, WorldView
+from shared_autonomy.env.encoding import ObsArray
 from shared_autonomy.env.feller_buncher import FellerBuncherEnv
+from shared_autonomy.env.world import WorldState
 from shared_autonomy.inference import ShortHorizonStep
 from shared_autonomy.rewards import reward_terms, total_reward
 from shared_autonomy.session.decision import Decision
@@ -64,6 +66,39 @@ def situation_of(
     )
 
 
+class LastObservation:
+    """The observation the last executed action returned, handed to the next decision while
+    the world is still where that action left it, so that a state is not encoded twice.
+
+    Only a step (which counts), a direct action (the human-action slot), a reset (a new state)
+    or a restore change the world; a protocol step rolled back restores it to where the last
+    executed action left it.
+    """
+
+    def __init__(self) -> None:
+        self._held: tuple[WorldState, int, int, ObsArray] | None = None
+
+    def keep(self, env: FellerBuncherEnv, obs: ObsArray) -> None:
+        """Hold ``obs``, the observation of ``env`` after the action just executed."""
+        state = env.state
+        self._held = (state, int(state.steps[0]), int(state.human_action[0]), obs)
+
+    def clear(self) -> None:
+        self._held = None
+
+    def observe(self, env: FellerBuncherEnv) -> ObsArray:
+        """``env.observe()``: a copy of the held observation when it is still the world's."""
+        state, held = env.state, self._held
+        if (
+            held is not None
+            and held[0] is state
+            and held[1] == int(state.steps[0])
+            and held[2] == int(state.human_action[0])
+        ):
+            return held[3].copy()
+        return env.observe()
+
+
 def make_transition(
     experiment: ExperimentConfig,
     shown: Decision,
@@ -107,4 +142,40 @@ def make_transition(
         likelihood=shown.likelihood,
         override=override,
         **outcome,
+    )
+
+
+def overridden_transition(
+    experiment: ExperimentConfig,
+    shown: Decision,
+    action: int,
+    proposed_by: Source,
+    behaviour: float,
+    rating: int,
+    human: int | None,
+    *,
+    cell: tuple[int, int],
+    lh_step: int,
+    step: int,
+) -> Transition:
+    """The record of ``action``, proposed by ``proposed_by`` at ``cell`` and overridden: no
+    task reward, the world back at ``s`` (``next_obs == obs``)."""
+    return make_transition(
+        experiment,
+        shown,
+        action,
+        Source.OVERRIDDEN,
+        behaviour,
+        rating,
+        human,
+        r1=0.0,
+        override=True,
+        lh_step=lh_step,
+        step=step,
+        cell=cell,
+        next_obs=shown.obs,
+        terminated=False,
+        truncated=False,
+        proposed_by=proposed_by,
+        info={"task_r1": 0.0},
     )
