@@ -6,9 +6,11 @@ import json
 import pickle
 import sqlite3
 from contextlib import closing
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from shared_autonomy.buffer import BufferConfig, SharedRolloutBuffer
@@ -77,6 +79,31 @@ def _fields(t: Transition) -> dict[str, object]:
     }
 
 
+def _version_2(state: RunState) -> bytes:
+    """``state`` laid out as version 2 wrote it: the policy's header in the state's header and
+    its weights as ``policy/…`` arrays, every scalar field a JSON column, the samples JSON
+    objects (checked against states the version-2 code wrote, issue 17)."""
+    from shared_autonomy.policy.archive import read_archive, write_archive
+
+    head, arrays = read_archive(state.to_bytes(), "test")
+    head["format_version"] = 2
+    head["policy"], weights = read_archive(arrays.pop("policy").tobytes(), "test policy")
+    arrays |= {f"policy/{name}": array for name, array in weights.items()}
+    buffer = head["buffer"]
+    for part in ("episode", "retained"):
+        table = arrays.pop(f"{part}/scalars", None)
+        names = buffer[part].pop("scalars")
+        for name in names:
+            buffer[part]["columns"][name] = table[name].tolist()
+            buffer[part]["kinds"][name] = "tuple" if table.dtype[name].shape else "plain"
+    table = arrays.pop("samples")
+    buffer["samples"] = [
+        {**dict(zip(table.dtype.names, row.tolist(), strict=True)), "signal": signal}
+        for row, signal in zip(table, buffer.pop("signals"), strict=True)
+    ]
+    return write_archive(head, arrays)
+
+
 def test_a_run_state_round_trips_exactly() -> None:
     state = _filled_state()
     data = state.to_bytes()
@@ -135,8 +162,8 @@ def test_a_state_of_the_previous_version_is_refused_with_how_to_rerun() -> None:
     ``lh_step`` and ``rating``): such a state is refused, never half-read."""
     from shared_autonomy.policy.archive import read_archive, write_archive
 
-    assert RUN_STATE_VERSION == 2
-    head, arrays = read_archive(_filled_state().to_bytes(), "test")
+    assert RUN_STATE_VERSION == 3
+    head, arrays = read_archive(_version_2(_filled_state()), "test")
     columns = head["buffer"]["episode"]["columns"]
     assert "lh_step" in columns and "rating" in columns and "episode" not in columns
     columns["episode"], columns["satisfaction"] = columns.pop("lh_step"), columns.pop("rating")
@@ -144,7 +171,7 @@ def test_a_state_of_the_previous_version_is_refused_with_how_to_rerun() -> None:
     with pytest.raises(CheckpointError) as refused:
         RunState.from_bytes(write_archive(head, arrays))
     message = str(refused.value)
-    assert "format_version = 1" in message and "reads format_version 2" in message
+    assert "format_version = 1" in message and "reads format_version 2 or 3" in message
     assert "rerun the study into a new database (another --db)" in message
 
 
@@ -210,3 +237,116 @@ def test_the_command_line_refuses_a_pickled_state_with_exit_2(
     assert main([*args, "--quiet"]) == 2
     err = capsys.readouterr().err
     assert "earlier shared-autonomy" in err and "new database" in err
+
+
+def _same_state(a: RunState, b: RunState) -> None:
+    assert a.policy.weights_sha256() == b.policy.weights_sha256()
+    assert a.policy.metadata == b.policy.metadata and a.sppo.state() == b.sppo.state()
+    assert a.buffer.config == b.buffer.config and a.buffer.counter == b.buffer.counter
+    assert len(a.buffer.retained) == len(b.buffer.retained)
+    for x, y in zip(a.buffer.retained, b.buffer.retained, strict=True):
+        assert (x.target, x.base, x.age, x.order, x.signal) == (
+            y.target,
+            y.base,
+            y.age,
+            y.order,
+            y.signal,
+        )
+        assert type(x.target) is type(y.target) and type(x.age) is type(y.age)
+        assert _fields(x.transition) == _fields(y.transition)
+    assert [_fields(t) for t in a.buffer.episode] == [_fields(t) for t in b.buffer.episode]
+
+
+def test_a_version_2_state_still_reads_as_the_same_state() -> None:
+    """Databases written before version 3 resume: their states read as the state itself."""
+    state = _filled_state()
+    again = RunState.from_bytes(_version_2(state))
+    _same_state(again, RunState.from_bytes(state.to_bytes()))
+    assert again.to_bytes() == state.to_bytes()
+
+
+def test_the_checkpoint_row_hashes_and_writes_the_policy_once_for_both_columns() -> None:
+    state = _filled_state()
+    sha, policy, data = state.checkpoint()
+    assert sha == state.policy.weights_sha256() and policy == state.policy.to_bytes()
+    assert data == state.to_bytes() == state.to_bytes(policy)
+    assert Policy.from_bytes(policy).weights_sha256() == sha
+
+
+def test_columns_of_mixed_or_numpy_types_read_back_as_json_gives_them() -> None:
+    """A field stacked into the ``scalars`` table only when every value is of one Python
+    type: numpy scalars and an int among floats take the JSON path, as in version 2."""
+    from shared_autonomy.policy.archive import read_archive
+
+    state = _filled_state()
+    odd = replace(_transition(5, Source.AUTONOMY), r2=np.float64(-1.0), r4=0)
+    huge = replace(_transition(6, Source.AUTONOMY), action=np.int64(2), step=2**70)
+    state.buffer.extend([odd, huge])
+    data = state.to_bytes()
+    head, _ = read_archive(data, "test")
+    episode = head["buffer"]["episode"]
+    assert {"r2", "r4", "action", "step"} <= set(episode["columns"])
+    assert {"r1", "reward", "cell", "terminated"} <= set(episode["scalars"])
+    again = RunState.from_bytes(data)
+    _same_state(again, RunState.from_bytes(_version_2(state)))
+    first, second = again.buffer.episode[-2:]
+    assert (type(first.r2), type(first.r4), type(second.action)) == (float, int, int)
+    assert second.step == 2**70
+
+
+def test_the_embedded_policy_is_read_as_an_archive_never_as_a_pickle(tmp_path: Path) -> None:
+    from shared_autonomy.policy.archive import read_archive, write_archive
+
+    head, arrays = read_archive(_filled_state().to_bytes(), "test")
+    target = tmp_path / "written-by-the-payload.txt"
+    for payload in (pickle.dumps(_WritesOnUnpickle(target)), _torch_file(tmp_path)):
+        arrays["policy"] = np.frombuffer(payload, dtype=np.uint8)
+        with pytest.raises(CheckpointError, match="policy"):
+            RunState.from_bytes(write_archive(head, arrays))
+    assert not target.exists()
+
+
+def _torch_file(tmp_path: Path) -> bytes:
+    import torch
+
+    torch.save({"weights": {}}, tmp_path / "policy.pt")
+    return (tmp_path / "policy.pt").read_bytes()
+
+
+def _contents(db: Path) -> dict[str, pd.DataFrame]:
+    from shared_autonomy.store import read_study_frames
+
+    volatile = {"id", "episode_id", "step_id", "update_id", "run_id", "started_at"}
+    volatile |= {"finished_at", "duration_s", "stats"}
+    frames = read_study_frames(str(db))
+    out = {}
+    for name in ("episodes", "steps", "updates", "checkpoints", "questionnaire"):
+        frame = frames[name].drop(columns=[c for c in frames[name] if c in volatile])
+        out[name] = frame.reset_index(drop=True)
+    return out
+
+
+def test_a_database_of_version_2_states_resumes_to_the_uninterrupted_study(
+    policy_path: str, tmp_path: Path
+) -> None:
+    """An existing database (states of version 2) stopped after its second episode continues,
+    from that state, to the study run without interruption."""
+    config = StudyConfig(participants=1, episodes=3, experiments=("EXP-5",), policy=policy_path)
+    whole, resumed = tmp_path / "whole.sqlite", tmp_path / "resumed.sqlite"
+    run_study(config, whole)
+    resumed.write_bytes(whole.read_bytes())
+    with closing(sqlite3.connect(resumed)) as con:
+        (last,) = con.execute("SELECT id FROM episode WHERE lh_step = 2").fetchone()
+        for table in ("step", "update", "checkpoint"):
+            con.execute(f'DELETE FROM "{table}" WHERE episode_id = ?', (last,))
+        con.execute("DELETE FROM episode WHERE id = ?", (last,))
+        con.execute("DELETE FROM questionnaire")
+        con.execute("UPDATE run SET status = 'running'")
+        for row_id, state in con.execute("SELECT id, state FROM checkpoint").fetchall():
+            old = _version_2(RunState.from_bytes(state))
+            con.execute("UPDATE checkpoint SET state = ? WHERE id = ?", (old, row_id))
+        con.commit()
+    run_study(config, resumed)
+    left, right = _contents(resumed), _contents(whole)
+    for name, frame in left.items():
+        pd.testing.assert_frame_equal(frame, right[name], check_dtype=False, obj=name)

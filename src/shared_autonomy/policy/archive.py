@@ -20,6 +20,7 @@ shared_autonomy.policy.archive.CheckpointError: demo archive is a Python pickle,
 
 from __future__ import annotations
 
+import functools
 import io
 import json
 import zipfile
@@ -90,15 +91,20 @@ def read_archive(data: bytes, what: str) -> tuple[dict[str, Any], dict[str, NDAr
     return header, arrays
 
 
-def check_format(header: Mapping[str, Any], name: str, version: int, what: str, fix: str) -> None:
-    """Refuse a header of another format, or of another version of this one."""
+def check_format(
+    header: Mapping[str, Any], name: str, version: int | tuple[int, ...], what: str, fix: str
+) -> None:
+    """Refuse a header of another format, or of a version of this one not in ``version``
+    (one version, or the tuple of those still read)."""
     if header.get("format") != name:
         raise CheckpointError(f"{what} is not a {name} archive (field 'format' should be {name!r})")
+    versions = (version,) if isinstance(version, int) else version
     found = header.get("format_version")
-    if found != version:
+    if isinstance(found, bool) or found not in versions:
+        shown = " or ".join(str(v) for v in versions)
         raise CheckpointError(
             f"{what} has format_version = {found!r}; this version of shared-autonomy reads "
-            f"format_version {version}: {fix}"
+            f"format_version {shown}: {fix}"
         )
 
 
@@ -107,6 +113,22 @@ def _text_array(text: str) -> NDArray[np.uint8]:
 
 
 def _npy(array: NDArray[Any]) -> bytes:
+    """The ``.npy`` file of a numeric or boolean array (format 1.0, C order): what
+    ``np.save`` writes, from a header made once per dtype and shape (numpy's ``write_array``
+    formats it anew and streams the data through an iterator, several times slower for the
+    small arrays a checkpoint holds)."""
+    array = np.asarray(array)
+    if array.dtype.hasobject:  # what write_array(allow_pickle=False) refuses too
+        raise CheckpointError(
+            f"an array of dtype {array.dtype} cannot be stored: it needs a pickle"
+        )
+    return _npy_header(array.dtype, array.shape) + np.ascontiguousarray(array).tobytes()
+
+
+@functools.lru_cache(maxsize=512)
+def _npy_header(dtype: np.dtype[Any], shape: tuple[int, ...]) -> bytes:
     out = io.BytesIO()
-    np.lib.format.write_array(out, np.asarray(array), allow_pickle=False)
+    descr = np.lib.format.dtype_to_descr(dtype)
+    header = {"descr": descr, "fortran_order": False, "shape": shape}
+    np.lib.format.write_array_header_1_0(out, header)
     return out.getvalue()

@@ -1,13 +1,16 @@
 """The state a study run resumes from, stored with each episode: data, never code.
 
 After every episode the runner stores a :class:`RunState` in the episode's ``checkpoint``
-row: the policy (its checkpoint header and weights, :mod:`shared_autonomy.policy.checkpoint`),
-the shared PPO (:meth:`SharedPPO.state`: settings and update count) and the shared rollout
-buffer (settings, insertion counter, the current episode and the retained samples with their
-targets, priorities and ages). It is one explicit archive
+row: the policy (its checkpoint file, :mod:`shared_autonomy.policy.checkpoint`, as one
+``uint8`` member ``policy``), the shared PPO (:meth:`SharedPPO.state`: settings and update
+count) and the shared rollout buffer (settings, insertion counter, the current episode and the
+retained samples with their targets, priorities and ages). It is one explicit archive
 (:mod:`shared_autonomy.policy.archive`): arrays plus a JSON header with
-:data:`RUN_STATE_VERSION`, read with ``allow_pickle=False``. Resuming a database someone
-else wrote therefore runs nothing it holds.
+:data:`RUN_STATE_VERSION`, read with ``allow_pickle=False``, the embedded policy file too.
+Resuming a database someone else wrote therefore runs nothing it holds.
+:meth:`RunState.checkpoint` gives the whole ``checkpoint`` row, the policy hashed and written
+once for both its columns. States of version 2 (the policy's header and weights spread over
+the state's own header and ``policy/…`` arrays) are still read.
 
 Databases written before this format hold a Python pickle there; they are refused
 unread (:class:`~shared_autonomy.policy.CheckpointError`, telling how to rerun).
@@ -21,9 +24,11 @@ unread (:class:`~shared_autonomy.policy.CheckpointError`, telling how to rerun).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from enum import Enum
+from itertools import chain
+from operator import attrgetter
 from typing import Any
 
 import numpy as np
@@ -37,14 +42,18 @@ from shared_autonomy.policy.archive import (
     read_archive,
     write_archive,
 )
-from shared_autonomy.policy.checkpoint import policy_from_parts, policy_parts
+from shared_autonomy.policy.checkpoint import policy_from_parts, policy_parts, policy_to_bytes
 from shared_autonomy.policy.network import Policy
 from shared_autonomy.sppo import SharedPPO
 from shared_autonomy.transitions import Source, Transition
 
 RUN_STATE_FORMAT = "shared-autonomy-run-state"
-#: Version of the run-state layout; a state of another version is refused.
-RUN_STATE_VERSION = 2
+#: Version of the run-state layout written now; a state of a version not in
+#: :data:`READ_VERSIONS` is refused.
+RUN_STATE_VERSION = 3
+#: Versions still read: 2 held the policy as ``policy/…`` arrays and a ``policy`` header entry.
+READ_VERSIONS = (2, 3)
+_FIX = "rerun the study into a new database (another --db)"
 
 #: Why a pickled state is refused, and what to do instead.
 PICKLED_STATE = (
@@ -63,31 +72,44 @@ class RunState:
     sppo: SharedPPO
     buffer: SharedRolloutBuffer
 
-    def to_bytes(self) -> bytes:
-        """The archive stored in the ``checkpoint.state`` column."""
-        policy_header, policy_arrays = policy_parts(self.policy)
-        arrays = {f"policy/{name}": array for name, array in policy_arrays.items()}
+    def checkpoint(self) -> tuple[str, bytes, bytes]:
+        """The ``checkpoint`` row's ``(sha256, policy, state)``: the policy's weights hash, its
+        checkpoint file (what :meth:`Policy.to_bytes` gives) and :meth:`to_bytes`; the policy
+        is hashed and written once, for both."""
+        header, arrays = policy_parts(self.policy)
+        policy_file = write_archive(header, arrays)
+        return str(header["sha256"]), policy_file, self.to_bytes(policy_file)
+
+    def to_bytes(self, policy_file: bytes | None = None) -> bytes:
+        """The archive stored in the ``checkpoint.state`` column; ``policy_file`` is the
+        policy's checkpoint file when the caller has it already (see :meth:`checkpoint`)."""
+        if policy_file is None:
+            policy_file = policy_to_bytes(self.policy)
         buffer = self.buffer
         episode, episode_arrays = _encode(buffer.episode)
         retained, retained_arrays = _encode([r.transition for r in buffer.retained])
+        arrays = {"policy": np.frombuffer(policy_file, dtype=np.uint8)}
         arrays |= {f"episode/{k}": v for k, v in episode_arrays.items()}
         arrays |= {f"retained/{k}": v for k, v in retained_arrays.items()}
-        samples = [
-            {"target": r.target, "base": r.base, "age": r.age, "order": r.order,
-             "signal": None if r.signal is None else r.signal.value}
-            for r in buffer.retained
-        ]  # fmt: skip
+        arrays["samples"] = _table(
+            {
+                "target": np.array([r.target for r in buffer.retained], dtype=np.float64),
+                "base": np.array([r.base for r in buffer.retained], dtype=np.float64),
+                "age": np.array([r.age for r in buffer.retained], dtype=np.int64),
+                "order": np.array([r.order for r in buffer.retained], dtype=np.int64),
+            }
+        )
+        signals = [None if r.signal is None else r.signal.value for r in buffer.retained]
         header = {
             "format": RUN_STATE_FORMAT,
             "format_version": RUN_STATE_VERSION,
-            "policy": policy_header,
             "sppo": self.sppo.state(),
             "buffer": {
                 "config": buffer.config.to_dict(),
                 "counter": buffer.counter,
                 "episode": episode,
                 "retained": retained,
-                "samples": samples,
+                "signals": signals,
             },
         }
         return write_archive(header, arrays)
@@ -103,30 +125,32 @@ class RunState:
         if is_pickle(data):
             raise CheckpointError(PICKLED_STATE)
         header, arrays = read_archive(data, what)
-        check_format(
-            header,
-            RUN_STATE_FORMAT,
-            RUN_STATE_VERSION,
-            what,
-            "rerun the study into a new database (another --db)",
-        )
+        check_format(header, RUN_STATE_FORMAT, READ_VERSIONS, what, _FIX)
         try:
             return cls(
-                policy_from_parts(header["policy"], _under(arrays, "policy"), f"{what}'s policy"),
+                _policy(header, arrays, f"{what}'s policy"),
                 SharedPPO.from_state(header["sppo"]),
                 _buffer(header["buffer"], arrays),
             )
         except (KeyError, TypeError, ValueError, IndexError) as error:
             raise CheckpointError(
-                f"{what} is incomplete or malformed ({type(error).__name__}: {error}); rerun "
-                "the study into a new database (another --db)"
+                f"{what} is incomplete or malformed ({type(error).__name__}: {error}); {_FIX}"
             ) from None
+
+
+def _policy(header: Mapping[str, Any], arrays: Mapping[str, NDArray[Any]], what: str) -> Policy:
+    """The state's policy: its embedded checkpoint file (version 3), read as an archive only
+    (never as torch's format), or its header entry and ``policy/…`` arrays (version 2)."""
+    if header["format_version"] == 2:
+        return policy_from_parts(header["policy"], _under(arrays, "policy"), what)
+    policy_header, policy_arrays = read_archive(arrays["policy"].tobytes(), what)
+    return policy_from_parts(policy_header, policy_arrays, what)
 
 
 def _buffer(header: Mapping[str, Any], arrays: Mapping[str, NDArray[Any]]) -> SharedRolloutBuffer:
     episode = _decode(header["episode"], _under(arrays, "episode"))
     items = _decode(header["retained"], _under(arrays, "retained"))
-    samples = header["samples"]
+    samples = _samples(header, arrays)
     if len(samples) != len(items):
         raise ValueError(f"{len(samples)} retained samples for {len(items)} transitions")
     retained = [
@@ -144,6 +168,18 @@ def _buffer(header: Mapping[str, Any], arrays: Mapping[str, NDArray[Any]]) -> Sh
     return SharedRolloutBuffer.restore(config, episode, retained, int(header["counter"]))
 
 
+def _samples(header: Mapping[str, Any], arrays: Mapping[str, NDArray[Any]]) -> list[Any]:
+    """The retained samples' ``target``, ``base``, ``age``, ``order`` and ``signal``, one
+    mapping each: a table and a list of signals (version 3), or JSON objects (version 2)."""
+    if "samples" in header:
+        return list(header["samples"])
+    columns = _untable(arrays["samples"])
+    columns["signal"] = header["signals"]
+    if len(columns["signal"]) != len(columns["target"]):
+        raise ValueError(f"{len(columns['signal'])} signals for {len(columns['target'])} samples")
+    return [dict(zip(columns, row, strict=True)) for row in zip(*columns.values(), strict=True)]
+
+
 def _under(arrays: Mapping[str, NDArray[Any]], prefix: str) -> dict[str, NDArray[Any]]:
     start = f"{prefix}/"
     return {k[len(start) :]: v for k, v in arrays.items() if k.startswith(start)}
@@ -151,22 +187,91 @@ def _under(arrays: Mapping[str, NDArray[Any]], prefix: str) -> dict[str, NDArray
 
 def _encode(transitions: Sequence[Transition]) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
     """Transitions by field: array fields stacked (one row each, with a ``.present`` mask
-    where some are ``None``), the others as JSON columns with how to rebuild them."""
+    where some are ``None``); the fields whose values are of one type throughout (see
+    :func:`_typed`) as the named fields of one table ``scalars``, listed in the header; the
+    others as JSON columns with how to rebuild them. Binary rather than JSON, most numbers
+    are neither printed nor parsed."""
     columns: dict[str, list[Any]] = {}
     kinds: dict[str, str] = {}
+    scalars: dict[str, NDArray[Any]] = {}
     arrays: dict[str, NDArray[Any]] = {}
-    for name in (f.name for f in fields(Transition)) if transitions else ():
-        values = [getattr(t, name) for t in transitions]
-        given = [v for v in values if v is not None]
-        if given and isinstance(given[0], np.ndarray):
-            fill = np.zeros_like(given[0])
+    for name in _FIELDS if transitions else ():
+        values = list(map(attrgetter(name), transitions))
+        first = next((v for v in values if v is not None), None)
+        if isinstance(first, np.ndarray):
+            present = [v is not None for v in values]
+            fill = np.zeros_like(first)
             arrays[name] = np.stack([fill if v is None else v for v in values])
-            if len(given) < len(values):
-                arrays[f"{name}.present"] = np.array([v is not None for v in values])
+            if not all(present):
+                arrays[f"{name}.present"] = np.array(present)
             continue
-        kinds[name] = _kind(given[0]) if given else "plain"
-        columns[name] = [_plain(v) for v in values]
-    return {"n": len(transitions), "columns": columns, "kinds": kinds}, arrays
+        typed = _typed(values)
+        if typed is not None:
+            scalars[name] = typed
+            continue
+        kinds[name] = "plain" if first is None else _kind(first)
+        columns[name] = values if _all_json(values) else [_plain(v) for v in values]
+    if scalars:
+        arrays["scalars"] = _table(scalars)
+    header = {"n": len(transitions), "columns": columns, "kinds": kinds, "scalars": [*scalars]}
+    return header, arrays
+
+
+_FIELDS = tuple(f.name for f in fields(Transition))
+
+_DTYPES: dict[type, type[np.generic]] = {bool: np.bool_, int: np.int64, float: np.float64}
+"""The array type of a column whose values are all of one of these Python types (exactly:
+``.tolist()`` gives back values of that type)."""
+
+
+def _typed(values: Sequence[Any]) -> NDArray[Any] | None:
+    """``values`` as one array when they are all of one type of :data:`_DTYPES`, or all tuples
+    of one length of ``int`` (rows of an ``int64`` matrix); ``None`` for any other column."""
+    types = set(map(type, values))
+    if len(types) != 1:
+        return None
+    (kind,) = types
+    if kind is tuple:
+        if len(set(map(len, values))) != 1 or set(map(type, chain(*values))) != {int}:
+            return None
+        kind = int
+    if kind not in _DTYPES:
+        return None
+    try:
+        return np.array(values, dtype=_DTYPES[kind])
+    except OverflowError:  # an int beyond int64 stays a JSON number
+        return None
+
+
+def _table(columns: Mapping[str, NDArray[Any]]) -> NDArray[Any]:
+    """Equally long columns as one structured array, a named field each (a matrix column as a
+    field of that row shape): one archive member, read back without a pickle."""
+    n = len(next(iter(columns.values())))
+    table = np.empty(n, dtype=[(name, a.dtype, a.shape[1:]) for name, a in columns.items()])
+    for name, column in columns.items():
+        table[name] = column
+    return table
+
+
+def _untable(table: NDArray[Any]) -> dict[str, list[Any]]:
+    """The columns of a :func:`_table`, as Python values (a row-shaped field as tuples)."""
+    if table.dtype.names is None or table.ndim != 1:
+        raise ValueError(f"a table must be a 1-d structured array, not {table.dtype}")
+    columns: dict[str, list[Any]] = {}
+    for name in table.dtype.names:
+        values = table[name].tolist()
+        columns[name] = [tuple(v) for v in values] if table.dtype[name].shape else values
+    return columns
+
+
+_JSON_TYPES = frozenset({bool, int, float, str, type(None)})
+"""Types JSON writes and reads back as they are (exactly these: ``np.float64`` is a float
+subclass, and is converted)."""
+
+
+def _all_json(values: Iterable[Any]) -> bool:
+    """True when every value is of one of :data:`_JSON_TYPES` (most columns are)."""
+    return _JSON_TYPES.issuperset(map(type, values))
 
 
 def _kind(value: object) -> str:
@@ -177,6 +282,13 @@ def _kind(value: object) -> str:
 
 def _plain(value: Any) -> Any:
     """``value`` as JSON keeps it: enums by value, tuples as lists, numpy scalars as Python."""
+    kind = type(value)
+    if kind in _JSON_TYPES:
+        return value
+    if kind is tuple and _all_json(value):
+        return value  # JSON writes it as a list
+    if kind is dict and set(map(type, value)) <= {str} and _all_json(value.values()):
+        return value
     if isinstance(value, Enum):
         return value.value
     if isinstance(value, tuple | list):
@@ -197,8 +309,13 @@ def _decode(header: Mapping[str, Any], arrays: Mapping[str, NDArray[Any]]) -> li
         name: [None if v is None else rebuild[header["kinds"][name]](v) for v in values]
         for name, values in header["columns"].items()
     }
+    if header.get("scalars"):  # version 2 has none
+        table = _untable(arrays["scalars"])
+        if sorted(table) != sorted(header["scalars"]):
+            raise ValueError(f"the scalars table holds {sorted(table)}, not {header['scalars']}")
+        columns |= table
     for name, array in arrays.items():
-        if not name.endswith(".present"):
+        if name != "scalars" and not name.endswith(".present"):
             present = arrays.get(f"{name}.present", np.ones(n, dtype=bool))
             columns[name] = [array[i].copy() if present[i] else None for i in range(n)]
     if any(len(values) != n for values in columns.values()):

@@ -24,8 +24,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from sqlalchemy import (
+    Connection,
     Engine,
     create_engine,
     delete,
@@ -41,6 +41,7 @@ from sqlalchemy.orm import Session
 
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.store import schema
+from shared_autonomy.store.rows import FINISH_EPISODE, insert_steps, update_row
 from shared_autonomy.store.upgrade import ADDED_EPISODE_COLUMNS as ADDED_EPISODE_COLUMNS
 from shared_autonomy.store.upgrade import upgrade
 from shared_autonomy.store.url import database_url as database_url
@@ -118,6 +119,10 @@ class StudyStore:
             raise ConfigError(
                 f"{shown} is not a study database ({error.orig}): give the file `study` wrote"
             ) from None
+
+        self._pending: dict[int, dict[str, Any]] = {}
+        """Episodes begun ``deferred``, by placeholder id: their rows as far as known."""
+        self._pending_id = 0
 
     def close(self) -> None:
         self.engine.dispose()
@@ -228,20 +233,29 @@ class StudyStore:
                 ).all()
             )
 
-    def begin_episode(self, run_id: int, lh_step: int, seed: int) -> int:
-        with self.session() as s:
-            row = schema.Episode(run_id=run_id, lh_step=lh_step, seed=seed, status="running")
-            s.add(row)
-            s.flush()
-            return row.id
+    def begin_episode(self, run_id: int, lh_step: int, seed: int, deferred: bool = False) -> int:
+        """The id of the episode's ``running`` row, committed now (steps are then added as
+        they happen, :meth:`add_steps`). ``deferred`` (an episode written whole, as a
+        simulated participant's is) inserts nothing: the id is a placeholder (negative) and
+        :meth:`finish_episode` inserts the complete row with everything else, in one
+        transaction; a crash mid-episode then leaves nothing to discard."""
+        row = {"run_id": run_id, "lh_step": lh_step, "seed": seed, "started_at": schema.now()}
+        if deferred:
+            self._pending_id -= 1
+            self._pending[self._pending_id] = row
+            return self._pending_id
+        with self.engine.begin() as connection:  # Core, not the ORM: once per episode
+            return _insert_episode(connection, row)
 
     def add_steps(self, episode_id: int, transitions: Sequence[Transition]) -> None:
         """Insert one protocol step's records and commit them."""
-        if not transitions:
-            return
-        rows = [_step_row(episode_id, t) for t in transitions]
-        with self.engine.begin() as connection:  # Core, not the ORM: this is the hot path
-            connection.execute(insert(schema.Step), rows)
+        if episode_id in self._pending:
+            raise ValueError(
+                f"episode {episode_id} was begun deferred: its steps go to finish_episode"
+            )
+        if transitions:
+            with self.engine.begin() as connection:
+                insert_steps(connection, episode_id, transitions)
 
     def finish_episode(
         self,
@@ -254,34 +268,25 @@ class StudyStore:
         """Metrics, update statistics and checkpoint of an episode, in one transaction, with
         ``steps`` (the episode's records, when they were not committed step by step)."""
         sha, policy_bytes, state = checkpoint
-        with self.session() as s:
+        finished = {"status": "complete", "finished_at": datetime.now(UTC), **vars(metrics)}
+        key, pending = episode_id, self._pending.get(episode_id)
+        # SQLAlchemy Core on one connection, statements compiled once: the ORM's unit of work
+        # cost more than the SQL itself (issue 17).
+        with self.engine.begin() as connection:
+            if pending is None:
+                connection.execute(FINISH_EPISODE, {"episode_key": episode_id, **finished})
+            else:
+                episode_id = _insert_episode(connection, pending | finished)
             if steps:
-                s.execute(insert(schema.Step), [_step_row(episode_id, t) for t in steps])
+                insert_steps(connection, episode_id, steps)
             if update_stats is not None:
-                s.add(
-                    schema.Update(
-                        episode_id=episode_id,
-                        accepted=bool(update_stats["accepted"]),
-                        epochs=int(update_stats["epochs"]),
-                        n_samples=int(update_stats["n_samples"]),
-                        policy_loss=float(update_stats["policy_loss"]),
-                        value_loss=float(update_stats["value_loss"]),
-                        approx_kl=float(update_stats["approx_kl"]),
-                        clip_fraction=float(update_stats["clip_fraction"]),
-                        duration_s=float(update_stats["duration_s"]),
-                        stats=_jsonable(update_stats),
-                    )
-                )
-            s.add(
-                schema.Checkpoint(
-                    episode_id=episode_id, sha256=sha, policy=policy_bytes, state=state
-                )
+                connection.execute(insert(schema.Update), update_row(episode_id, update_stats))
+            connection.execute(
+                insert(schema.Checkpoint),
+                {"episode_id": episode_id, "sha256": sha, "policy": policy_bytes, "state": state},
             )
-            s.execute(
-                update(schema.Episode)
-                .where(schema.Episode.id == episode_id)
-                .values(status="complete", finished_at=datetime.now(UTC), **asdict(metrics))
-            )
+        if pending is not None:
+            del self._pending[key]
 
     def last_state(self, run_id: int) -> tuple[int, bytes] | None:
         """``(lh_step, state)`` of the run's last complete episode, or ``None``; ``state`` is
@@ -329,6 +334,13 @@ class StudyStore:
             }
 
 
+def _insert_episode(connection: Connection, row: dict[str, Any]) -> int:
+    key = connection.execute(insert(schema.Episode), row).inserted_primary_key
+    if key is None:
+        raise RuntimeError(f"the database gave no id for the episode {row}")
+    return int(key[0])
+
+
 def _canonical(value: Any) -> str:
     """A value as stored JSON would give it back (tuples as lists, keys sorted)."""
     return json.dumps(value, sort_keys=True, default=str)
@@ -342,47 +354,3 @@ def _first_difference(stored: Any, wanted: Any, path: str = "") -> str:
             if _canonical(a) != _canonical(b):
                 return _first_difference(a, b, f"{path}.{key}" if path else str(key))
     return f"{{{path}: {stored!r}}}, not {{{path}: {wanted!r}}}"
-
-
-def _step_row(episode_id: int, t: Transition) -> dict[str, Any]:
-    mask_bits = int(sum(1 << a for a, ok in enumerate(np.asarray(t.mask)) if ok))
-    return {
-        "episode_id": episode_id,
-        "step": t.step,
-        "source": t.source.value,
-        "proposed_by": None if t.proposed_by is None else t.proposed_by.value,
-        "cell_r": t.cell[0],
-        "cell_theta": t.cell[1],
-        "action": t.action,
-        "behaviour_prob": float(t.behaviour_prob),
-        "r1": float(t.r1),
-        "r2": float(t.r2),
-        "r3": float(t.r3),
-        "r4": float(t.r4),
-        "reward": float(t.reward),
-        "override": bool(t.override),
-        "rating": int(t.rating),
-        "direct_action": t.direct_action,
-        "goal_r": None if t.goal is None else int(t.goal[0]),
-        "goal_theta": None if t.goal is None else int(t.goal[1]),
-        "terminated": bool(t.terminated),
-        "truncated": bool(t.truncated),
-        "mask": mask_bits,
-        "probs": [float(p) for p in t.probs],
-        "prior": [float(p) for p in (t.prior if t.prior is not None else t.probs)],
-        "likelihood": None if t.likelihood is None else [float(p) for p in t.likelihood],
-        "obs": np.asarray(t.obs, dtype="<f4").tobytes(),
-        "next_obs": np.asarray(t.next_obs, dtype="<f4").tobytes(),
-    }
-
-
-def _jsonable(values: dict[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in values.items():
-        if isinstance(value, bool | int | str) or value is None:
-            out[key] = value
-        elif isinstance(value, float | np.floating):
-            out[key] = float(value) if np.isfinite(value) else None
-        else:
-            out[key] = str(value)
-    return out

@@ -1,0 +1,133 @@
+"""The rows an episode writes: its steps, its update, its completion, built for one insert each.
+
+A step row holds every field of a :class:`~shared_autonomy.transitions.Transition` (the
+permissible actions as bits, the probabilities as JSON lists, the observations as float32
+bytes). On SQLite, the default, the rows go to the driver directly (:func:`insert_steps`).
+
+>>> sorted(update_row(7, {"accepted": True, "epochs": 2, "n_samples": 40, "policy_loss": 0.5,
+...     "value_loss": 0.25, "approx_kl": 0.01, "clip_fraction": 0.0, "duration_s": 0.1,
+...     "stop_reason": None, "entropy": float("nan")})["stats"].items())[:3]
+[('accepted', True), ('approx_kl', 0.01), ('clip_fraction', 0.0)]
+>>> json_text([0.25, 0.5]) == json.dumps([0.25, 0.5])
+True
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Sequence
+from operator import itemgetter
+from typing import Any
+
+import numpy as np
+from sqlalchemy import Connection, bindparam, insert, update
+
+from shared_autonomy.store import schema
+from shared_autonomy.transitions import Transition
+
+FINISH_EPISODE = update(schema.Episode).where(schema.Episode.id == bindparam("episode_key"))
+"""Sets the columns its parameters name on episode ``episode_key`` (compiled once)."""
+
+STEP_COLUMNS = tuple(c.name for c in schema.Step.__table__.columns if not c.primary_key)
+
+
+def insert_steps(
+    connection: Connection, episode_id: int, transitions: Sequence[Transition]
+) -> None:
+    """Insert the rows of ``transitions``. SQLite's driver takes the values as they are (the
+    JSON columns as their text), so they go to it directly: SQLAlchemy's processing of every
+    parameter of every row cost three times the insert itself (issue 17). Other databases get
+    SQLAlchemy's insert; the rows are the same."""
+    if connection.dialect.name != "sqlite":
+        connection.execute(insert(schema.Step), [step_row(episode_id, t) for t in transitions])
+        return
+    quote = connection.dialect.identifier_preparer.quote
+    names = ", ".join(map(quote, STEP_COLUMNS))
+    places = ", ".join("?" * len(STEP_COLUMNS))
+    sql = f"INSERT INTO {quote(schema.Step.__tablename__)} ({names}) VALUES ({places})"
+    values = itemgetter(*STEP_COLUMNS)
+    connection.exec_driver_sql(
+        sql, [values(step_row(episode_id, t, json_text)) for t in transitions]
+    )
+
+
+def json_text(value: Any) -> str:
+    """``json.dumps(value)`` (what SQLAlchemy stores in a JSON column), sooner for ``None``
+    and for a list of finite floats: JSON writes each as its ``repr``."""
+    if value is None:
+        return "null"
+    if type(value) is list and all(type(v) is float and math.isfinite(v) for v in value):
+        return f"[{', '.join(map(float.__repr__, value))}]"
+    return json.dumps(value)
+
+
+def _as_is(value: Any) -> Any:
+    return value
+
+
+def step_row(
+    episode_id: int, t: Transition, json_column: Callable[[Any], Any] = _as_is
+) -> dict[str, Any]:
+    """The step row of ``t``; ``json_column`` makes a JSON column's value what is bound
+    (SQLAlchemy takes the value, a bare driver its text)."""
+    mask_bits = sum(1 << a for a, ok in enumerate(np.asarray(t.mask).tolist()) if ok)
+    return {
+        "episode_id": episode_id,
+        "step": t.step,
+        "source": t.source.value,
+        "proposed_by": None if t.proposed_by is None else t.proposed_by.value,
+        "cell_r": t.cell[0],
+        "cell_theta": t.cell[1],
+        "action": t.action,
+        "behaviour_prob": float(t.behaviour_prob),
+        "r1": float(t.r1),
+        "r2": float(t.r2),
+        "r3": float(t.r3),
+        "r4": float(t.r4),
+        "reward": float(t.reward),
+        "override": bool(t.override),
+        "rating": int(t.rating),
+        "direct_action": t.direct_action,
+        "goal_r": None if t.goal is None else int(t.goal[0]),
+        "goal_theta": None if t.goal is None else int(t.goal[1]),
+        "terminated": bool(t.terminated),
+        "truncated": bool(t.truncated),
+        "mask": mask_bits,
+        "probs": json_column(_floats(t.probs)),
+        "prior": json_column(_floats(t.prior if t.prior is not None else t.probs)),
+        "likelihood": json_column(None if t.likelihood is None else _floats(t.likelihood)),
+        "obs": np.asarray(t.obs, dtype="<f4").tobytes(),
+        "next_obs": np.asarray(t.next_obs, dtype="<f4").tobytes(),
+    }
+
+
+def _floats(values: Any) -> list[float]:
+    return np.asarray(values, dtype=np.float64).tolist()  # type: ignore[no-any-return]
+
+
+def update_row(episode_id: int, stats: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "episode_id": episode_id,
+        "accepted": bool(stats["accepted"]),
+        "epochs": int(stats["epochs"]),
+        "n_samples": int(stats["n_samples"]),
+        "policy_loss": float(stats["policy_loss"]),
+        "value_loss": float(stats["value_loss"]),
+        "approx_kl": float(stats["approx_kl"]),
+        "clip_fraction": float(stats["clip_fraction"]),
+        "duration_s": float(stats["duration_s"]),
+        "stats": _jsonable(stats),
+    }
+
+
+def _jsonable(values: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in values.items():
+        if isinstance(value, bool | int | str) or value is None:
+            out[key] = value
+        elif isinstance(value, float | np.floating):
+            out[key] = float(value) if np.isfinite(value) else None
+        else:
+            out[key] = str(value)
+    return out
