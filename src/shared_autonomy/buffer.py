@@ -133,6 +133,17 @@ def human_signals(transition: Transition) -> tuple[Signal, ...]:
     return tuple(found)
 
 
+def _may_signal(transition: Transition) -> bool:
+    """False only for a transition that carries no human signal (a quick look, for the
+    many steps the person neither rated nor overrode; :func:`human_signals` decides)."""
+    return bool(
+        transition.override
+        or transition.rating != 0
+        or transition.source is Source.HUMAN
+        or transition.source is Source.OVERRIDDEN
+    )
+
+
 _DEFAULT_BASE = {
     Signal.OVERRIDE: 1.0,
     Signal.EXPERT_ACTION: 1.0,
@@ -326,9 +337,11 @@ class SharedRolloutBuffer:
             )
         for item in self.retained:
             item.age += 1
-        for transition, target in zip(transitions, targets, strict=True):
+        for transition, target in zip(transitions, targets.tolist(), strict=True):
+            if not _may_signal(transition):
+                continue
             base, signal = self.config.base_of(transition)
-            if base <= 0.0 or not math.isfinite(float(target)):
+            if base <= 0.0 or not math.isfinite(target):
                 continue
             self.retained.append(
                 Retained(transition, float(target), base, order=self._counter, signal=signal)
@@ -354,10 +367,10 @@ class SharedRolloutBuffer:
         return priority_weights(self.retained, self.config)
 
     def _evict(self) -> None:
-        ageing = self.config.ageing
-        kept = [r for r in self.retained if r.priority(ageing) >= self.config.min_priority]
+        ageing, floor = self.config.ageing, self.config.min_priority
+        kept = [(p, r) for r in self.retained if (p := r.priority(ageing)) >= floor]
         if len(kept) > self.config.capacity:
             # Highest priority first, newest first among equals; then back to age order.
-            kept.sort(key=lambda r: (-r.priority(ageing), -r.order))
-            kept = sorted(kept[: self.config.capacity], key=lambda r: r.order)
-        self.retained = kept
+            kept.sort(key=lambda pr: (-pr[0], -pr[1].order))
+            kept = sorted(kept[: self.config.capacity], key=lambda pr: pr[1].order)
+        self.retained = [r for _, r in kept]

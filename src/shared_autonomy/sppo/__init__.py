@@ -46,7 +46,7 @@ the policy on the shared rollout buffer and returns :class:`UpdateStats`:
 
 The per-minibatch work runs on a small engine of its own (:mod:`.engine`) rather than torch
 autograd: flat float32 parameters and a hand-written backward pass, compiled with numba
-(:mod:`shared_autonomy._kernels`), one call per pass for every minibatch's gradient, norm
+(:mod:`shared_autonomy.sppo._fast`), one call per pass for every minibatch's gradient, norm
 clip and Adam step. With minibatches of 5 the cost of autograd is dispatch, not arithmetic;
 the engine is about 18× faster on the same steps (an update of 330 samples in about 20 ms,
 see ``bench/update_latency.py``). Its gradients equal torch autograd's on the same loss

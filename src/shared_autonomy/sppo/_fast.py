@@ -5,7 +5,8 @@ The networks are the flat parameter vector and layer tables of :mod:`shared_auto
 (rows ``(n_in, n_out, weight offset, bias offset)``, weights row-major, ``x @ W``). A minibatch
 goes through each layer together: the parameters stay the same within a minibatch, so each
 weight row is read once for all of its samples, and a layer's gradient is summed in a small
-block that stays in cache. Every sum runs in the order of a sample-by-sample pass (each
+block that stays in cache; the terms of zero inputs (most of an encoded observation) are
+skipped where that is exact. Every sum runs in the order of a sample-by-sample pass (each
 output from its bias in input order; each gradient from 0 in sample order), so the result
 is the same to the bit as one sample at a time.
 
@@ -82,9 +83,13 @@ def _forward(theta: Any, layers: I64, relu: bool, acts: Any, n: int) -> None:
         for s in range(n):
             for j in range(n_out):
                 out[s, j] = bias[j]
+        # Most of an encoded observation is 0 (about 90 % in the paper layout).
+        sparse = k == 0 and _zero_terms_vanish(w, bias)
         for i in range(n_in):
             for s in range(n):
                 xi = inp[s, i]
+                if sparse and xi == 0.0:
+                    continue
                 for j in range(n_out):
                     out[s, j] += xi * w[i, j]
         if k < last:
@@ -94,12 +99,33 @@ def _forward(theta: Any, layers: I64, relu: bool, acts: Any, n: int) -> None:
 
 
 @_inline
+def _zero_terms_vanish(w: Any, bias: Any) -> bool:
+    """Whether skipping a zero input leaves every output of the layer as it is, bit for
+    bit: its weights are finite (``0 · w = ±0``) and no bias is −0 (a sum that starts at +0
+    or non-zero never becomes −0, and adding ±0 to it changes nothing)."""
+    total = 0.0
+    for i in range(w.shape[0]):
+        for j in range(w.shape[1]):
+            total += w[i, j] * 0.0  # 0 unless some weight is inf or NaN (one vector pass)
+    if not math.isfinite(total):
+        return False
+    for j in range(bias.shape[0]):
+        if bias[j] == 0.0 and math.copysign(1.0, bias[j]) < 0.0:
+            return False
+    return True
+
+
+@_inline
 def _backward(
     theta: Any, layers: I64, relu: bool, acts: Any, up: Any, below: Any, grad: Any, n: int
 ) -> None:
     """Write into ``grad`` a tower's gradient on the rows of ``acts`` as :func:`_forward`
     left them, given ``up[:n]`` (the loss gradient on the tower's outputs; overwritten, as
-    is ``below``)."""
+    is ``below``).
+
+    A zero input adds nothing to its weights' gradient (they start at +0) and is skipped;
+    that is exact while ``up`` is finite, and a non-finite ``up`` makes the layer's bias
+    gradient non-finite in any case (the step is refused either way)."""
     for k in range(layers.shape[0] - 1, -1, -1):
         n_in, n_out, w_at, b_at = layers[k, 0], layers[k, 1], layers[k, 2], layers[k, 3]
         w = theta[w_at : w_at + n_in * n_out].reshape((n_in, n_out))
@@ -116,6 +142,8 @@ def _backward(
                 grad_w[i, j] = 0.0
             for s in range(n):
                 hi = h_in[s, i]
+                if hi == 0.0:
+                    continue
                 for j in range(n_out):
                     grad_w[i, j] += hi * up[s, j]
         if k == 0:
