@@ -266,7 +266,10 @@ class StudyStore:
         steps: Sequence[Transition] = (),
     ) -> None:
         """Metrics, update statistics and checkpoint of an episode, in one transaction, with
-        ``steps`` (the episode's records, when they were not committed step by step)."""
+        ``steps`` (the episode's records, when they were not committed step by step) and, for
+        an episode begun ``deferred``, its ``episode`` row. ``checkpoint`` is ``(sha256,
+        policy, state)``, as :meth:`RunState.checkpoint
+        <shared_autonomy.store.checkpoint.RunState.checkpoint>` gives it."""
         sha, policy_bytes, state = checkpoint
         finished = {"status": "complete", "finished_at": datetime.now(UTC), **vars(metrics)}
         key, pending = episode_id, self._pending.get(episode_id)
