@@ -481,6 +481,23 @@ def test_a_non_finite_gradient_stops_the_pass_before_its_step() -> None:
     assert policy.weights_sha256() == digest
 
 
+def test_a_zero_input_is_skipped_only_where_that_is_exact() -> None:
+    """The compiled pass skips the terms of zero inputs (most of an observation), but not
+    when a weight is not finite: 0 · inf is NaN, and the step must be refused as a
+    sample-by-sample pass would refuse it."""
+    policy = Policy(47, seed=0)
+    episode = override_episode(policy, 0, Action.R, Action.F)
+    ppo = SharedPPO()
+    adv, targets = ppo.advantages(policy, episode)
+    batch = update_samples(ppo.config, policy, episode, adv, targets, [])
+    batch.obs[:, 5] = 0.0
+    finite = Engine(policy, ppo.config)
+    assert finite.epoch(batch, np.arange(batch.size))[:2] == (3, True)
+    poisoned = Engine(policy, ppo.config)
+    poisoned.weight(poisoned.actor[0])[5, 0] = np.inf
+    assert poisoned.epoch(batch, np.arange(batch.size))[:2] == (0, False)
+
+
 def _poison_obs(episode: list[Transition], k: int) -> list[Transition]:
     t = episode[k]
     obs = np.array(t.obs, copy=True)

@@ -108,12 +108,11 @@ def columns(config: SPPOConfig, transitions: Sequence[Transition]) -> Columns:
 def _plausible(cols: Columns) -> bool:
     """:func:`check_behaviour`'s test on all of ``cols`` at once (False: look closer)."""
     mu, action, mask = cols.behaviour_prob, cols.action, cols.mask
-    if mask.shape != (cols.size, 4):
+    if mask.shape != (cols.size, 4) or not ((action >= 0) & (action < 4)).all():
         return False
-    with np.errstate(invalid="ignore"):
-        bad_mu = np.isfinite(mu) & ~((mu > 0.0) & (mu <= 1.0 + 1e-9))
-    allowed = mask[np.arange(cols.size), np.clip(action, 0, 3)]
-    return not bad_mu.any() and bool(((action >= 0) & (action < 4) & allowed).all())
+    # NaN passes (it is left to the update's non-finite guard); ±inf is looked at closer.
+    outside = (mu <= 0.0) | (mu > 1.0 + 1e-9)
+    return not outside.any() and bool(mask[np.arange(cols.size), action].all())
 
 
 def update_samples(
