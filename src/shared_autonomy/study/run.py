@@ -173,12 +173,12 @@ def _run_episode(
     """One LH step: the episode, then the long-horizon update (where ``learns``), the metrics
     and the checkpoint in one transaction. With ``per_step`` (a real person at the console)
     every protocol step is committed as it happens; a simulated participant's episode is
-    deterministic given its seeds, so its steps go in with the metrics, in the same
-    transaction — a crash mid-episode leaves only the episode's ``running`` row, which the
-    resumed run deletes and replays, exactly as a half-written one. Without
+    deterministic given its seeds, so the episode's row, its steps, metrics, update and
+    checkpoint go in together, in one transaction at its end (``begin_episode(deferred=True)``):
+    a crash mid-episode leaves nothing of it, and the resumed run replays it. Without
     ``record_steps`` a simulated episode's steps are not stored at all."""
     policy, sppo, buffer = state.policy, state.sppo, state.buffer
-    episode_id = store.begin_episode(run_id, lh_step, seed)
+    episode_id = store.begin_episode(run_id, lh_step, seed, deferred=not per_step)
     session.reset(seed=seed, lh_step=lh_step)
     while not session.done:
         records = session.step()
@@ -187,7 +187,7 @@ def _run_episode(
     result = session.result()
     session.operator.end_episode(result.success)
     stats = sppo.update(policy, buffer, result.transitions).as_dict() if learns else None
-    checkpoint = (policy.weights_sha256(), policy.to_bytes(), state.to_bytes())
+    checkpoint = state.checkpoint()
     steps = () if per_step or not record_steps else result.transitions
     store.finish_episode(episode_id, metrics_of(result), stats, checkpoint, steps)
 
