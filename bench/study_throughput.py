@@ -2,7 +2,8 @@
 
 The full protocol of the default study — the `paper` layout, EXP-1..EXP-5 × 10 episodes, the
 long-horizon update after every episode, every episode's metrics, update and checkpoint in
-the study database — with 4 simulated participants (200 episodes; ``--quick``: 1, 50), run:
+the study database — with its 10 simulated participants (500 episodes; ``--quick``: 2, 100),
+run:
 
 - **baseline**: the code as it was when issue 17 was filed (commit ``BASELINE``, extracted
   with ``git archive`` into a temporary folder; every protocol step its own transaction);
@@ -12,9 +13,12 @@ the study database — with 4 simulated participants (200 episodes; ``--quick``:
 
 Each configuration runs in a fresh Python process, after a warm-up study in that process (so
 numba's cache load and the imports are not timed; a pool's worker start-up is timed, as the
-user waits for it). Then the wall time of a power analysis of 4 participant counts × 20
-replicates of the default study is projected from the ``--steps none`` rate with 2 workers:
-each replicate runs the largest count (24), so 20 × 24 × 50 = 24,000 episodes.
+user waits for it: about 5 s of a 500-episode study here). Then the wall time of a power
+analysis of 4 participant counts × 20 replicates of the default study is projected from the
+``--steps none`` rate, one process per core: each replicate runs the largest count (24), so
+20 × 24 × 50 = 24,000 episodes, and ``power --workers 2`` keeps its two processes for every
+replicate (it pays the start-up once, and the per-replicate tests besides, which the
+projection leaves out).
 
 Targets (issue 17): ≥ 100 episodes/s on 2 cores with the database, ≥ 4× the baseline side by
 side, and that power analysis in ≤ 10 minutes.
@@ -95,11 +99,11 @@ def measure(source: Path, participants: int, workers: int, steps: str) -> dict[s
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--quick", action="store_true", help="1 participant (50 episodes)")
+    parser.add_argument("--quick", action="store_true", help="2 participants (100 episodes)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON last")
-    parser.add_argument("--participants", type=int, help="simulated participants (default 4)")
+    parser.add_argument("--participants", type=int, help="simulated participants (default 10)")
     args = parser.parse_args()
-    participants = args.participants or (1 if args.quick else 4)
+    participants = args.participants or (2 if args.quick else 10)
     now = ROOT / "src"
     rows: list[tuple[str, int, dict[str, float]]] = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -130,7 +134,7 @@ def main() -> None:
         "steps_none_episodes_per_s": rate[("now, --steps none", 1)],
         "steps_none_episodes_per_s_workers2": rate[("now, --steps none", 2)],
     }
-    figures["power_projected_s"] = POWER_EPISODES / figures["steps_none_episodes_per_s_workers2"]
+    figures["power_projected_s"] = POWER_EPISODES / (2 * figures["steps_none_episodes_per_s"])
     best = max(figures["episodes_per_s"], figures["episodes_per_s_workers2"])
     print(f"target ≥ 100 episodes/s on 2 cores with the database: {best:.1f}, "
           f"{'met' if best >= 100 else 'NOT met'}")  # fmt: skip
@@ -139,7 +143,7 @@ def main() -> None:
               f"{'met' if best >= 4 * base else 'NOT met'}")  # fmt: skip
     projected = figures["power_projected_s"]
     verdict = "met" if projected <= 600 else "NOT met"
-    print(f"projected power analysis (4 counts × 20 replicates, --steps none, 2 workers): "
+    print(f"projected power analysis (4 counts × 20 replicates, --steps none, 2 cores): "
           f"{projected / 60:.1f} min, target ≤ 10 min: {verdict}")  # fmt: skip
     if args.json:
         print(json.dumps({k: None if v is None else round(v, 2) for k, v in figures.items()}))
