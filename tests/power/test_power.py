@@ -97,7 +97,7 @@ TINY = StudyConfig(experiments=("EXP-1", "EXP-5"), episodes=2)
 @pytest.fixture(scope="module")
 def first_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, PowerConfig, str]:
     out = tmp_path_factory.mktemp("power")
-    config = PowerConfig(TINY, participants=(3, 2), replicates=2, steps="none")
+    config = PowerConfig(TINY, participants=(3, 2), replicates=2, steps="none", keep_databases=True)
     outcome = run_power(config, out)
     assert outcome.ran == 2
     return out, config, (out / "power.json").read_text()
@@ -160,6 +160,10 @@ def test_rerun_continues_and_extends(first_run: tuple[Path, PowerConfig, str]) -
     more = run_power(PowerConfig(TINY, participants=(2, 3), replicates=3, steps="none"), out)
     assert more.ran == 2
     assert json.loads(record.read_text()) == before
+    # Without keep_databases a replicate's database goes once its record is written.
+    folder = out / "replicates"
+    assert (folder / "r001.sqlite").exists()  # read back, not rerun
+    assert not (folder / "r002.sqlite").exists() and not (folder / "r003.sqlite").exists()
     assert json.loads((out / "power.json").read_text())["replicates"] == 3
 
 

@@ -48,6 +48,11 @@ def add_parser(commands: Any) -> None:
         default="all",
         help="store every protocol step of each replicate (all) or only what the tests read",
     )
+    parser.add_argument(
+        "--keep-databases",
+        action="store_true",
+        help="keep each replicate's study database (default: removed once its tests are stored)",
+    )
     parser.add_argument("--out", default="runs/power", help="output folder (default runs/power)")
     parser.add_argument("--workers", type=int, default=1, help="replicates at once (default 1)")
     parser.add_argument(
@@ -80,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
         steps=args.steps,
         hypotheses=hypotheses,
         pairs=args.pairs,
+        keep_databases=args.keep_databases,
     )
     print(
         f"power analysis: {config.replicates} replicates × participants "

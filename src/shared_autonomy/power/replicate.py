@@ -5,7 +5,9 @@ A replicate runs the protocol with the largest participant count into its own da
 analyses its first ``n`` participants for every count ``n`` with the same pipeline as
 ``shared-autonomy analyze`` (RM-ANOVA, Holm-corrected post-hoc tests, the hypotheses'
 verdicts) and stores which tests came out significant in ``replicates/r007.json``. That file
-is written last, atomically: a replicate either has it, and is finished, or is rerun.
+is written last, atomically: a replicate either has it, and is finished, or is rerun. Then the
+database is removed (unless ``keep_databases``): the record is the replicate's result, and its
+``seed`` remakes the study (``shared-autonomy study --seed SEED --participants N ...``).
 """
 
 from __future__ import annotations
@@ -85,6 +87,9 @@ def run_replicate(spec: ReplicateSpec) -> dict[str, Any]:
     data = study_from_frames(read_study_frames(spec.db, steps=False), spec.db)
     record = replicate_record(spec.config, data, spec.index, study.seed)
     write_atomically(spec.record, record)
+    if not spec.config.keep_databases:
+        for suffix in ("", "-wal", "-shm", "-journal"):
+            Path(spec.db + suffix).unlink(missing_ok=True)
     return record
 
 
