@@ -13,19 +13,18 @@ run:
 
 Each configuration runs in a fresh Python process, after a warm-up study in that process (so
 numba's cache load and the imports are not timed; a pool's worker start-up is timed, as the
-user waits for it: about 5 s of a 500-episode study here). Then the wall time of a power
-analysis of 4 participant counts × 20 replicates of the default study is projected from the
-``--steps none`` rate, one process per core: each replicate runs the largest count (24), so
-20 × 24 × 50 = 24,000 episodes, and ``power --workers 2`` keeps its two processes for every
-replicate (it pays the start-up once, and the per-replicate tests besides, which the
-projection leaves out).
+user waits for it: about 5 s of a 500-episode study here). Then (not with ``--quick``) the
+power analysis the issue names — 4 participant counts (6, 10, 16, 24) × 20 replicates of the
+default study, ``--steps none``, ``--workers 2`` — is timed on its first 2 replicates through
+``run_power`` itself (each replicate runs the largest count, 24 × 50 = 1,200 episodes, then its
+tests) and extrapolated to 20 (× 10: the pool's start-up counted ten times, so an upper bound).
 
 Targets (issue 17): ≥ 100 episodes/s on 2 cores with the database, ≥ 4× the baseline side by
 side, and that power analysis in ≤ 10 minutes.
 
 ``--json`` prints one object on the last line: ``episodes_per_s``, ``episodes_per_s_workers2``,
 ``baseline_episodes_per_s``, ``steps_none_episodes_per_s``,
-``steps_none_episodes_per_s_workers2``, ``power_projected_s``.
+``steps_none_episodes_per_s_workers2``, ``power_projected_s`` (``null`` with ``--quick``).
 
     python bench/study_throughput.py [--quick] [--json] [--participants N]
 """
@@ -45,8 +44,19 @@ from pathlib import Path
 BASELINE = "ea2ba95^"
 """The last commit before the fast path (ea2ba95 put a simulated episode in one transaction)."""
 ROOT = Path(__file__).resolve().parent.parent
-POWER_EPISODES = 20 * 24 * 50
-"""Episodes of the power analysis the target names: 20 replicates × 24 participants × 50."""
+POWER_COUNTS, POWER_REPLICATES, POWER_TIMED = (6, 10, 16, 24), 20, 2
+"""The power analysis the target names, and how many of its replicates the benchmark times."""
+
+POWER = r"""
+import json, sys, tempfile, time
+from shared_autonomy.power import PowerConfig, run_power
+counts, timed = tuple(json.loads(sys.argv[1])), int(sys.argv[2])
+config = PowerConfig(participants=counts, replicates=timed, steps="none")
+with tempfile.TemporaryDirectory() as tmp:
+    start = time.perf_counter()
+    run_power(config, tmp, workers=2)
+    print(json.dumps({"wall_s": time.perf_counter() - start}))
+"""
 
 MEASURE = r"""
 import json, sys, tempfile, time, inspect
@@ -97,6 +107,19 @@ def measure(source: Path, participants: int, workers: int, steps: str) -> dict[s
     return figures
 
 
+def power_wall(source: Path) -> float:
+    """Seconds of the target's power analysis, from its first replicates timed."""
+    env = {**os.environ, "PYTHONPATH": str(source)}
+    args = [json.dumps(POWER_COUNTS), str(POWER_TIMED)]
+    done = subprocess.run(
+        [sys.executable, "-c", POWER, *args], capture_output=True, text=True, env=env, check=False
+    )
+    if done.returncode != 0:
+        raise SystemExit(f"power measurement failed:\n{done.stderr}")
+    wall = float(json.loads(done.stdout.strip().splitlines()[-1])["wall_s"])
+    return wall * POWER_REPLICATES / POWER_TIMED
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="2 participants (100 episodes)")
@@ -127,24 +150,26 @@ def main() -> None:
             f"{f['episodes_per_s']:>9.1f}{ratio:>8}"
         )
     rate = {(label, w): f["episodes_per_s"] for label, w, f in rows}
-    figures = {
+    figures: dict[str, float | None] = {
         "episodes_per_s": rate[("now, --steps all", 1)],
         "episodes_per_s_workers2": rate[("now, --steps all", 2)],
         "baseline_episodes_per_s": base,
         "steps_none_episodes_per_s": rate[("now, --steps none", 1)],
         "steps_none_episodes_per_s_workers2": rate[("now, --steps none", 2)],
     }
-    figures["power_projected_s"] = POWER_EPISODES / (2 * figures["steps_none_episodes_per_s"])
-    best = max(figures["episodes_per_s"], figures["episodes_per_s_workers2"])
+    figures["power_projected_s"] = None if args.quick else power_wall(now)
+    best = max(rate[("now, --steps all", 1)], rate[("now, --steps all", 2)])
     print(f"target ≥ 100 episodes/s on 2 cores with the database: {best:.1f}, "
           f"{'met' if best >= 100 else 'NOT met'}")  # fmt: skip
     if base:
         print(f"target ≥ 4× the baseline side by side: {best / base:.2f}×, "
               f"{'met' if best >= 4 * base else 'NOT met'}")  # fmt: skip
     projected = figures["power_projected_s"]
-    verdict = "met" if projected <= 600 else "NOT met"
-    print(f"projected power analysis (4 counts × 20 replicates, --steps none, 2 cores): "
-          f"{projected / 60:.1f} min, target ≤ 10 min: {verdict}")  # fmt: skip
+    if projected is not None:
+        verdict = "met" if projected <= 600 else "NOT met"
+        print(f"power analysis (4 counts × 20 replicates, --steps none, --workers 2), its first "
+              f"{POWER_TIMED} replicates timed × {POWER_REPLICATES // POWER_TIMED}: "
+              f"{projected / 60:.1f} min, target ≤ 10 min: {verdict}")  # fmt: skip
     if args.json:
         print(json.dumps({k: None if v is None else round(v, 2) for k, v in figures.items()}))
 
