@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from console_kit import lab_study
+from console_kit import api_state, lab_study
 
 from shared_autonomy.channels import Moment, Signals
+from shared_autonomy.console import Console
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.operators import ScriptedOperator
 from shared_autonomy.store import StudyStore, read_study_frames
@@ -82,3 +84,17 @@ def test_human_keys_are_stable_and_apart_from_simulated_indices() -> None:
     assert human_key("123456789") == HUMAN_KEY_BASE + 0xCBF43926  # CRC-32's check value
     assert human_key("H01") == human_key("H01") != human_key("H02")
     assert min(human_key(n) for n in ("A", "B", "H01")) >= HUMAN_KEY_BASE
+
+
+def test_a_report_left_by_an_earlier_session_is_not_offered(
+    make_console: Callable[..., Console], tmp_path: Path
+) -> None:
+    """Each database has its own report folder, and the page links a report only once this
+    console has written it: the previous participant's report is never shown."""
+    db = tmp_path / "lab" / "study.sqlite"
+    stale = tmp_path / "lab" / "study-report" / "report.html"
+    stale.parent.mkdir(parents=True)
+    stale.write_text("<html>another participant's report</html>", encoding="utf-8")
+    console = make_console("EXP-5", db=db)
+    assert console.settings.report_dir == stale.parent
+    assert api_state(console)["report"] is None

@@ -45,6 +45,8 @@ def test_serve_prints_a_tokened_loopback_url_and_serves_until_interrupted(
             if line.startswith("open: "):
                 break
         assert lines[0] == "participant 'H09': EXP-5 × 1 episodes, layout 'lab'", lines
+        report = tmp_path / "console-report"  # the report folder of this database only
+        assert f"report: {report} (written when the participant has finished)" in lines
         url = lines[-1].removeprefix("open: ")
         assert url.startswith("http://127.0.0.1:") and "/?token=" in url
         api = url.replace("/?token=", "/api/state?token=")

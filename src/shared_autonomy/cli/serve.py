@@ -71,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
     if done:
         print("resuming: " + ", ".join(f"{e} {n}/{config.episodes} done" for e, n in done.items()))
     print(f"database: {args.db}")
+    print(f"report: {console.settings.report_dir} (written when the participant has finished)")
     if args.host not in LOOPBACK:
         print(
             f"warning: bound to {args.host}: anyone who can reach this address and has the "

@@ -2,11 +2,14 @@
 
 >>> from shared_autonomy.console.launch import default_report_dir
 >>> default_report_dir("runs/console/study.sqlite").as_posix()
-'runs/console/report'
+'runs/console/study-report'
+>>> default_report_dir("postgresql://me@lab/replication").as_posix()
+'report-replication'
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -18,16 +21,19 @@ from .app import create_app
 from .security import ConsoleConfig
 from .server import ConsoleServer, bind
 from .web_operator import WebOperator
-from .worker import REPORT_URL, ParticipantWorker
+from .worker import ParticipantWorker
 
 
 def default_report_dir(db: str | Path) -> Path:
-    """``report/`` beside a database file; ``report/`` in the working folder for a URL."""
+    """The report folder of one database: ``<name>-report/`` beside a database file,
+    ``report-<database name>/`` in the working folder for a server URL. One per database, so
+    that two studies in one folder never share (or show each other's) report."""
     text = str(db)
     if "://" in text and not text.startswith("sqlite:///"):
-        return Path("report")
+        name = text.rsplit("/", 1)[-1].split("?", 1)[0] or "study"
+        return Path(f"report-{re.sub(r'[^A-Za-z0-9._-]', '_', name)}")
     path = Path(text.removeprefix("sqlite:///"))
-    return path.parent / "report"
+    return path.parent / f"{path.stem}-report"
 
 
 @dataclass
@@ -88,8 +94,8 @@ def build_console(
     settings = ConsoleConfig(host=host, port=int(sock.getsockname()[1]), report_dir=report)
     if token is not None:
         settings = replace(settings, token=token)
-    if (report / "report.html").is_file():
-        operator.set_report(REPORT_URL)
+    # The link appears when this console writes the report: one left by an earlier session
+    # (another participant's) is not offered.
     worker = ParticipantWorker(specs, operator, report)
     app = create_app(operator, settings, worker)
     return Console(settings, operator, worker, ConsoleServer(app, sock), specs, done)
