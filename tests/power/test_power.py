@@ -174,3 +174,15 @@ def test_other_settings_in_the_same_folder_are_refused(
     other = PowerConfig(TINY.with_overrides(seed=5), participants=(2, 3), replicates=2)
     with pytest.raises(ConfigError, match="holds a power analysis with other settings"):
         run_power(other, out)
+
+
+@pytest.mark.parametrize("backend", ["process", "ray"])
+def test_parallel_engines_give_the_serial_figures(
+    first_run: tuple[Path, PowerConfig, str], backend: str, tmp_path: Path
+) -> None:
+    if backend == "ray":
+        pytest.importorskip("ray")
+    _, config, text = first_run
+    outcome = run_power(config, tmp_path / backend, workers=2, backend=backend)
+    assert outcome.ran == 2
+    assert (tmp_path / backend / "power.json").read_text() == text
