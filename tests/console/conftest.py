@@ -32,12 +32,16 @@ def make_console(policy_file: str, tmp_path: Path) -> Iterator[ConsoleFactory]:
     started: list[Console] = []
 
     def make(
-        *experiments: str, episodes: int = 1, participant: str = "H01", db: Path | None = None
+        *experiments: str,
+        episodes: int = 1,
+        participant: str = "H01",
+        db: Path | None = None,
+        token: str | None = None,
     ) -> Console:
         target = db or tmp_path / f"study-{len(started)}" / "study.sqlite"
         target.parent.mkdir(parents=True, exist_ok=True)
         config = lab_study(policy_file, experiments or ("EXP-5",), episodes)
-        console = build_console(config, target, participant, port=0).start()
+        console = build_console(config, target, participant, port=0, token=token).start()
         started.append(console)
         return console
 

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import stat
+import time
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 from console_kit import api_state, lab_study
 
-from shared_autonomy.channels import Moment, Signals
+from shared_autonomy.channels import Moment, Prompt, Signals
 from shared_autonomy.console import Console
+from shared_autonomy.console.launch import stored_token, token_file
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.operators import ScriptedOperator
 from shared_autonomy.store import StudyStore, read_study_frames
@@ -98,3 +101,53 @@ def test_a_report_left_by_an_earlier_session_is_not_offered(
     console = make_console("EXP-5", db=db)
     assert console.settings.report_dir == stale.parent
     assert api_state(console)["report"] is None
+
+
+class _Interrupted(Exception):
+    """The console stopping mid-episode (a crash, Ctrl-C, a power cut)."""
+
+
+class _StopsAfter(ScriptedOperator):
+    def __init__(self, prompts: int) -> None:
+        super().__init__()
+        self.left = prompts
+
+    def respond(self, prompt: Prompt) -> Signals:
+        if self.left == 0:
+            raise _Interrupted
+        self.left -= 1
+        return super().respond(prompt)
+
+
+def test_a_replayed_episode_is_announced_on_the_page(
+    make_console: Callable[..., Console], policy_file: str, tmp_path: Path
+) -> None:
+    db = tmp_path / "lab" / "study.sqlite"
+    db.parent.mkdir()
+    store, _, specs = prepare_human(lab_study(policy_file, ("EXP-5",), 1), db, "H01")
+    store.close()
+    with pytest.raises(_Interrupted):  # three prompts answered, committed, then the stop
+        execute_run(specs[0], operator=_StopsAfter(3), questionnaire=lambda _: {})
+    store = StudyStore(db)
+    assert store.incomplete_lh_steps(specs[0].run_id) == [0]
+    store.close()
+    console = make_console("EXP-5", db=db)
+    deadline = time.monotonic() + 60
+    while not (state := api_state(console))["notice"] and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert state["notice"].startswith("Episode 1 was interrupted when the console stopped")
+    assert state["lh_step"] == 0
+
+
+def test_keep_token_reuses_one_token_per_database(
+    make_console: Callable[..., Console], tmp_path: Path
+) -> None:
+    db = tmp_path / "lab" / "study.sqlite"
+    first = stored_token(db)
+    assert stored_token(db) == first and len(first) >= 16
+    path = token_file(db)
+    assert path == tmp_path / "lab" / "study.token"
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600
+    assert stored_token(tmp_path / "other.sqlite") != first
+    console = make_console("EXP-5", db=db, token=first)
+    assert console.settings.token == first and api_state(console)["participant"] == "H01"

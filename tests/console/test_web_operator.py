@@ -12,6 +12,7 @@ import pytest
 from shared_autonomy.channels import EXPERIMENTS, Signals
 from shared_autonomy.console import ConsoleClosed, WebOperator
 from shared_autonomy.env import FellerBuncherEnv, load_layout
+from shared_autonomy.operators.base import EpisodeStart
 from shared_autonomy.session import Session, UniformPolicy
 from shared_autonomy.transitions import Source
 
@@ -169,3 +170,25 @@ def test_questionnaire_waits_for_five_scores() -> None:
     asking.join(30)
     assert answers == [{1: 1, 2: 2, 3: 3, 4: 4, 5: 7}]
     assert op.submit_questionnaire(7, [1, 2, 3, 4, 7]) == "no questionnaire is open"
+
+
+def test_a_replayed_episode_carries_a_notice_until_it_ends() -> None:
+    layout = load_layout("lab")
+    op = WebOperator(layout)
+    objects = tuple(tuple(o) for o in layout.objects)
+    storage = tuple(layout.storage)
+
+    def begin(lh_step: int) -> None:
+        op.begin_episode(EpisodeStart("EXP-5", lh_step, 0, objects, storage))
+
+    op.expect_replay([1])
+    begin(0)
+    assert op.snapshot()["notice"] == ""
+    op.end_episode(True)
+    begin(1)
+    assert op.snapshot()["notice"].startswith("Episode 2 was interrupted when the console stopped")
+    op.end_episode(True)
+    assert op.snapshot()["notice"] == ""
+    begin(1)  # announced once: a later episode 2 (another run) is not a replay
+    assert op.snapshot()["notice"] == ""
+    op.close()

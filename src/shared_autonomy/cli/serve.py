@@ -44,6 +44,14 @@ def add_parser(commands: Any) -> None:
         help="the person's name or code in the database (default H01)",
     )
     parser.add_argument("--policy", metavar="CHECKPOINT", help="base policy checkpoint")
+    token = parser.add_mutually_exclusive_group()
+    token.add_argument("--token", help="the session token (at least 16 characters; default new)")
+    token.add_argument(
+        "--keep-token",
+        action="store_true",
+        help="keep one token for this database across restarts (stored beside it, mode 600), "
+        "so that an open page reconnects after a restart",
+    )
     parser.add_argument("--layout", help="shipped layout name or TOML file (default paper)")
     parser.set_defaults(run=run)
 
@@ -61,7 +69,15 @@ def run(args: argparse.Namespace) -> int:
     if args.experiment:
         experiments = (get_experiment(args.experiment).name,)
     config = config.with_overrides(experiments=experiments, layout=args.layout, policy=args.policy)
-    console = build_console(config, args.db, args.participant, host=args.host, port=args.port)
+    from shared_autonomy.console.launch import stored_token, token_file
+
+    token = args.token
+    if args.keep_token:
+        token = stored_token(args.db)
+        print(f"token kept in {token_file(args.db)}")
+    console = build_console(
+        config, args.db, args.participant, host=args.host, port=args.port, token=token
+    )
     name = args.participant.strip()
     print(
         f"participant {name!r}: {', '.join(config.experiments)} × {config.episodes} episodes, "

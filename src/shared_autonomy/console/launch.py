@@ -1,19 +1,24 @@
 """Put a console together: the person's runs, their operator, the server (``serve`` uses it).
 
->>> from shared_autonomy.console.launch import default_report_dir
+>>> from shared_autonomy.console.launch import default_report_dir, token_file
 >>> default_report_dir("runs/console/study.sqlite").as_posix()
 'runs/console/study-report'
 >>> default_report_dir("postgresql://me@lab/replication").as_posix()
 'report-replication'
+>>> token_file("runs/console/study.sqlite").as_posix(), token_file("postgresql://lab/s1").name
+('runs/console/study.token', 'console-s1.token')
 """
 
 from __future__ import annotations
 
+import os
 import re
+import secrets
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 from shared_autonomy.env.layout import load_layout
+from shared_autonomy.errors import ConfigError
 from shared_autonomy.study.config import StudyConfig
 from shared_autonomy.study.runner import RunSpec, prepare_human
 
@@ -34,6 +39,39 @@ def default_report_dir(db: str | Path) -> Path:
         return Path(f"report-{re.sub(r'[^A-Za-z0-9._-]', '_', name)}")
     path = Path(text.removeprefix("sqlite:///"))
     return path.parent / f"{path.stem}-report"
+
+
+def token_file(db: str | Path) -> Path:
+    """Where ``serve --keep-token`` keeps a database's console token: ``<name>.token`` beside
+    a database file, ``console-<database name>.token`` in the working folder for a URL."""
+    text = str(db)
+    if "://" in text and not text.startswith("sqlite:///"):
+        return Path(f"console-{default_report_dir(db).name.removeprefix('report-')}.token")
+    path = Path(text.removeprefix("sqlite:///"))
+    return path.with_name(f"{path.stem}.token")
+
+
+def stored_token(db: str | Path) -> str:
+    """The console token kept for ``db`` (made, readable by its owner only, on first use), so
+    that a restarted console accepts the pages opened before the restart."""
+    path = token_file(db)
+    try:
+        text = path.read_text(encoding="utf-8").strip()
+    except FileNotFoundError:
+        text = ""
+    except OSError as error:
+        raise ConfigError(f"--keep-token: cannot read {str(path)!r} ({error})") from None
+    if len(text) >= 16:
+        return text
+    token = secrets.token_urlsafe(24)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        descriptor = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(descriptor, "w", encoding="utf-8") as handle:
+            handle.write(token + "\n")
+    except OSError as error:
+        raise ConfigError(f"--keep-token: cannot write {str(path)!r} ({error})") from None
+    return token
 
 
 @dataclass
@@ -82,6 +120,8 @@ def build_console(
     Raises:
         ConfigError: a bad study setting, policy, database or address (names which).
     """
+    if token is not None and len(token) < 16:  # checked before anything is created
+        raise ConfigError(f"--token is {len(token)} characters: give at least 16")
     store, _, specs = prepare_human(config, db, participant)
     try:
         done = {s.experiment: len(store.completed_lh_steps(s.run_id)) for s in specs}

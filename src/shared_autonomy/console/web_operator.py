@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import queue
 import threading
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import asdict
 from typing import Any
 
@@ -100,6 +100,8 @@ class WebOperator:
         self._version = 0
         self._phase = "starting"
         self._message = "the console is starting"
+        self._notice = ""
+        self._replays: set[int] = set()
         self._closed = False
         self._prompt: Prompt | None = None
         self._prompt_id = 0
@@ -141,6 +143,13 @@ class WebOperator:
             self._prompt = None
             self._phase = "running"
             self._message = f"episode {start.lh_step + 1} begins: the robot is deciding"
+            self._notice = ""
+            if start.lh_step in self._replays:
+                self._replays.discard(start.lh_step)
+                self._notice = (
+                    f"Episode {start.lh_step + 1} was interrupted when the console stopped: it "
+                    "starts again from its first step, and its earlier steps are not kept."
+                )
             self._changed()
 
     def respond(self, prompt: Prompt) -> Signals:
@@ -170,6 +179,7 @@ class WebOperator:
     def end_episode(self, success: bool) -> None:
         with self._lock:
             self._prompt = None
+            self._notice = ""
             if success:  # every object is in storage and the end-effector unloaded there
                 storage = cell(self.layout.storage)
                 self._world = {**self._world, "cell": storage, "carried": 0, "remaining": []}
@@ -272,6 +282,12 @@ class WebOperator:
                 raise ConsoleClosed("the console was shut down while the questionnaire was open")
             return scores
 
+    def expect_replay(self, lh_steps: Iterable[int]) -> None:
+        """The next run replays these half-written episodes: the page will say so when each
+        begins again (``notice``), until it ends."""
+        with self._lock:
+            self._replays = {int(k) for k in lh_steps}
+
     def set_phase(self, phase: str, message: str) -> None:
         """Set the console's phase (one of :data:`PHASES`) and its message."""
         if phase not in PHASES:
@@ -316,6 +332,7 @@ class WebOperator:
             "version": self._version,
             "phase": self._phase,
             "message": self._message,
+            "notice": self._notice,
             "participant": self.participant,
             "experiment": None if experiment is None else experiment.name,
             "experiment_info": experiment_state(experiment),

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from shared_autonomy.channels import get_experiment
+from shared_autonomy.store.database import StudyStore
 from shared_autonomy.study.runner import RunSpec, execute_run
 
 from .web_operator import ConsoleClosed, RunInfo, WebOperator
@@ -25,6 +26,15 @@ log = logging.getLogger(__name__)
 
 #: Where the page finds the report (served by the console from the report folder).
 REPORT_URL = "report/report.html"
+
+
+def _interrupted(spec: RunSpec) -> list[int]:
+    """LH steps of the run's episodes that a stopped console left half-written."""
+    store = StudyStore(spec.db)
+    try:
+        return store.incomplete_lh_steps(spec.run_id)
+    finally:
+        store.close()
 
 
 class ParticipantWorker(threading.Thread):
@@ -60,6 +70,7 @@ class ParticipantWorker(threading.Thread):
                         learning=spec.config.lhft and experiment.lhft,
                     )
                 )
+                operator.expect_replay(_interrupted(spec))
                 execute_run(spec, operator=operator, questionnaire=operator.ask_questionnaire)
             note = self._report()
             operator.set_phase("done", "thank you: every experiment is complete" + note)

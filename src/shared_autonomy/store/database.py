@@ -223,6 +223,17 @@ class StudyStore:
             s.execute(update(schema.Run).where(schema.Run.id == run_id).values(status="running"))
             return len(ids)
 
+    def incomplete_lh_steps(self, run_id: int) -> list[int]:
+        """LH steps of the run's half-written episodes (what resuming deletes and replays)."""
+        with self.session() as s:
+            return list(
+                s.scalars(
+                    select(schema.Episode.lh_step)
+                    .where(schema.Episode.run_id == run_id, schema.Episode.status != "complete")
+                    .order_by(schema.Episode.lh_step)
+                ).all()
+            )
+
     def completed_lh_steps(self, run_id: int) -> list[int]:
         with self.session() as s:
             return list(

@@ -65,7 +65,7 @@
       sentFor = null;
       if (event.code === 1008) {
         closedForGood = true;
-        showConnection(`The console refused this page: ${event.reason || "policy violation"}. Open the URL that \`shared-autonomy serve\` printed.`);
+        showConnection(`The console refused this page: ${event.reason || "policy violation"}. If it was restarted, open the URL that \`shared-autonomy serve\` printed (serve --keep-token keeps one URL across restarts).`);
         render();
         return;
       }
@@ -373,7 +373,11 @@
     $("experiment-desc").textContent = state.experiment_info
       ? `${state.experiment_info.description} Direct actions: ${state.experiment_info.direct_windows}.`
       : "";
-    $("role").textContent = you.control ? "You hold control." : you.why;
+    $("role").textContent = closedForGood
+      ? "This page no longer operates the console."
+      : (you.control ? "You hold control." : you.why);
+    $("notice").textContent = state.notice || "";
+    $("notice").hidden = !state.notice;
     $("take-control").hidden = you.control || !you.greeted || (api.control && api.control.held) || closedForGood;
     const link = $("report-link");
     link.hidden = !state.report;
