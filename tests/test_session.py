@@ -157,6 +157,18 @@ def test_out_of_range_direct_action_after_override_rolls_back_the_whole_step() -
     assert session.transitions == []
 
 
+def test_the_overridden_direction_is_refused_as_the_direct_action() -> None:
+    """It would be stored both as the rejected proposal and as the expert's choice."""
+    session = _session("EXP-3", [Signals(override=True, rating=-1), Signals(direct_action=R)])
+    session.reset(seed=0)
+    with pytest.raises(SignalRefused, match="Right was just overridden here: give another"):
+        session.step()
+    assert session.transitions == [] and session.env.cell == (0, 0)
+    session.operator.script = [Signals(override=True, rating=-1), Signals(direct_action=L)]  # type: ignore[attr-defined]
+    over, chosen = session.step()
+    assert over.action == R and chosen.action == L and chosen.source is Source.HUMAN
+
+
 def test_direct_action_at_plan_start_opens_a_short_horizon_step_in_exp5() -> None:
     # The §7.1 situation: the human says L at [0, 0]; SHFT turns the proposal from R to L.
     session = _session("EXP-5", [Signals(direct_action=L)], moments=[Moment.PLAN_START])

@@ -145,6 +145,16 @@ class Prompt:
     """Actions already overridden at this state."""
 
 
+def overridden_reason(action: int) -> str:
+    """Why an overridden action cannot come back as the person's direct action: it would be
+    recorded both as rejected and as the expert's choice."""
+    name = ("Left", "Right", "Forward", "Back")[action]
+    return (
+        f"{name} was just overridden here: give another direction, or Continue for the "
+        "robot's next best action"
+    )
+
+
 def check_signals(signals: Signals, allowed: Allowed) -> str | None:
     """The reason ``signals`` are refused at a prompt that allows ``allowed``, or ``None``."""
     if signals.rating not in (-1, 0, 1):
@@ -168,8 +178,14 @@ def check_signals(signals: Signals, allowed: Allowed) -> str | None:
     return None
 
 
-def require(signals: Signals, allowed: Allowed, world: WorldView | None = None) -> Signals:
-    """Return ``signals`` if allowed (and a direct action is permissible), else raise."""
+def require(
+    signals: Signals,
+    allowed: Allowed,
+    world: WorldView | None = None,
+    overridden: tuple[int, ...] = (),
+) -> Signals:
+    """Return ``signals`` if allowed (and a direct action is permissible and not one the
+    person has just overridden at this state), else raise :class:`SignalRefused`."""
     reason = check_signals(signals, allowed)
     direct = signals.direct_action
     if reason is None and world is not None and direct is not None and not world.mask[direct]:
@@ -177,6 +193,8 @@ def require(signals: Signals, allowed: Allowed, world: WorldView | None = None) 
             f"direct action {Action(direct).name} is impermissible at cell {list(world.cell)}: "
             "it leaves the band"
         )
+    if reason is None and direct is not None and int(direct) in overridden:
+        reason = overridden_reason(int(direct))
     if reason is not None:
         raise SignalRefused(reason)
     return signals

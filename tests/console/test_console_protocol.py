@@ -150,6 +150,16 @@ def test_direction_windows_open_only_permissible_directions(moment: Moment) -> N
     )
 
 
+def test_the_direction_just_overridden_is_off_with_the_reason() -> None:
+    prompt = Prompt(
+        Moment.AFTER_OVERRIDE, Allowed(direct=True), WORLD, "EXP-3", 0, 0, proposal=1,
+        overridden=(1,),
+    )  # fmt: skip
+    states = button_states(prompt, EXPERIMENTS["EXP-3"], "")
+    assert enabled(states) == {"Forward", "Continue"}
+    assert states["Right"].hint.startswith("Right was just overridden here")
+
+
 def test_without_a_prompt_every_button_is_off_with_the_console_message() -> None:
     states = button_states(None, EXPERIMENTS["EXP-5"], "the robot is learning")
     assert enabled(states) == set()

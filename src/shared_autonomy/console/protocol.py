@@ -23,7 +23,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
-from shared_autonomy.channels import ExperimentConfig, Moment, Prompt
+from shared_autonomy.channels import ExperimentConfig, Moment, Prompt, overridden_reason
 from shared_autonomy.study.questionnaire import ITEMS, SCALE
 
 #: Longest message the console reads, bytes; anything longer is refused unread.
@@ -243,6 +243,8 @@ def button_states(
                 False,
                 f"{name} would leave the band at ring {world.cell[0]}, sector {world.cell[1]}",
             )
+        elif code in prompt.overridden:
+            states[name] = ButtonState(False, overridden_reason(code))
         else:
             states[name] = ButtonState(True)
     states["Continue"] = ButtonState(True)

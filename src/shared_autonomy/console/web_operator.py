@@ -211,7 +211,7 @@ class WebOperator:
                     "answered already or is out of date; answer the prompt shown now"
                 )
             try:
-                require(signals, prompt.allowed, prompt.world)
+                require(signals, prompt.allowed, prompt.world, prompt.overridden)
             except SignalRefused as refused:
                 return str(refused)
             self._counters.count(prompt, signals)

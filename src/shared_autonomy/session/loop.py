@@ -328,7 +328,7 @@ class Session:
             len(self.transitions) + len(self._pending),
             **shown,  # type: ignore[arg-type]
         )
-        return require(self.operator.respond(prompt), allowed, view)
+        return require(self.operator.respond(prompt), allowed, view, prompt.overridden)
 
     def world_view(self) -> WorldView:
         """The world as the operator sees it now."""
