@@ -175,14 +175,9 @@ def _describe(settings: SearchConfig, point: Evaluation) -> str:
 
 
 def _with_progress(settings: SearchConfig, search: Any) -> Any:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+    from shared_autonomy.cli.bars import progress_bars
 
-    with Progress(
-        "[progress.description]{task.description}",
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-    ) as bars:
+    with progress_bars() as bars:
         task = bars.add_task("evaluations", total=settings.max_evaluations)
 
         def seen(point: Evaluation) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from shared_autonomy.cli.study import add_protocol_arguments
 from shared_autonomy.errors import ConfigError
 
 
@@ -16,7 +17,7 @@ def add_parser(commands: Any) -> None:
             "Run the study protocol R times per participant count with simulated participants "
             "(independent seeds from --seed), analyse each replicate with the same RM-ANOVA / "
             "Holm pipeline as `analyze`, and report how often each hypothesis and test comes "
-            "out significant, with exact 95 %% intervals, beside the analytic RM-ANOVA power. "
+            "out significant, with exact 95 % intervals, beside the analytic RM-ANOVA power. "
             "Writes power.json, power.csv and power.png into --out. Rerun the same command to "
             "continue an interrupted analysis."
         ),
@@ -29,13 +30,7 @@ def add_parser(commands: Any) -> None:
     parser.add_argument("--replicates", type=int, default=20, help="studies per count (20)")
     parser.add_argument("--study", metavar="FILE", help="study settings (TOML), e.g. with the "
                         "[population] that `calibrate` wrote from pilot data")  # fmt: skip
-    parser.add_argument("--episodes", type=int, help="episodes per experiment, N_s (default 10)")
-    parser.add_argument(
-        "--experiments", help="which experiments, e.g. 1,5 or EXP-1,EXP-5 (default all five)"
-    )
-    parser.add_argument("--seed", type=int, help="seed every replicate's seed derives from (0)")
-    parser.add_argument("--layout", help="shipped layout name or TOML file (default paper)")
-    parser.add_argument("--policy", help="base policy checkpoint (default: the shipped one)")
+    add_protocol_arguments(parser, seed="seed every replicate's seed derives from (0)")
     parser.add_argument(
         "--hypotheses", default="H1a,H1b,H2", help="hypotheses drawn in the figure (all three)"
     )
@@ -105,16 +100,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _with_bar(config: Any, args: argparse.Namespace) -> Any:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
-
+    from shared_autonomy.cli.bars import progress_bars
     from shared_autonomy.power import run_power
 
-    with Progress(
-        "[progress.description]{task.description}",
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-    ) as bars:
+    with progress_bars() as bars:
         task = bars.add_task("replicates", total=config.replicates)
 
         def progress(done: int, total: int) -> None:

@@ -30,13 +30,7 @@ def add_parser(commands: Any) -> None:
     )
     parser.add_argument("--study", metavar="FILE", help="study settings (TOML); flags override it")
     parser.add_argument("--participants", type=int, help="simulated participants (default 10)")
-    parser.add_argument("--episodes", type=int, help="episodes per experiment, N_s (default 10)")
-    parser.add_argument(
-        "--experiments", help="which experiments, e.g. 1,5 or EXP-1,EXP-5 (default all five)"
-    )
-    parser.add_argument("--seed", type=int, help="study seed (default 0)")
-    parser.add_argument("--layout", help="shipped layout name or TOML file (default paper)")
-    parser.add_argument("--policy", help="base policy checkpoint (default: the shipped one)")
+    add_protocol_arguments(parser, seed="study seed (default 0)")
     parser.add_argument("--db", help="database path or URL (default OUT/study.sqlite)")
     parser.add_argument("--out", help="output folder (default runs/<timestamp>)")
     parser.add_argument("--workers", type=int, default=1, help="runs at once (default 1)")
@@ -53,6 +47,17 @@ def add_parser(commands: Any) -> None:
     parser.add_argument("--no-analysis", action="store_true", help="skip the analysis")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.set_defaults(run=run)
+
+
+def add_protocol_arguments(parser: argparse.ArgumentParser, seed: str) -> None:
+    """The flags that describe a study's protocol, shared by ``study`` and ``power``."""
+    parser.add_argument("--episodes", type=int, help="episodes per experiment, N_s (default 10)")
+    parser.add_argument(
+        "--experiments", help="which experiments, e.g. 1,5 or EXP-1,EXP-5 (default all five)"
+    )
+    parser.add_argument("--seed", type=int, help=seed)
+    parser.add_argument("--layout", help="shipped layout name or TOML file (default paper)")
+    parser.add_argument("--policy", help="base policy checkpoint (default: the shipped one)")
 
 
 def config_from_args(args: argparse.Namespace) -> StudyConfig:
@@ -117,18 +122,13 @@ def run(args: argparse.Namespace) -> int:
 
 def _progress(store: Any, specs: Sequence[RunSpec], done: Callable[[], bool]) -> None:
     """Progress bars per run in flight and overall, drawn by polling the database."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
     from sqlalchemy import func, select
 
+    from shared_autonomy.cli.bars import progress_bars
     from shared_autonomy.store import schema
 
     episodes = specs[0].config.episodes if specs else 0
-    with Progress(
-        "[progress.description]{task.description}",
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-    ) as bars:
+    with progress_bars() as bars:
         overall = bars.add_task("study", total=len(specs) * episodes)
         per_run: dict[int, Any] = {}
         names = {s.run_id: f"{s.participant.name} {s.experiment}" for s in specs}

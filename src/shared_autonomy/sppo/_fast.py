@@ -35,31 +35,20 @@ import math
 from typing import Any
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
+
+from shared_autonomy import _kernels
 
 I64 = NDArray[np.int64]
 
 _BETA1, _BETA2 = 0.9, 0.999
 """Adam's moment decay rates (torch's defaults)."""
 
-_FAST = {"reassoc", "contract"}
-"""Fast-math flags: sums may be reordered (vectorised) and multiply-adds fused. None of the
-flags that assume finite values: the update's guard must still see NaN and inf."""
-
-# ``error_model="numpy"``: a float division by zero gives inf/NaN instead of raising.
-_jit = njit(cache=True, error_model="numpy", fastmath=_FAST)
-_inline = njit(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
-
-
-@_inline
-def _activate(value: float, relu: bool) -> float:
-    if relu:
-        return value if value > 0.0 else 0.0
-    # tanh = (1 − e)/(1 + e), e = exp(−2|x|): within 4e-16 of libm's tanh (absolute).
-    e = math.exp(-2.0 * abs(value))
-    t = (1.0 - e) / (1.0 + e)
-    return t if value >= 0.0 else -t
+# The fast-math flags, the jit settings and the activation (tanh or ReLU) are the decision
+# kernel's, defined once there.
+_activate = _kernels._activate
+_jit = _kernels._jit
+_inline = _kernels._inline
 
 
 @_inline
