@@ -185,6 +185,8 @@ def test_a_replayed_episode_carries_a_notice_until_it_ends() -> None:
     begin(0)
     assert op.snapshot()["notice"] == ""
     op.end_episode(True)
+    world = op.snapshot()["world"]  # the episode ended at storage: no earlier cell's mask
+    assert world["cell"] == list(layout.storage) and world["mask"] is None
     begin(1)
     assert op.snapshot()["notice"].startswith("Episode 2 was interrupted when the console stopped")
     op.end_episode(True)

@@ -182,7 +182,9 @@ class WebOperator:
             self._notice = ""
             if success:  # every object is in storage and the end-effector unloaded there
                 storage = cell(self.layout.storage)
-                self._world = {**self._world, "cell": storage, "carried": 0, "remaining": []}
+                self._world = {
+                    **self._world, "cell": storage, "carried": 0, "remaining": [], "mask": None,
+                }  # no prompt at storage: no permissible-action mask to show  # fmt: skip
             outcome = "the task is done" if success else "the step limit was reached"
             learning = self._run.learning if self._run is not None else True
             if learning:
