@@ -48,8 +48,9 @@ The per-minibatch work runs on a small engine of its own (:mod:`.engine`) rather
 autograd: flat float32 parameters and a hand-written backward pass, compiled with numba
 (:mod:`shared_autonomy.sppo._fast`), one call per pass for every minibatch's gradient, norm
 clip and Adam step. With minibatches of 5 the cost of autograd is dispatch, not arithmetic;
-the engine is about 18× faster on the same steps (an update of 330 samples in about 20 ms,
-see ``bench/update_latency.py``). Its gradients equal torch autograd's on the same loss
+``bench/update_latency.py`` measures the engine beside torch autograd on the same steps (on
+2026-12-16, an update of 330 samples: p50 about 80 ms against 100–140 ms, and autograd's p95
+in seconds). Its gradients equal torch autograd's on the same loss
 (checked in ``tests/test_sppo.py``); full-batch evaluations (KL, loss, values) use numpy.
 Each update starts
 a fresh Adam state: the policy may be swapped or reloaded between long-horizon steps.
