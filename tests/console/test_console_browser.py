@@ -192,10 +192,11 @@ def test_buttons_are_gated_as_table_2_says(
         assert enabled(page) == feedback
     else:  # R4 w/ aH: the human may give the action now
         assert state["prompt"]["moment"] == "after_override"
-        mask = state["world"]["mask"]
-        directions = {n for n, ok in zip(NAMES, mask, strict=True) if ok}
-        assert enabled(page) == directions | {"Continue"}
+        mask, overridden = state["world"]["mask"], state["prompt"]["overridden"]
+        directions = {n for a, n in enumerate(NAMES) if mask[a] and a not in overridden}
+        assert enabled(page) == directions | {"Continue"}  # not the direction just overridden
         assert "already overridden" in hints.inner_text()
+        assert f"{NAMES[overridden[-1]]} was just overridden here" in hints.inner_text()
 
 
 def test_keyboard_shortcuts_drive_every_channel(make_console: Any, new_page: Any) -> None:
@@ -220,7 +221,7 @@ def test_keyboard_shortcuts_drive_every_channel(make_console: Any, new_page: Any
     state = press(page, "Override", key="o")
     assert state["prompt"]["moment"] == "after_override"
     assert state["last_answer"] == f"Bad + Override {NAMES[proposal]}"
-    action = next(a for a in range(4) if state["world"]["mask"][a])
+    action = next(a for a in range(4) if state["world"]["mask"][a] and a != proposal)
     state = press(page, NAMES[action], key=ARROWS[action])
     assert state["prompt"]["moment"] == "proposal"
     state = press(page, "Good", key="g")
