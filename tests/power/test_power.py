@@ -4,6 +4,10 @@ simulated power analysis run, resumed and extended."""
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -186,3 +190,27 @@ def test_parallel_engines_give_the_serial_figures(
     outcome = run_power(config, tmp_path / backend, workers=2, backend=backend)
     assert outcome.ran == 2
     assert (tmp_path / backend / "power.json").read_text() == text
+
+
+def test_an_interrupted_power_run_keeps_its_finished_replicates(tmp_path: Path) -> None:
+    """Ctrl-C mid-way: a message, exit 130, no traceback; rerunning reads the finished back."""
+    out = tmp_path / "power"
+    command = [
+        sys.executable, "-m", "shared_autonomy", "power", "--participants", "2,3",
+        "--replicates", "3", "--experiments", "1,5", "--episodes", "2", "--steps", "none",
+        "--quiet", "--out", str(out),
+    ]  # fmt: skip
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    while not (out / "replicates" / "r001.json").exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    process.send_signal(signal.SIGINT)
+    stdout, stderr = process.communicate(timeout=120)
+    if process.returncode == 0:  # it finished before the signal landed: nothing to check
+        pytest.skip("the run finished before it could be interrupted")
+    assert process.returncode == 130, stderr
+    assert "rerun the same command to continue" in stdout and "Traceback" not in stderr
+    finished = {p.name for p in (out / "replicates").glob("r*.json")}
+    assert "r001.json" in finished
+    again = subprocess.run(command, capture_output=True, text=True, timeout=600, check=True)
+    assert f"{3 - len(finished)} replicates run, {len(finished)} read back" in again.stdout

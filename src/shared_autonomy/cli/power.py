@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 from shared_autonomy.cli.study import add_protocol_arguments
@@ -88,10 +89,18 @@ def run(args: argparse.Namespace) -> int:
         f"{study.episodes} episodes, layout {study.layout!r}, seed {study.seed}"
     )
     print(f"output: {args.out}  (rerun the same command to continue)")
-    if args.quiet:
-        outcome = run_power(config, args.out, args.workers, args.backend, args.ray_address)
-    else:
-        outcome = _with_bar(config, args)
+    try:
+        if args.quiet:
+            outcome = run_power(config, args.out, args.workers, args.backend, args.ray_address)
+        else:
+            outcome = _with_bar(config, args)
+    except KeyboardInterrupt:
+        stored = len(list((Path(args.out) / "replicates").glob("r*.json")))
+        print(
+            f"interrupted: {stored} of {config.replicates} replicates are stored in {args.out}; "
+            "rerun the same command to continue"
+        )
+        return 130
     print(f"{outcome.ran} replicates run, {config.replicates - outcome.ran} read back")
     print(_table(outcome.result))
     for path in outcome.files:
