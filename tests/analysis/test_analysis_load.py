@@ -199,3 +199,39 @@ def test_old_step_and_count_headers_are_read_under_today_s_names() -> None:
     # A frame holding both names keeps today's column as it is.
     both = episodes.assign(override_rate=0.5)
     assert set(StudyData.from_frames(both).episodes["override_rate"]) == {0.5}
+
+
+@pytest.mark.parametrize(
+    ("description", "message"),
+    [
+        ('{"experiments": 5}', "'experiments' in the study description of .* is 5: give a list"),
+        ('{"experiments": ["EXP-1", null]}', "experiment None in the study description"),
+        ('{"settings": "fast"}', "'settings' in the study description of .* is 'fast'"),
+        ('{"reference": 3}', "'reference' in the study description of .* is 3: give"),
+        ("[1, 2]", "must be a JSON object"),
+    ],
+)
+def test_a_malformed_study_json_names_the_field(
+    description: str, message: str, tmp_path: Path
+) -> None:
+    shutil.copy(STUDY / "episodes.csv", tmp_path / "episodes.csv")
+    (tmp_path / "study.json").write_text(description, encoding="utf-8")
+    with pytest.raises(ConfigError, match=message):
+        load_study(tmp_path)
+
+
+@pytest.mark.parametrize("score", [99, 0, -1, 7.5])
+def test_a_score_outside_the_likert_scale_is_refused(score: float, tmp_path: Path) -> None:
+    answers = pd.read_csv(STUDY / "questionnaire.csv")
+    answers["score"] = answers["score"].astype(float)
+    answers.loc[3, "score"] = score
+    answers.to_csv(tmp_path / "q.csv", index=False)
+    with pytest.raises(ConfigError, match=f"score {score:g} in row 3 is outside the 1..7"):
+        load_study(STUDY / "episodes.csv", tmp_path / "q.csv")
+
+
+def test_the_analysis_scale_is_the_questionnaires() -> None:
+    from shared_autonomy.analysis.reference import LIKERT_SCALE
+    from shared_autonomy.study.questionnaire import SCALE
+
+    assert LIKERT_SCALE == SCALE

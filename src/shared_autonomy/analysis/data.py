@@ -32,6 +32,7 @@ import numpy as np
 import pandas as pd
 
 from shared_autonomy.analysis.metrics import METRICS, PER_LENGTH_METRICS
+from shared_autonomy.analysis.reference import LIKERT_SCALE
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.vocabulary import EPISODE_RENAMES, STEP_RENAMES
 
@@ -265,6 +266,14 @@ def normalise_questionnaire(frame: pd.DataFrame | None, source: str) -> pd.DataF
     for column in ("participant", "experiment", "item"):
         out[column] = out[column].astype(str)
     out["score"] = _numeric(out, "score", "questionnaire answers", source).astype(float)
+    low, high = LIKERT_SCALE
+    outside = out["score"][out["score"].notna() & ~out["score"].between(low, high)]
+    if len(outside):
+        raise ConfigError(
+            f"questionnaire answers of {source or 'the study'}: score {outside.iloc[0]:g} in row "
+            f"{outside.index[0]} is outside the {low}..{high} Likert scale of Table 3; fix or "
+            "remove that row"
+        )
     if "synthetic" in out.columns:
         out["synthetic"] = out["synthetic"].map(_as_bool)
     return out.reset_index(drop=True)

@@ -172,9 +172,28 @@ def study_from_frames(frames: Mapping[str, Any], source: str) -> StudyData:
     study = frames.get("study") or {}
     if not isinstance(study, Mapping):
         raise ConfigError(f"study description of {source!r} must be a JSON object")
+    where = f"the study description of {source!r}"
+    listed = study.get("experiments") or []
+    if not isinstance(listed, list):
+        raise ConfigError(
+            f"'experiments' in {where} is {listed!r}: give a list of names or of objects with "
+            'a "name", e.g. ["EXP-1", "EXP-5"]'
+        )
+    settings = study.get("settings")
+    if settings is not None and not isinstance(settings, Mapping):
+        raise ConfigError(f"'settings' in {where} is {settings!r}: give a JSON object or omit it")
+    reference = study.get("reference")
+    if reference is not None and not isinstance(reference, str):
+        raise ConfigError(
+            f"'reference' in {where} is {reference!r}: give an experiment's name, e.g. \"EXP-5\""
+        )
     experiments: list[str] = []
     descriptions: dict[str, str] = {}
-    for entry in study.get("experiments") or []:
+    for entry in listed:
+        if not isinstance(entry, str | Mapping):
+            raise ConfigError(
+                f"experiment {entry!r} in {where} is neither a name nor an object with a 'name'"
+            )
         if isinstance(entry, Mapping):
             if "name" not in entry:
                 raise ConfigError(
@@ -187,10 +206,8 @@ def study_from_frames(frames: Mapping[str, Any], source: str) -> StudyData:
         else:
             name = str(entry)
         experiments.append(name)
-    settings = study.get("settings")
     if settings is None:
         settings = {k: v for k, v in study.items() if k not in {"experiments", "reference"}}
-    reference = study.get("reference")
     return StudyData.from_frames(
         frames["episodes"],
         frames.get("questionnaire"),

@@ -76,6 +76,9 @@ PAPER_COHEN_D: Final[dict[tuple[str, str], float]] = {
 }
 """Cohen's d ``(row, column)`` on the Likert composite quoted in §7.3 (Figure 10)."""
 
+LIKERT_SCALE: Final[tuple[int, int]] = (1, 7)
+"""Table 3's 7-point scale (what ``study.questionnaire.SCALE`` draws the synthetic answers on)."""
+
 LIKERT_ITEMS: Final[dict[str, str]] = {
     "1": "I had a sense of control",
     "2": "The system assisted me in achieving my tasks",
