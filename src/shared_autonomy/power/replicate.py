@@ -28,6 +28,7 @@ from shared_autonomy.analysis.load import study_from_frames
 from shared_autonomy.analysis.numeric import complete_cases
 from shared_autonomy.analysis.results import StudyStats
 from shared_autonomy.analysis.stats import cell_table, compute_stats
+from shared_autonomy.errors import ConfigError
 from shared_autonomy.power.config import HYPOTHESES, PowerConfig
 from shared_autonomy.study.config import StudyConfig
 
@@ -98,9 +99,9 @@ def replicate_record(config: PowerConfig, data: StudyData, index: int, seed: int
     and the participants × experiments values the analytic power is estimated from."""
     people = sorted(data.participants, key=natural_key)
     if len(people) < config.largest:
-        raise ValueError(
+        raise ConfigError(
             f"replicate {index + 1} holds {len(people)} participants, fewer than "
-            f"{config.largest}: its database is not this power analysis's"
+            f"{config.largest}: its database is not this power analysis's; give another --out"
         )
     settings = config.analysis
     significant = {}
