@@ -146,7 +146,7 @@ class StudyData:
                 )
         else:
             order = tuple(sorted(seen, key=natural_key))
-        if not order:
+        if not order or episodes.empty:
             raise ConfigError(f"episodes of {source or 'the study'} are empty: nothing to analyse")
         ref = default_reference(order) if reference is None else str(reference)
         if ref not in order:
@@ -215,10 +215,10 @@ def _normalise_episodes(frame: pd.DataFrame, source: str) -> pd.DataFrame:
     out["participant"] = out["participant"].astype(str)
     out["experiment"] = out["experiment"].astype(str)
     steps = _numeric(out, "lh_step", "episode metrics", source)
-    if steps.isna().any() or (steps != steps.round()).any():
+    if steps.isna().any() or not np.isfinite(steps).all() or (steps != steps.round()).any():
         raise ConfigError(
             f"episode metrics of {source or 'the study'}: every lh_step must be an integer "
-            "(0 is the warm-up episode); fix the empty or fractional values"
+            "(0 is the warm-up episode); fix the empty, infinite or fractional values"
         )
     if (steps < 0).any():
         raise ConfigError(
