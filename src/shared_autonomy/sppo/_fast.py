@@ -44,19 +44,12 @@ I64 = NDArray[np.int64]
 _BETA1, _BETA2 = 0.9, 0.999
 """Adam's moment decay rates (torch's defaults)."""
 
-# The fast-math flags, the jit settings and the activation (tanh or ReLU) are the decision
-# kernel's, defined once there.
+# The fast-math flags, the jit settings, the activation (tanh or ReLU) and a layer table's
+# total width are the decision kernel's, defined once there.
 _activate = _kernels._activate
 _jit = _kernels._jit
 _inline = _kernels._inline
-
-
-@_inline
-def _total(layers: I64) -> int:
-    total = 0
-    for k in range(layers.shape[0]):
-        total += layers[k, 1]
-    return total
+_total = _kernels._total
 
 
 @_inline
