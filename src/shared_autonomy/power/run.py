@@ -18,7 +18,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-from shared_autonomy.errors import ConfigError, DependencyNotInstalled
+from shared_autonomy.errors import ConfigError
 from shared_autonomy.power.config import PowerConfig
 from shared_autonomy.power.figure import write_power_figure
 from shared_autonomy.power.replicate import (
@@ -28,6 +28,7 @@ from shared_autonomy.power.replicate import (
     write_atomically,
 )
 from shared_autonomy.power.summary import PowerResult, summarise
+from shared_autonomy.study.executors import check_engine, ray_session
 
 Progress = Callable[[int, int], None]
 """Called with (replicates finished, replicates in all) as replicates finish."""
@@ -58,10 +59,7 @@ def run_power(
         backend: ``process`` (a local process pool) or ``ray`` (one Ray task per replicate;
             ``ray_address`` joins a cluster).
     """
-    if workers < 1:
-        raise ConfigError(f"--workers {workers} must be at least 1")
-    if backend not in {"process", "ray"}:
-        raise ConfigError(f"--backend {backend!r} must be 'process' or 'ray'")
+    check_engine(workers, backend)
     folder = Path(out)
     replicates = folder / "replicates"
     _claim(folder, config)
@@ -148,26 +146,13 @@ def _run_ray(
     address: str | None,
     finished: Callable[[ReplicateSpec, dict[str, Any]], None],
 ) -> None:
-    try:
-        import ray
-    except ModuleNotFoundError:
-        raise DependencyNotInstalled("Ray", "ray", "needed by --backend ray") from None
-    started = not ray.is_initialized()
-    if started:
-        if address:
-            ray.init(address=address, log_to_driver=False)
-        else:
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-    try:
+    with ray_session(workers, address) as ray:
         task = ray.remote(num_cpus=1)(run_replicate)
         running = {task.remote(spec): spec for spec in specs}
         while running:
             ready, _ = ray.wait(list(running), num_returns=1)
             for ref in ready:
                 finished(running.pop(ref), ray.get(ref))
-    finally:
-        if started:
-            ray.shutdown()
 
 
 def write_power_files(result: PowerResult, folder: Path) -> tuple[Path, ...]:

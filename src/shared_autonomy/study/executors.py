@@ -3,17 +3,52 @@ Ray tasks; each may draw progress bars by polling the database meanwhile."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
+from contextlib import contextmanager
 from multiprocessing import get_context
+from typing import Any
 
-from shared_autonomy.errors import DependencyNotInstalled
+from shared_autonomy.errors import ConfigError, DependencyNotInstalled
 from shared_autonomy.store.database import StudyStore
 from shared_autonomy.study.run import RunSpec, RunSummary, execute_run
 
 Progress = Callable[[StudyStore, Sequence[RunSpec], Callable[[], bool]], None]
 """Called with the store, the runs and a ``done()`` probe while the runs execute (it may poll
 the database to draw progress bars; see :mod:`shared_autonomy.cli.study`)."""
+
+
+ENGINES = ("process", "ray")
+"""What ``--backend`` may say: a local process pool or Ray tasks."""
+
+
+def check_engine(workers: int, backend: str) -> None:
+    """Refuse a worker count below 1 or an unknown backend, naming the flag."""
+    if workers < 1:
+        raise ConfigError(f"--workers {workers} must be at least 1")
+    if backend not in ENGINES:
+        raise ConfigError(f"--backend {backend!r} must be 'process' or 'ray'")
+
+
+@contextmanager
+def ray_session(workers: int, address: str | None) -> Iterator[Any]:
+    """The ``ray`` module, initialised: joining ``address`` or a local Ray with ``workers``
+    CPUs, shut down afterwards if this call started it (one already running is reused)."""
+    try:
+        import ray
+    except ModuleNotFoundError:
+        raise DependencyNotInstalled("Ray", "ray", "needed by --backend ray") from None
+    started = not ray.is_initialized()
+    if started:
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+    try:
+        yield ray
+    finally:
+        if started:
+            ray.shutdown()
 
 
 def run_serial(
@@ -50,18 +85,7 @@ def run_ray(
     store: StudyStore,
     progress: Progress | None,
 ) -> list[RunSummary]:
-    try:
-        import ray
-    except ModuleNotFoundError:
-        raise DependencyNotInstalled("Ray", "ray", "needed by --backend ray") from None
-    started = False
-    if not ray.is_initialized():
-        if address:
-            ray.init(address=address, log_to_driver=False)
-        else:
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-        started = True
-    try:
+    with ray_session(workers, address) as ray:
         task = ray.remote(num_cpus=1)(execute_run)
         refs = [task.remote(spec) for spec in specs]
         if progress is not None:
@@ -72,6 +96,3 @@ def run_ray(
 
             progress(store, specs, finished)
         return list(ray.get(refs))
-    finally:
-        if started:
-            ray.shutdown()

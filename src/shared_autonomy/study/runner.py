@@ -166,10 +166,7 @@ def run_study(
             metrics, updates and checkpoints (the analysis's tests need nothing more; the
             SHFT figure and the step export are then empty).
     """
-    if workers < 1:
-        raise ConfigError(f"--workers {workers} must be at least 1")
-    if backend not in {"process", "ray"}:
-        raise ConfigError(f"--backend {backend!r} must be 'process' or 'ray'")
+    executors.check_engine(workers, backend)
     if steps not in STEP_RECORDS:
         raise ConfigError(f"--steps {steps!r} must be one of {', '.join(STEP_RECORDS)}")
     start = time.perf_counter()
