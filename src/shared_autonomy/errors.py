@@ -46,3 +46,8 @@ class UnreachablePose(SharedAutonomyError, ValueError):
 
 class StudyIncomplete(SharedAutonomyError, RuntimeError):
     """A study stopped before every run finished; rerunning the same command resumes it."""
+
+
+class RobotLost(SharedAutonomyError, RuntimeError):
+    """The robot did not report that it carried out a call (no arrival within the time limit,
+    or it reported a failure): the episode stops, and the step under way is not recorded."""

@@ -24,6 +24,7 @@ from shared_autonomy.cli import (
     power,
     pretrain,
     robot_demo,
+    ros_arm,
     serve,
     study,
 )
@@ -39,6 +40,7 @@ COMMANDS = (
     pretrain,
     calibrate,
     robot_demo,
+    ros_arm,
     demo,
     bench,
 )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import sys
 from typing import Any
 
 from shared_autonomy.errors import ConfigError
@@ -53,6 +54,16 @@ def add_parser(commands: Any) -> None:
         "so that an open page reconnects after a restart",
     )
     parser.add_argument("--layout", help="shipped layout name or TOML file (default paper)")
+    parser.add_argument(
+        "--transport",
+        choices=("web", "ros"),
+        default="web",
+        help="where the participant's controller and the robot are: 'web' (the page's "
+        "buttons, the study's robot in-process; default) or 'ros' (the controller on /joy, the "
+        "arm behind /shared_autonomy/* topics, the master from ROS_MASTER_URI; the page "
+        "keeps working beside it); the study file's [ros] section sets the mapping, topics "
+        "and time limits",
+    )
     parser.set_defaults(run=run)
 
 
@@ -75,9 +86,19 @@ def run(args: argparse.Namespace) -> int:
     if args.keep_token:
         token = stored_token(args.db)
         print(f"token kept in {token_file(args.db)}")
-    console = build_console(
-        config, args.db, args.participant, host=args.host, port=args.port, token=token
-    )
+    ros = None
+    if args.transport == "ros":
+        from shared_autonomy.ros.node import master_uri
+        from shared_autonomy.ros.transport import build_ros_console
+
+        ros = build_ros_console(
+            config, args.db, args.participant, host=args.host, port=args.port, token=token
+        )
+        console = ros.console
+    else:
+        console = build_console(
+            config, args.db, args.participant, host=args.host, port=args.port, token=token
+        )
     name = args.participant.strip()
     print(
         f"participant {name!r}: {', '.join(config.experiments)} × {config.episodes} episodes, "
@@ -88,12 +109,31 @@ def run(args: argparse.Namespace) -> int:
         print("resuming: " + ", ".join(f"{e} {n}/{config.episodes} done" for e, n in done.items()))
     print(f"database: {args.db}")
     print(f"report: {console.settings.report_dir} (written when the participant has finished)")
+    if ros is not None:
+        c = config.ros
+        print(
+            f"ROS master {master_uri()}: controller on {c.joy_topic}, prompts on "
+            f"{c.topic('proposal')}, refusals on {c.topic('feedback')}, arm on "
+            f"{c.topic('command')} / {c.topic('target_pose')} → {c.topic('arrived')} "
+            f"(timeout {c.arrival_timeout_s:g} s)"
+        )
     if args.host not in LOOPBACK:
         print(
             f"warning: bound to {args.host}: anyone who can reach this address and has the "
             "token can operate the console"
         )
     print(f"open: {console.url}", flush=True)
+    if ros is not None:
+        code = 0
+        with contextlib.suppress(KeyboardInterrupt):
+            code = ros.serve_forever()
+        if ros.stopped is not None:
+            print(
+                f"shared-autonomy serve: the study stopped: {ros.stopped}. Committed steps are "
+                "kept; serve again with the same --db and --participant to resume.",
+                file=sys.stderr,
+            )
+        return code
     with contextlib.suppress(KeyboardInterrupt):
         console.serve_forever()
     return 0

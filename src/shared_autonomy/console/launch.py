@@ -19,6 +19,7 @@ from pathlib import Path
 
 from shared_autonomy.env.layout import load_layout
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.robot.backend import RobotBackend
 from shared_autonomy.study.config import StudyConfig
 from shared_autonomy.study.runner import RunSpec, prepare_human
 
@@ -114,8 +115,12 @@ def build_console(
     port: int = 8765,
     report_dir: Path | None = None,
     token: str | None = None,
+    backend: RobotBackend | None = None,
 ) -> Console:
     """Open the study for ``participant`` (kind ``human``) and build the console serving it.
+
+    ``backend`` executes the decisions instead of the study's ``robot`` (``serve --transport
+    ros`` passes its :class:`~shared_autonomy.ros.backend.RosBackend`).
 
     Raises:
         ConfigError: a bad study setting, policy, database or address (names which).
@@ -136,6 +141,6 @@ def build_console(
         settings = replace(settings, token=token)
     # The link appears when this console writes the report: one left by an earlier session
     # (another participant's) is not offered.
-    worker = ParticipantWorker(specs, operator, report)
+    worker = ParticipantWorker(specs, operator, report, backend)
     app = create_app(operator, settings, worker)
     return Console(settings, operator, worker, ConsoleServer(app, sock), specs, done)

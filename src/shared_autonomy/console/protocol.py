@@ -23,7 +23,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
-from shared_autonomy.channels import ExperimentConfig, Moment, Prompt, overridden_reason
+from shared_autonomy.channels import ExperimentConfig, Moment, Prompt, Signals, overridden_reason
 from shared_autonomy.study.questionnaire import ITEMS, SCALE
 
 #: Longest message the console reads, bytes; anything longer is refused unread.
@@ -258,3 +258,27 @@ def action_name(code: int | None) -> str | None:
     ('Forward', None)
     """
     return None if code is None else DIRECTIONS[int(code)]
+
+
+def compose(name: str, moment: Moment, bad_armed: bool) -> Signals:
+    """The answer a press of the enabled button ``name`` sends at a prompt of ``moment``, as
+    the page composes it: Good rates +1; Override rejects (rated −1 if Bad was pressed
+    first); Continue sends no input (a −1 rating if Bad was pressed first); a direction is
+    the person's direct action. Bad itself sends nothing: it marks the proposal, and the
+    Override or Continue that follows carries the −1.
+
+    >>> compose("Override", Moment.PROPOSAL, bad_armed=True)
+    Signals(override=True, rating=-1, direct_action=None)
+    >>> compose("Forward", Moment.AFTER_OVERRIDE, bad_armed=False)
+    Signals(override=False, rating=0, direct_action=2)
+    """
+    rated = -1 if bad_armed and moment is Moment.PROPOSAL else 0
+    if name == "Good":
+        return Signals(rating=1)
+    if name == "Override":
+        return Signals(override=True, rating=rated)
+    if name == "Continue":
+        return Signals(rating=rated)
+    if name in DIRECTIONS:
+        return Signals(direct_action=DIRECTIONS.index(name))
+    raise ValueError(f"button {name!r} sends no answer of its own (buttons: {', '.join(BUTTONS)})")

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from shared_autonomy.channels import get_experiment
+from shared_autonomy.robot.backend import RobotBackend
 from shared_autonomy.store.database import StudyStore
 from shared_autonomy.study.runner import RunSpec, execute_run
 
@@ -44,15 +45,21 @@ class ParticipantWorker(threading.Thread):
         specs: the participant's runs (from :func:`~shared_autonomy.study.runner.prepare_human`).
         operator: the console's operator.
         report_dir: where the analysis report goes when every run is done (``None``: none).
+        backend: the robot executing the decisions (``None``: the study's ``robot``).
     """
 
     def __init__(
-        self, specs: Sequence[RunSpec], operator: WebOperator, report_dir: Path | None
+        self,
+        specs: Sequence[RunSpec],
+        operator: WebOperator,
+        report_dir: Path | None,
+        backend: RobotBackend | None = None,
     ) -> None:
         super().__init__(name="shared-autonomy-participant", daemon=True)
         self.specs = list(specs)
         self.operator = operator
         self.report_dir = report_dir
+        self.backend = backend
         self.error: BaseException | None = None
 
     def run(self) -> None:
@@ -71,7 +78,12 @@ class ParticipantWorker(threading.Thread):
                     )
                 )
                 operator.expect_replay(_interrupted(spec))
-                execute_run(spec, operator=operator, questionnaire=operator.ask_questionnaire)
+                execute_run(
+                    spec,
+                    operator=operator,
+                    questionnaire=operator.ask_questionnaire,
+                    backend=self.backend,
+                )
             note = self._report()
             operator.set_phase("done", "thank you: every experiment is complete" + note)
         except ConsoleClosed:

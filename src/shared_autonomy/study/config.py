@@ -27,6 +27,9 @@ A study file (every key optional; defaults are the paper's study)::
     leniency = [0.2, 0.6]             # ranges as [low, high]
     arc_first_share = 0.5
 
+    [ros]                             # any RosConfig field (serve --transport ros)
+    arrival_timeout_s = 10.0
+
     [arbitration.blend]               # settings of an arbitration the experiments use, e.g.
     confidence_low = 0.4              # experiments = ["EXP-5", "EXP-5:blend"]
 
@@ -50,6 +53,7 @@ from shared_autonomy.env.layout import load_layout
 from shared_autonomy.errors import ConfigError, SharedAutonomyError
 from shared_autonomy.inference import InferenceConfig
 from shared_autonomy.operators.population import PopulationConfig
+from shared_autonomy.ros.config import RosConfig
 from shared_autonomy.sppo import SPPOConfig
 
 PAPER_EXPERIMENTS = ("EXP-1", "EXP-2", "EXP-3", "EXP-4", "EXP-5")
@@ -80,6 +84,9 @@ class StudyConfig:
     buffer: BufferConfig = field(default_factory=BufferConfig)
     inference: InferenceConfig = field(default_factory=InferenceConfig)
     population: PopulationConfig = field(default_factory=PopulationConfig)
+    ros: RosConfig = field(default_factory=RosConfig)
+    """The ROS transport's controller mapping, topics and time limits (``serve --transport
+    ros``); not a setting of the study's results."""
     arbitration: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     """Settings per arbitration name (``blend``, ``hindsight``, ``copilot``, …), for the
     experiments that use it (``EXP-5:blend``); the paper's defaults where absent."""
@@ -129,6 +136,7 @@ _SECTIONS: dict[str, type[Any]] = {
     "buffer": BufferConfig,
     "inference": InferenceConfig,
     "population": PopulationConfig,
+    "ros": RosConfig,
 }
 
 

@@ -18,7 +18,7 @@ from shared_autonomy.errors import ConfigError
 from shared_autonomy.operators.base import Operator
 from shared_autonomy.operators.population import Participant
 from shared_autonomy.policy.shipped import resolve_policy
-from shared_autonomy.robot import make_backend
+from shared_autonomy.robot import RobotBackend, make_backend
 from shared_autonomy.session import EpisodeResult, Session
 from shared_autonomy.sppo import SharedPPO
 from shared_autonomy.store.checkpoint import RunState
@@ -87,6 +87,7 @@ def execute_run(
     on_episode: Callable[[int], None] | None = None,
     operator: Operator | None = None,
     questionnaire: Callable[[RunSpec], Mapping[int, int]] | None = None,
+    backend: RobotBackend | None = None,
 ) -> RunSummary:
     """Run (or resume) one participant × experiment, writing every step to the database.
 
@@ -97,6 +98,9 @@ def execute_run(
         questionnaire: asks the Table-3 items after the last episode and returns scores
             1..7 per item, stored as real answers (``synthetic = False``); default the
             synthetic answers of a simulated participant.
+        backend: the robot that executes every decision; default the study's ``robot``
+            (:func:`~shared_autonomy.robot.make_backend`). ``serve --transport ros`` passes
+            its :class:`~shared_autonomy.ros.backend.RosBackend`.
     """
     import torch
 
@@ -114,7 +118,7 @@ def execute_run(
         per_step = operator is not None  # the console's operator: a person, commit as they go
         if operator is None:
             operator = spec.participant.operator()
-        session = _session(config, experiment, start, operator)
+        session = _session(config, experiment, start, operator, backend)
         learns = config.lhft and experiment.lhft
         for lh_step in range(first, config.episodes):
             seed = derive_seed(*keys, lh_step, "episode")
@@ -142,7 +146,11 @@ def execute_run(
 
 
 def _session(
-    config: StudyConfig, experiment: ExperimentConfig, start: RunState, operator: Operator
+    config: StudyConfig,
+    experiment: ExperimentConfig,
+    start: RunState,
+    operator: Operator,
+    backend: RobotBackend | None = None,
 ) -> Session:
     """The per-step protocol of a run: its world, policy, operator, robot and arbitration."""
     policy = start.policy
@@ -154,7 +162,7 @@ def _session(
         operator,
         experiment,
         inference=config.inference,
-        backend=make_backend(config.robot, env.layout),
+        backend=backend if backend is not None else make_backend(config.robot, env.layout),
         arbitration=make_arbitration(method, env.layout, **config.arbitration.get(method, {})),
     )
 

@@ -1,0 +1,182 @@
+"""Block VIII over ROS: a robot backend whose arm listens on topics.
+
+:class:`RosBackend` keeps the books of :class:`~shared_autonomy.robot.CellBackend` (what
+is carried, where each object lies, what an undo reverses) and turns each call into two
+messages — the target end-effector pose of the call's cell (``geometry_msgs/PoseStamped`` on
+``/shared_autonomy/target_pose``, from :class:`~shared_autonomy.robot.poses.CellPoses`) and
+the operation (``std_msgs/String`` JSON on ``/shared_autonomy/command``, see
+:mod:`~shared_autonomy.ros.messages`) — then waits for the arm's ``std_msgs/Bool`` on
+``/shared_autonomy/arrived``: ``True`` when the motion is done, ``False`` when it failed.
+
+No arrival within :attr:`~shared_autonomy.ros.config.RosConfig.arrival_timeout_s`, or a
+``False``, raises :class:`~shared_autonomy.errors.RobotLost`. The session executes a
+proposal on the robot before the step is recorded, so the step under way is never recorded
+as executed: the episode stops, committed steps stay, and the next ``serve`` replays the
+half-written episode.
+
+The arm side is :mod:`shared_autonomy.ros.arm` (``shared-autonomy ros-arm``), or for a real
+Kinova Jaco-2 a small adapter node in front of ``kinova-ros`` (the README shows one).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+from shared_autonomy.env.layout import Cell, Layout
+from shared_autonomy.errors import RobotLost
+from shared_autonomy.robot.backend import CellBackend, Motion, MoveOutcome, Spot
+from shared_autonomy.robot.poses import CellPoses, Workspace
+
+from .config import RosConfig
+from .messages import command_text, target_pose
+from .node import init_node, load_rospy
+
+
+class RosBackend(CellBackend):
+    """A :class:`~shared_autonomy.robot.RobotBackend` that drives an arm over ROS topics.
+
+    Args:
+        layout: the layout (or its name or path) the study runs.
+        config: topics and time limits.
+        workspace: where the cell band lies in the arm's base frame.
+        node: the ROS node name to join as, if this process has not joined yet.
+    """
+
+    def __init__(
+        self,
+        layout: Layout | str,
+        config: RosConfig | None = None,
+        workspace: Workspace | None = None,
+        node: str = "shared_autonomy_study",
+    ) -> None:
+        super().__init__(layout)
+        self.config = config or RosConfig()
+        self.poses = CellPoses(self.layout, workspace or Workspace())
+        rospy = load_rospy()
+        init_node(node)
+        from geometry_msgs.msg import PoseStamped
+        from std_msgs.msg import Bool, String
+
+        self._rospy = rospy
+        self._pose_type = PoseStamped
+        self._text = String
+        c = self.config
+        self._pose_out = rospy.Publisher(c.topic("target_pose"), PoseStamped, queue_size=10)
+        self._command_out = rospy.Publisher(c.topic("command"), String, queue_size=10)
+        self._event = threading.Event()
+        self._report = True
+        self._arrived_in = rospy.Subscriber(
+            c.topic("arrived"), Bool, self._on_arrived, queue_size=10, tcp_nodelay=True
+        )
+        self._seq = 0
+        self._connected = False
+        self._undoing = False
+
+    def undo(self) -> MoveOutcome:
+        """Return to the state before the last move: one ``undo`` command, the arm undoing
+        that move's grabs and releases itself (as every backend's ``undo`` does)."""
+        self._undoing = True
+        try:
+            return super().undo()
+        finally:
+            self._undoing = False
+
+    # ------------------------------------------------------------------ the arm's side
+
+    def _on_arrived(self, message: Any) -> None:
+        self._report = bool(message.data)
+        self._event.set()
+
+    def wait_for_arm(self, timeout_s: float | None = None) -> None:
+        """Return once an arm listens to the commands and reports arrivals, else raise
+        :class:`~shared_autonomy.errors.RobotLost` naming the topics."""
+        limit = self.config.connect_timeout_s if timeout_s is None else timeout_s
+        deadline = time.monotonic() + limit
+        while time.monotonic() < deadline:
+            if (
+                self._command_out.get_num_connections() > 0
+                and self._pose_out.get_num_connections() > 0
+                and self._arrived_in.get_num_connections() > 0
+            ):
+                self._connected = True
+                return
+            time.sleep(0.01)
+        c = self.config
+        raise RobotLost(
+            f"no arm listens on {c.topic('command')} and reports on {c.topic('arrived')} "
+            f"after {limit:g} s: start `shared-autonomy ros-arm` (or the arm's adapter node) "
+            "on the same ROS master"
+        )
+
+    def _send(self, motion: Motion, cell: Cell, start: Cell | None, carrying: bool) -> MoveOutcome:
+        if not self._connected:
+            self.wait_for_arm()
+        rospy = self._rospy
+        self._seq += 1
+        op = motion.value
+        position, orientation = target_pose(self.poses, op, cell, carrying)
+        pose = self._pose_type()
+        pose.header.stamp = rospy.Time.now()
+        pose.header.frame_id = self.config.frame_id
+        pose.header.seq = self._seq
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (
+            float(v) for v in position
+        )
+        o = pose.pose.orientation
+        o.x, o.y, o.z, o.w = orientation
+        self._event.clear()
+        began = time.monotonic()
+        self._pose_out.publish(pose)
+        self._command_out.publish(self._text(command_text(self._seq, op, cell, start, carrying)))
+        timeout = self.config.arrival_timeout_s
+        if not self._event.wait(timeout):
+            self._connected = False
+            raise RobotLost(
+                f"the arm did not report arrival on {self.config.topic('arrived')} within "
+                f"{timeout:g} s of command {self._seq} ({op} to {list(cell)}): the episode "
+                "stops here, its step under way not recorded; check the arm, then serve again "
+                "to resume"
+            )
+        if not self._report:
+            raise RobotLost(
+                f"the arm reported that command {self._seq} ({op} to {list(cell)}) failed: "
+                "the episode stops here, its step under way not recorded"
+            )
+        return MoveOutcome(
+            motion=motion,
+            target=cell,
+            cell=cell,
+            reached=True,
+            error_mm=0.0,
+            duration_s=time.monotonic() - began,
+        )
+
+    # ------------------------------------------------------------------ hooks
+
+    def _home(self) -> MoveOutcome:
+        return self._send(Motion.HOME, self.layout.start, None, False)
+
+    def _move(self, start: Cell, end: Cell, carrying: bool) -> MoveOutcome:
+        return self._send(Motion.MOVE, end, start, carrying)
+
+    def _undo(self, start: Cell, end: Cell, carrying: bool) -> MoveOutcome:
+        return self._send(Motion.UNDO, start, end, carrying)
+
+    def _grab(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
+        if self._undoing:  # part of the undo command the arm is about to get
+            return _booked(Motion.GRAB, cell)
+        return self._send(Motion.GRAB, cell, None, False)
+
+    def _release(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
+        if self._undoing:
+            return _booked(Motion.RELEASE, cell)
+        return self._send(Motion.RELEASE, cell, None, True)
+
+
+def _booked(motion: Motion, cell: Cell) -> MoveOutcome:
+    """A grab or release reversed within an undo: kept in the books, sent as part of it."""
+    return MoveOutcome(
+        motion=motion, target=cell, cell=cell, reached=True, error_mm=0.0, duration_s=0.0
+    )

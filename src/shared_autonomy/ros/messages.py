@@ -1,0 +1,150 @@
+"""What goes over the topics, as plain values: commands to the arm, target poses, proposals.
+
+The transport's messages are standard ones (``std_msgs/String`` carrying JSON,
+``geometry_msgs/PoseStamped``, ``std_msgs/Bool``), so that a ROS 2 transport can carry the
+same content; this module makes and reads their content without importing ROS.
+
+>>> text = command_text(7, "move", (1, 0), start=(0, 0), carrying=False)
+>>> parse_command(text)
+Command(seq=7, op='move', cell=(1, 0), start=(0, 0), carrying=False)
+>>> from shared_autonomy.robot.poses import CellPoses
+>>> from shared_autonomy.env import load_layout
+>>> position, orientation = target_pose(CellPoses(load_layout("paper")), "grab", (1, 0), False)
+>>> position.round(3).tolist(), [round(q, 3) for q in orientation]
+([0.368, -0.187, 0.06], [0.972, -0.233, 0.0, 0.0])
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shared_autonomy.env.layout import Cell
+from shared_autonomy.errors import ConfigError
+from shared_autonomy.robot.poses import CellPoses
+
+#: The operations of ``/shared_autonomy/command`` (the :class:`~shared_autonomy.robot.RobotBackend`
+#: calls): ``cell`` is where the call ends, ``start`` where a move or undo begins.
+OPERATIONS = ("home", "move", "grab", "release", "undo")
+
+
+@dataclass(frozen=True)
+class Command:
+    """One call of the robot backend, as sent to the arm."""
+
+    seq: int
+    """Counts the commands of one study process, from 1."""
+    op: str
+    cell: Cell
+    start: Cell | None = None
+    carrying: bool = False
+    """The hand carries objects during the motion (a move or undo travels at carry height)."""
+
+
+def command_text(
+    seq: int, op: str, cell: Cell, start: Cell | None = None, carrying: bool = False
+) -> str:
+    """The JSON of one command (``std_msgs/String`` on ``/shared_autonomy/command``)."""
+    if op not in OPERATIONS:
+        raise ConfigError(f"operation {op!r} is not one of: {', '.join(OPERATIONS)}")
+    data: dict[str, Any] = {"seq": int(seq), "op": op, "cell": [int(cell[0]), int(cell[1])]}
+    if start is not None:
+        data["start"] = [int(start[0]), int(start[1])]
+    data["carrying"] = bool(carrying)
+    return json.dumps(data, separators=(",", ":"))
+
+
+def parse_command(text: str) -> Command:
+    """The command in ``text``; a malformed one raises :class:`ConfigError` saying what is wrong."""
+    try:
+        data = json.loads(text)
+    except ValueError:
+        raise ConfigError(f"command {text[:80]!r} is not JSON") from None
+    if not isinstance(data, dict) or data.get("op") not in OPERATIONS:
+        raise ConfigError(
+            f"command {text[:80]!r}: field 'op' must be one of {', '.join(OPERATIONS)}"
+        )
+    return Command(
+        seq=_integer(data, "seq"),
+        op=str(data["op"]),
+        cell=_cell(data, "cell"),
+        start=_cell(data, "start") if data.get("start") is not None else None,
+        carrying=bool(data.get("carrying", False)),
+    )
+
+
+def _integer(data: dict[str, Any], key: str) -> int:
+    value = data.get(key)
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"command field {key!r} = {value!r} must be an integer")
+    return value
+
+
+def _cell(data: dict[str, Any], key: str) -> Cell:
+    value = data.get(key)
+    ok = isinstance(value, list) and len(value) == 2
+    if not ok or not all(isinstance(v, int) and not isinstance(v, bool) for v in value):  # type: ignore[union-attr]
+        raise ConfigError(f"command field {key!r} = {value!r} must be a cell [r, θ] of integers")
+    return (int(value[0]), int(value[1]))  # type: ignore[index]
+
+
+def target_pose(
+    poses: CellPoses, op: str, cell: Cell, carrying: bool
+) -> tuple[NDArray[np.float64], tuple[float, float, float, float]]:
+    """Where the end-effector is sent for ``op`` ending at ``cell``: the cell's key point at
+    grasp height for a grab or release, at carry or travel height otherwise, hand pointing
+    down; the orientation as a quaternion ``(x, y, z, w)``."""
+    workspace = poses.workspace
+    if op in ("grab", "release"):
+        height = workspace.grasp_height
+    else:
+        height = workspace.carry_height if carrying else workspace.travel_height
+    return poses.position(cell, height), quaternion(poses.approach(cell))
+
+
+def quaternion(rotation: NDArray[np.float64]) -> tuple[float, float, float, float]:
+    """The unit quaternion ``(x, y, z, w)`` of a rotation matrix (Shepperd's method)."""
+    m = np.asarray(rotation, dtype=np.float64)
+    trace = float(m[0, 0] + m[1, 1] + m[2, 2])
+    if trace > 0:
+        s = 2.0 * math.sqrt(1.0 + trace)
+        q = ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4)
+    elif m[0, 0] >= m[1, 1] and m[0, 0] >= m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = (s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s)
+    elif m[1, 1] >= m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = ((m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = ((m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4, (m[1, 0] - m[0, 1]) / s)
+    x, y, z, w = (float(v) for v in q)
+    if w < 0:  # one sign for one rotation
+        x, y, z, w = -x, -y, -z, -w
+    return (x, y, z, w)
+
+
+def proposal_text(snapshot: dict[str, Any]) -> str:
+    """The JSON of ``/shared_autonomy/proposal``: what a display beside the person shows —
+    the console's phase and message, the open prompt (its moment, the proposed action, the
+    prior and, when SHFT is live, the posterior, what it allows) and the world."""
+    prompt = snapshot.get("prompt")
+    data = {
+        "version": snapshot.get("version"),
+        "phase": snapshot.get("phase"),
+        "message": snapshot.get("message"),
+        "experiment": snapshot.get("experiment"),
+        "lh_step": snapshot.get("lh_step"),
+        "prompt": prompt,
+        "proposal": snapshot.get("proposal"),
+        "prior": None if prompt is None else prompt.get("prior"),
+        "posterior": None if prompt is None or not prompt.get("shft") else prompt.get("probs"),
+        "world": snapshot.get("world"),
+        "bad_armed": snapshot.get("bad_armed", False),
+    }
+    return json.dumps(data, separators=(",", ":"))
