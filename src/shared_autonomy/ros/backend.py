@@ -153,6 +153,11 @@ class RosBackend(CellBackend):
             duration_s=time.monotonic() - began,
         )
 
+    def close(self) -> None:
+        """Leave the arm's topics."""
+        for endpoint in (self._pose_out, self._command_out, self._arrived_in):
+            endpoint.unregister()
+
     # ------------------------------------------------------------------ hooks
 
     def _home(self) -> MoveOutcome:

@@ -57,6 +57,7 @@ class RosOperator:
             c.topic("proposal"), String, queue_size=50, latch=True, tcp_nodelay=True
         )
         self._lock = threading.Lock()
+        self._closed = False
         self.refusals: list[str] = []
         """Every refusal published, in order (what the person was told)."""
         operator.subscribe(self._on_snapshot)
@@ -83,12 +84,20 @@ class RosOperator:
 
     def say(self, text: str) -> None:
         """Publish ``text`` on the feedback topic."""
-        self._feedback.publish(self._text(data=text))
+        if not self._closed:
+            self._feedback.publish(self._text(data=text))
 
     def _on_snapshot(self, snapshot: Snapshot) -> None:
         # Called under the operator's lock: publishing only queues the message.
-        self._proposal.publish(self._text(data=proposal_text(snapshot)))
+        if not self._closed:
+            self._proposal.publish(self._text(data=proposal_text(snapshot)))
 
     def close(self) -> None:
-        """Stop listening to the controller."""
+        """Stop listening to the controller and leave the display topics."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
         self._joy.unregister()
+        self._proposal.unregister()
+        self._feedback.unregister()

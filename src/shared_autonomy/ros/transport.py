@@ -64,8 +64,9 @@ class RosConsole:
 
     def stop(self) -> None:
         self._done.set()
-        self.controller.close()
         self.console.stop()
+        self.controller.close()
+        self.backend.close()
 
     def _start_watch(self) -> None:
         if self._watch is None:

@@ -1,0 +1,245 @@
+"""The study over real ROS 1: a master on 127.0.0.1, the stand-in arm node, a scripted
+participant publishing ``sensor_msgs/Joy``, the database checked against the same person's
+run through the in-process session."""
+
+from __future__ import annotations
+
+import signal
+import sqlite3
+import time
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import pytest
+from ros_kit import (
+    ANSWERS,
+    REASON,
+    JoyParticipant,
+    Master,
+    PressOperator,
+    Process,
+    answer_questionnaire,
+    api_state,
+    start_arm,
+    write_study,
+)
+
+from shared_autonomy.store import read_study_frames
+from shared_autonomy.study.config import load_study_config
+from shared_autonomy.study.runner import execute_run, prepare_human
+
+pytestmark = pytest.mark.skipif(REASON is not None, reason=f"ROS 1 is not installed: {REASON}")
+
+PERSON = "P-ros"
+VOLATILE = {"id", "run_id", "episode_id", "participant_id", "study_id", "started_at",
+            "finished_at", "duration_s", "created_at"}  # fmt: skip
+
+
+def comparable(db: Path) -> dict[str, pd.DataFrame]:
+    """The tables that say what happened, without ids, clocks and durations."""
+    frames = read_study_frames(str(db))
+    out = {}
+    for name in ("episodes", "steps", "updates", "checkpoints", "questionnaire"):
+        frame = frames[name]
+        keep = [c for c in frame.columns if c not in VOLATILE and not c.endswith("_at")]
+        if name == "updates":
+            frame = frame.assign(stats=frame["stats"].map(_without_durations))
+        out[name] = frame[keep].reset_index(drop=True)
+    return out
+
+
+def _without_durations(stats: Any) -> Any:
+    if isinstance(stats, dict):
+        return {k: v for k, v in stats.items() if "duration" not in k and not k.endswith("_s")}
+    return stats
+
+
+def in_process(study: Path, db: Path) -> None:
+    config = load_study_config(study)
+    store, _, specs = prepare_human(config, db, PERSON)
+    store.close()
+    for spec in specs:
+        execute_run(spec, operator=PressOperator(), questionnaire=lambda _: ANSWERS)
+
+
+def drive(person: JoyParticipant, console: Any, runs: int) -> int:
+    """Answer every prompt with the scripted presses and each questionnaire with ANSWERS, until
+    ``runs`` questionnaires are answered; return the prompts answered."""
+    answered, old, questionnaires = 0, None, 0
+    while questionnaires < runs:
+        state = person.next_prompt(old)
+        if state["phase"] == "questionnaire" and state["prompt"] is None:
+            run = console.operator.snapshot()["questionnaire"]["run"]
+            assert console.operator.submit_questionnaire(run, list(ANSWERS.values())) is None
+            questionnaires += 1
+            person.wait(lambda s: s["phase"] != "questionnaire")
+            continue
+        assert state["phase"] == "prompt", state
+        old = state["prompt"]["id"]
+        person.answer(state)
+        answered += 1
+    return answered
+
+
+def test_the_ros_path_stores_what_the_in_process_session_stores(
+    ros_master: Master, policy_file: str, tmp_path: Path
+) -> None:
+    from shared_autonomy.ros.transport import build_ros_console
+
+    study = write_study(tmp_path / "study.toml", policy_file, ("EXP-2", "EXP-5"))
+    arm = start_arm(ros_master.env, study)
+    person = JoyParticipant()
+    console = build_ros_console(load_study_config(study), tmp_path / "ros.sqlite", PERSON, port=0)
+    try:
+        console.start()
+        person.connected()
+        answered = drive(person, console.console, runs=2)
+        person.wait(lambda s: s["phase"] == "done", timeout=60)
+    finally:
+        console.stop()
+        person.close()
+        arm.stop()
+    assert console.stopped is None and answered > 10
+    in_process(study, tmp_path / "local.sqlite")
+    ros, local = comparable(tmp_path / "ros.sqlite"), comparable(tmp_path / "local.sqlite")
+    for name in ros:
+        pd.testing.assert_frame_equal(ros[name], local[name], check_dtype=False, obj=name)
+    steps = ros["steps"]
+    assert steps.override.any() and (steps.rating == 1).any() and (steps.rating == -1).any()
+    assert steps.direct_action.notna().any()  # EXP-5's plan-start and after-override windows
+    assert list(ros["episodes"].status) == ["complete", "complete"]
+
+
+def test_a_press_outside_its_window_is_refused_on_the_feedback_topic(
+    ros_master: Master, policy_file: str, tmp_path: Path
+) -> None:
+    from shared_autonomy.ros.transport import build_ros_console
+
+    study = write_study(tmp_path / "study.toml", policy_file, ("EXP-2",))
+    arm = start_arm(ros_master.env, study)
+    person = JoyParticipant()
+    console = build_ros_console(load_study_config(study), tmp_path / "ros.sqlite", PERSON, port=0)
+    try:
+        console.start()
+        person.connected()
+        state = person.next_prompt(None)
+        prompt = state["prompt"]["id"]
+        person.press("Left")  # EXP-2 has no direct actions
+        person.wait(lambda _: len(person.feedback) >= 1)
+        assert person.feedback[0] == (
+            "Left refused: Left is off now: EXP-2 has no direct actions: rate the robot's "
+            "action, or override it"
+        )
+        assert console.controller.refusals == [person.feedback[0].split(" refused: ")[1]]
+        person.press("Bad")
+        marked = person.wait(lambda s: s["bad_armed"])
+        assert marked["prompt"]["id"] == prompt  # nothing was answered
+        assert person.wait(lambda _: len(person.feedback) >= 2) is not None
+        assert person.feedback[1].startswith("Rated Bad: press Override to reject")
+        person.press("Continue")  # Bad, then Continue: a −1 rating, the action runs
+        after = person.next_prompt(prompt)
+        assert console.console.operator.snapshot()["counters"]["n_negative"] == 1
+        assert after["bad_armed"] is False
+    finally:
+        console.stop()
+        person.close()
+        arm.stop()
+
+
+def test_a_lost_arm_stops_the_episode_and_serving_again_resumes_it(
+    ros_master: Master, policy_file: str, tmp_path: Path
+) -> None:
+    study = write_study(
+        tmp_path / "study.toml", policy_file, ("EXP-2",), arrival_timeout_s=1.0,
+        connect_timeout_s=10.0, master_check_s=0.2,
+    )  # fmt: skip
+    db = tmp_path / "ros.sqlite"
+    serve_args = ["serve", "--transport", "ros", "--study", str(study), "--db", str(db),
+                  "--participant", PERSON, "--port", "0"]  # fmt: skip
+    arm = start_arm(ros_master.env, study)
+    serve = Process(serve_args, ros_master.env)
+    person = JoyParticipant()
+    try:
+        serve.wait_for("open: ")
+        person.connected()
+        old = None
+        for _ in range(3):
+            state = person.next_prompt(old)
+            old = state["prompt"]["id"]
+            person.answer(state)
+        state = person.next_prompt(old)  # the fourth proposal is on the arm already
+        arm.process.kill()
+        arm.wait()
+        person.answer(state)
+        assert serve.wait(60) == 1
+        stopped = [line for line in serve.lines if "the study stopped" in line]
+        assert stopped and "RobotLost: the arm did not report arrival on " in stopped[0]
+        assert "within 1 s" in stopped[0] and "serve again" in stopped[0]
+        # What the arm carried out is committed; nothing it did not report is.
+        with sqlite3.connect(db) as connection:  # the half-written episode's rows too
+            kept = pd.read_sql_query("SELECT * FROM step ORDER BY id", connection)
+        reference_db = tmp_path / "local.sqlite"
+        in_process(study, reference_db)
+        reference = comparable(reference_db)["steps"]
+        n = len(kept)
+        assert n >= 3
+        columns = [c for c in reference.columns if c in kept.columns]
+        pd.testing.assert_frame_equal(
+            kept[columns].reset_index(drop=True), reference[columns].head(n), check_dtype=False
+        )
+        # Serving again replays the half-written episode from its first step.
+        person.forget()  # the stopped console's last state
+        arm = start_arm(ros_master.env, study)
+        serve = Process(serve_args, ros_master.env)
+        url = serve.wait_for("open: ").removeprefix("open: ")
+        old = None
+        while True:
+            state = person.next_prompt(old)
+            if state["phase"] != "prompt":
+                break
+            if old is None:
+                assert "was interrupted when the console stopped" in api_state(url)["notice"]
+            old = state["prompt"]["id"]
+            person.answer(state)
+        assert state["phase"] == "questionnaire"
+        answer_questionnaire(url, list(ANSWERS.values()))
+        person.wait(lambda s: s["phase"] == "done", timeout=60)
+        serve.process.send_signal(signal.SIGINT)
+        assert serve.wait(30) == 0
+    finally:
+        serve.stop()
+        person.close()
+        arm.stop()
+    ros = comparable(db)
+    local = comparable(reference_db)
+    for name in ros:
+        pd.testing.assert_frame_equal(ros[name], local[name], check_dtype=False, obj=name)
+
+
+def test_a_lost_master_stops_the_study_with_a_clear_message(
+    policy_file: str, tmp_path: Path
+) -> None:
+    master = Master(tmp_path / "master.log")  # its own: this one is stopped
+    study = write_study(tmp_path / "study.toml", policy_file, ("EXP-2",), master_check_s=0.2)
+    arm = start_arm(master.env, study)
+    serve = Process(
+        ["serve", "--transport", "ros", "--study", str(study), "--db", str(tmp_path / "db.sqlite"),
+         "--port", "0"],
+        master.env,
+    )  # fmt: skip
+    try:
+        url = serve.wait_for("open: ").removeprefix("open: ")
+        deadline = time.monotonic() + 60
+        while api_state(url)["phase"] != "prompt":
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        master.stop()
+        assert serve.wait(30) == 1
+        text = "\n".join(serve.lines)
+        assert f"the ROS master at {master.uri} does not answer" in text
+        assert "Committed steps are kept; serve again" in text
+    finally:
+        serve.stop()
+        arm.stop()
+        master.stop()
