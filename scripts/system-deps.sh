@@ -5,8 +5,12 @@
 #                              offscreen rendering of the MuJoCo arm (EGL, else OSMesa)
 #   chromium                   the console tests drive Debian's headless Chromium through
 #                              playwright (never `playwright install`)
+#   ros-core python3-rospy python3-std-msgs python3-sensor-msgs python3-geometry-msgs
+#                              the ROS tests start a rosmaster on 127.0.0.1 and drive the study
+#                              over /joy and the arm's topics (ROS 1 from Debian; not on PyPI)
 set -euo pipefail
-packages=(postgresql libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 chromium)
+packages=(postgresql libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 chromium
+          ros-core python3-rospy python3-std-msgs python3-sensor-msgs python3-geometry-msgs)
 missing=()
 for package in "${packages[@]}"; do
   dpkg -s "$package" >/dev/null 2>&1 || missing+=("$package")

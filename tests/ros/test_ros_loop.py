@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 import pytest
 from ros_kit import (
@@ -25,6 +26,7 @@ from ros_kit import (
     write_study,
 )
 
+from shared_autonomy.ros import RosConfig
 from shared_autonomy.store import read_study_frames
 from shared_autonomy.study.config import load_study_config
 from shared_autonomy.study.runner import execute_run, prepare_human
@@ -239,7 +241,78 @@ def test_a_lost_master_stops_the_study_with_a_clear_message(
         text = "\n".join(serve.lines)
         assert f"the ROS master at {master.uri} does not answer" in text
         assert "Committed steps are kept; serve again" in text
+        assert arm.wait(30) == 1  # the stand-in arm stops too, saying why
+        assert f"ros-arm: the ROS master at {master.uri} does not answer" in arm.lines[-1]
     finally:
         serve.stop()
         arm.stop()
         master.stop()
+
+
+def test_the_mujoco_arm_executes_the_commands_and_publishes_its_joints(
+    ros_master: Master, policy_file: str, tmp_path: Path
+) -> None:
+    pytest.importorskip("mujoco")
+    import rospy
+    from geometry_msgs.msg import PoseStamped
+    from sensor_msgs.msg import JointState
+
+    from shared_autonomy.robot.poses import CellPoses
+    from shared_autonomy.ros.backend import RosBackend
+    from shared_autonomy.ros.messages import target_pose
+
+    study = write_study(tmp_path / "study.toml", policy_file, ("EXP-2",), arrival_timeout_s=60.0)
+    joints: list[Any] = []
+    poses: list[Any] = []
+    listeners = [
+        rospy.Subscriber("/joint_states", JointState, joints.append),
+        rospy.Subscriber("/shared_autonomy/target_pose", PoseStamped, poses.append),
+    ]
+    arm = start_arm(ros_master.env, study, backend="mujoco")
+    robot = RosBackend("lab", load_study_config(study).ros)
+    try:
+        robot.home()
+        deadline = time.monotonic() + 30
+        while not joints:
+            assert time.monotonic() < deadline, "no JointState from the MuJoCo arm"
+            time.sleep(0.05)
+        first = np.array(joints[-1].position)
+        assert list(joints[-1].name) == [f"joint_{i}" for i in range(1, 7)]
+        moved = robot.move((0, 0), (1, 0))
+        assert moved.reached and moved.cell == (1, 0) and moved.duration_s > 0
+        time.sleep(0.5)
+        assert not np.allclose(np.array(joints[-1].position), first)  # the arm moved
+        back = robot.undo()
+        assert back.cell == (0, 0) and robot.cell == (0, 0)
+        sent = poses[-2]  # the move's target: ring 1, sector 0 at travel height
+        expected, _ = target_pose(CellPoses(robot.layout), "move", (1, 0), False)
+        got = [sent.pose.position.x, sent.pose.position.y, sent.pose.position.z]
+        np.testing.assert_allclose(got, expected, atol=1e-9)
+        assert sent.header.frame_id == "base_link"
+        arm.process.send_signal(signal.SIGINT)  # Ctrl-C
+        assert arm.wait(30) == 0
+        assert arm.lines[-1] == "ros-arm: stopped after 3 commands"  # home, move, undo
+    finally:
+        robot.close()
+        for listener in listeners:
+            listener.unregister()
+        arm.stop()
+
+
+def test_without_an_arm_the_first_command_says_which_topics_nobody_serves(
+    ros_master: Master,
+) -> None:
+    from shared_autonomy.errors import RobotLost
+    from shared_autonomy.ros.backend import RosBackend
+
+    robot = RosBackend("lab", RosConfig(connect_timeout_s=0.5))
+    try:
+        with pytest.raises(RobotLost) as raised:
+            robot.home()
+        assert str(raised.value) == (
+            "no arm listens on /shared_autonomy/command and reports on "
+            "/shared_autonomy/arrived after 0.5 s: start `shared-autonomy ros-arm` (or the "
+            "arm's adapter node) on the same ROS master"
+        )
+    finally:
+        robot.close()

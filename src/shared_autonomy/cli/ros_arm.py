@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import sys
 import time
 from typing import Any
 
@@ -30,7 +31,7 @@ def add_parser(commands: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from shared_autonomy.ros.arm import make_arm
-    from shared_autonomy.ros.node import load_rospy, master_uri
+    from shared_autonomy.ros.node import MasterUnavailable, check_master, load_rospy, master_uri
     from shared_autonomy.study.config import StudyConfig, load_study_config
 
     config = load_study_config(args.study) if args.study else StudyConfig()
@@ -43,10 +44,19 @@ def run(args: argparse.Namespace) -> int:
         flush=True,
     )
     rospy = load_rospy()
+    lost: str | None = None
     with contextlib.suppress(KeyboardInterrupt):
         while not rospy.is_shutdown():
-            time.sleep(0.2)
+            time.sleep(c.master_check_s)
+            try:
+                check_master(max(c.master_check_s, 1.0))
+            except MasterUnavailable as error:
+                lost = str(error)
+                break
     arm.close()
     rospy.signal_shutdown("ros-arm stopped")
     print(f"ros-arm: stopped after {arm.executed} commands", flush=True)
+    if lost is not None:
+        print(f"shared-autonomy ros-arm: {lost}", file=sys.stderr)
+        return 1
     return 0

@@ -1,0 +1,145 @@
+"""The ROS transport's plain parts, no ROS needed: the [ros] settings, Joy decoding, the
+messages' content and the target poses."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from shared_autonomy.env import load_layout
+from shared_autonomy.errors import ConfigError
+from shared_autonomy.robot.poses import CellPoses
+from shared_autonomy.ros import JoyDecoder, RosConfig
+from shared_autonomy.ros.messages import (
+    Command,
+    command_text,
+    parse_command,
+    quaternion,
+    target_pose,
+)
+from shared_autonomy.study.config import StudyConfig, load_study_config
+
+
+def test_the_study_file_sets_the_mapping_and_the_default_is_the_consoles_gamepad(
+    tmp_path: Path,
+) -> None:
+    assert StudyConfig().ros == RosConfig()
+    default = RosConfig()
+    assert (default.button_good, default.button_bad) == (0, 1)
+    assert (default.button_override, default.button_continue) == (2, 3)
+    assert default.dpad_axes == (6, 7) and default.dpad_buttons == (11, 12, 13, 14)
+    path = tmp_path / "study.toml"
+    path.write_text(
+        "[ros]\nbutton_good = 4\ndpad_axes = [0, 1]\narrival_timeout_s = 2.5\n"
+        'namespace = "/lab/sa"\n',
+        encoding="utf-8",
+    )
+    ros = load_study_config(path).ros
+    assert ros.button_good == 4 and ros.dpad_axes == (0, 1) and ros.arrival_timeout_s == 2.5
+    assert ros.topic("arrived") == "/lab/sa/arrived"
+    assert "ros" not in StudyConfig(ros=ros).settings()  # transport, not a result setting
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("button_bad = 0", "[ros] buttons button_good and button_bad are both 0"),
+        ("button_good = 13", "[ros] buttons button_good and dpad_buttons[2] are both 13"),
+        ("button_good = -1", "[ros] field 'button_good' = -1 must be an index 0..127"),
+        ('button_good = "A"', "[ros] field 'button_good' = 'A' must be an index 0..127"),
+        ("button_good = true", "[ros] field 'button_good' = True must be an index 0..127"),
+        ("dpad_axes = [6]", "[ros] field 'dpad_axes' = (6,) must be a list of 2 indices"),
+        ("dpad_axes = [6, 6]", "[ros] field 'dpad_axes' = [6, 6] repeats an axis"),
+        ("arrival_timeout_s = 0", "'arrival_timeout_s' = 0 must be a number above 0"),
+        ("arrival_timeout_s = inf", "'arrival_timeout_s' = inf must be a number above 0"),
+        ("axis_threshold = 1.5", "'axis_threshold' = 1.5 must be a number above 0 and at most 1"),
+        ('joy_topic = "my joy"', "[ros] field 'joy_topic' = 'my joy' is not a ROS name"),
+        ("speed = 2", "unknown field 'ros.speed'; allowed: arrival_timeout_s, axis_threshold"),
+    ],
+)
+def test_a_bad_ros_setting_names_the_field(tmp_path: Path, text: str, message: str) -> None:
+    path = tmp_path / "study.toml"
+    path.write_text(f"[ros]\n{text}\n", encoding="utf-8")
+    with pytest.raises(ConfigError) as raised:
+        load_study_config(path)
+    assert message in str(raised.value)
+
+
+def test_a_press_is_a_button_going_down_and_a_held_one_counts_once() -> None:
+    decoder = JoyDecoder(RosConfig())
+    rest_buttons, rest_axes = [0] * 15, [0.0] * 8
+    assert decoder.presses(rest_buttons, rest_axes) == []
+    a = [1] + [0] * 14
+    assert decoder.presses(a, rest_axes) == ["Good"]
+    assert decoder.presses(a, rest_axes) == []  # held
+    assert decoder.presses(rest_buttons, rest_axes) == []  # released
+    assert decoder.presses(a, rest_axes) == ["Good"]  # pressed again
+    # The D-pad as axes: +1 left / forward, −1 right / back, past the threshold only.
+    for value, index, name in ((1.0, 6, "Left"), (-1.0, 6, "Right"), (1.0, 7, "Forward"),
+                               (-1.0, 7, "Back")):  # fmt: skip
+        axes = list(rest_axes)
+        axes[index] = 0.4
+        assert decoder.presses(rest_buttons, axes) == []
+        axes[index] = value
+        assert decoder.presses(rest_buttons, axes) == [name]
+        assert decoder.presses(rest_buttons, rest_axes) == []
+    # The D-pad as buttons 11..14 = Left, Right, Forward, Back.
+    for index, name in zip((11, 12, 13, 14), ("Left", "Right", "Forward", "Back"), strict=True):
+        buttons = list(rest_buttons)
+        buttons[index] = 1
+        assert decoder.presses(buttons, rest_axes) == [name]
+        assert decoder.presses(rest_buttons, rest_axes) == []
+    # B and X in one reading: Bad first, then the Override it qualifies.
+    assert decoder.presses([0, 1, 1, 0], []) == ["Bad", "Override"]
+
+
+def test_a_short_reading_and_another_mapping() -> None:
+    decoder = JoyDecoder(RosConfig(button_good=7, dpad_axes=(0, 1), dpad_buttons=(20, 21, 22, 23)))
+    assert decoder.presses([1, 0], []) == []  # button 7 is not in a 2-button reading
+    assert decoder.presses([0] * 8, [0.0, -0.9]) == ["Back"]
+    assert decoder.presses([0] * 7 + [1], [0.0, -0.9]) == ["Good"]
+    decoder.reset()
+    assert decoder.presses([0] * 7 + [1], [0.0, -0.9]) == ["Good", "Back"]
+
+
+def test_commands_round_trip_and_a_malformed_one_says_what_is_wrong() -> None:
+    command = Command(seq=3, op="undo", cell=(0, 1), start=(1, 1), carrying=True)
+    text = command_text(3, "undo", (0, 1), start=(1, 1), carrying=True)
+    assert json.loads(text) == {"seq": 3, "op": "undo", "cell": [0, 1], "start": [1, 1],
+                                "carrying": True}  # fmt: skip
+    assert parse_command(text) == command
+    for bad, message in (
+        ("not json", "is not JSON"),
+        ('{"op": "dance", "seq": 1, "cell": [0, 0]}', "field 'op' must be one of"),
+        ('{"op": "move", "seq": "1", "cell": [0, 0]}', "field 'seq' = '1' must be an integer"),
+        ('{"op": "move", "seq": 1, "cell": [0]}', "field 'cell' = [0] must be a cell"),
+    ):
+        with pytest.raises(ConfigError, match=message.replace("[", r"\[")):
+            parse_command(bad)
+    with pytest.raises(ConfigError, match="operation 'fly'"):
+        command_text(1, "fly", (0, 0))
+
+
+def test_the_quaternion_is_scipys_and_the_pose_is_the_cells() -> None:
+    rng = np.random.default_rng(4)
+    for matrix in Rotation.random(200, random_state=rng).as_matrix():
+        ours = np.array(quaternion(matrix))
+        theirs = Rotation.from_matrix(matrix).as_quat()  # (x, y, z, w)
+        assert min(np.abs(ours - theirs).max(), np.abs(ours + theirs).max()) < 1e-9
+        assert ours[3] >= 0
+    poses = CellPoses(load_layout("paper"))
+    workspace = poses.workspace
+    for op, carrying, height in (
+        ("move", False, workspace.travel_height),
+        ("move", True, workspace.carry_height),
+        ("grab", False, workspace.grasp_height),
+        ("release", True, workspace.grasp_height),
+    ):
+        position, orientation = target_pose(poses, op, (2, 1), carrying)
+        np.testing.assert_allclose(position, poses.position((2, 1), height))
+        rotation = Rotation.from_quat(orientation).as_matrix()
+        np.testing.assert_allclose(rotation, poses.approach((2, 1)), atol=1e-12)
