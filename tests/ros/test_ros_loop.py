@@ -4,6 +4,7 @@ run through the in-process session."""
 
 from __future__ import annotations
 
+import json
 import signal
 import sqlite3
 import time
@@ -316,3 +317,49 @@ def test_without_an_arm_the_first_command_says_which_topics_nobody_serves(
         )
     finally:
         robot.close()
+
+
+def test_an_undo_tells_the_arm_which_grab_it_takes_back_and_where(
+    ros_master: Master, policy_file: str, tmp_path: Path
+) -> None:
+    import rospy
+    from std_msgs.msg import String
+
+    from shared_autonomy.robot.poses import CellPoses
+    from shared_autonomy.ros.backend import RosBackend
+    from shared_autonomy.ros.messages import target_pose
+
+    study = write_study(tmp_path / "study.toml", policy_file, ("EXP-2",))
+    commands: list[dict[str, Any]] = []
+    listener = rospy.Subscriber(
+        "/shared_autonomy/command", String, lambda m: commands.append(json.loads(m.data))
+    )
+    arm = start_arm(ros_master.env, study)
+    robot = RosBackend("lab", load_study_config(study).ros)
+    try:
+        robot.home()
+        for start, end in (((0, 0), (1, 0)), ((1, 0), (2, 0)), ((2, 0), (2, 1)), ((2, 1), (2, 2))):
+            robot.move(start, end)
+        assert robot.grab((2, 2)).objects == (0,)
+        assert robot.undo().cell == (2, 1) and robot.carried == ()
+        robot.move((2, 1), (2, 2))
+        assert robot.grab((2, 2)).objects == (0,)  # the arm put it back: it stands again
+        deadline = time.monotonic() + 10
+        while len(commands) < 9:
+            assert time.monotonic() < deadline
+            time.sleep(0.02)
+    finally:
+        robot.close()
+        listener.unregister()
+        arm.stop()
+    undo = commands[6]
+    poses = CellPoses(robot.layout)
+    grasp, _ = target_pose(poses, "release", (2, 2), True)
+    travel, _ = target_pose(poses, "undo", (2, 1), False)
+    assert undo["op"] == "undo" and undo["cell"] == [2, 1] and undo["start"] == [2, 2]
+    assert [r["op"] for r in undo["reverse"]] == ["release"]
+    np.testing.assert_allclose(undo["reverse"][0]["pose"]["position"], grasp, atol=1e-6)
+    np.testing.assert_allclose(undo["pose"]["position"], travel, atol=1e-6)
+    assert undo["pose"]["frame_id"] == "base_link" and not undo["carrying"]
+    assert [c["op"] for c in commands] == ["home", *["move"] * 4, "grab", "undo", "move", "grab"]
+    assert [c["seq"] for c in commands] == list(range(1, 10))

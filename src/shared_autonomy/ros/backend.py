@@ -30,7 +30,7 @@ from shared_autonomy.robot.backend import CellBackend, Motion, MoveOutcome, Spot
 from shared_autonomy.robot.poses import CellPoses, Workspace
 
 from .config import RosConfig
-from .messages import command_text, target_pose
+from .messages import Pose, command_text, pose_json, target_pose
 from .node import init_node, load_rospy
 
 
@@ -73,11 +73,12 @@ class RosBackend(CellBackend):
         self._seq = 0
         self._connected = False
         self._undoing = False
+        self._reversed: list[tuple[str, Pose]] = []
 
     def undo(self) -> MoveOutcome:
         """Return to the state before the last move: one ``undo`` command, the arm undoing
         that move's grabs and releases itself (as every backend's ``undo`` does)."""
-        self._undoing = True
+        self._undoing, self._reversed = True, []
         try:
             return super().undo()
         finally:
@@ -126,10 +127,15 @@ class RosBackend(CellBackend):
         )
         o = pose.pose.orientation
         o.x, o.y, o.z, o.w = orientation
+        frame = self.config.frame_id
+        reverse = tuple(self._reversed) if motion is Motion.UNDO else ()
+        text = command_text(
+            self._seq, op, cell, start, carrying, pose_json(frame, position, orientation), reverse
+        )
         self._event.clear()
         began = time.monotonic()
         self._pose_out.publish(pose)
-        self._command_out.publish(self._text(command_text(self._seq, op, cell, start, carrying)))
+        self._command_out.publish(self._text(text))
         timeout = self.config.arrival_timeout_s
         if not self._event.wait(timeout):
             self._connected = False
@@ -171,13 +177,19 @@ class RosBackend(CellBackend):
 
     def _grab(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
         if self._undoing:  # part of the undo command the arm is about to get
+            self._reversal("grab", cell)
             return _booked(Motion.GRAB, cell)
         return self._send(Motion.GRAB, cell, None, False)
 
     def _release(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
         if self._undoing:
+            self._reversal("release", cell)
             return _booked(Motion.RELEASE, cell)
         return self._send(Motion.RELEASE, cell, None, True)
+
+    def _reversal(self, op: str, cell: Cell) -> None:
+        position, orientation = target_pose(self.poses, op, cell, op == "release")
+        self._reversed.append((op, pose_json(self.config.frame_id, position, orientation)))
 
 
 def _booked(motion: Motion, cell: Cell) -> MoveOutcome:

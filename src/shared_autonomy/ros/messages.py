@@ -46,17 +46,50 @@ class Command:
     """The hand carries objects during the motion (a move or undo travels at carry height)."""
 
 
+Pose = dict[str, Any]
+"""A pose as JSON: ``{"frame_id", "position": [x, y, z], "orientation": [x, y, z, w]}``."""
+
+
 def command_text(
-    seq: int, op: str, cell: Cell, start: Cell | None = None, carrying: bool = False
+    seq: int,
+    op: str,
+    cell: Cell,
+    start: Cell | None = None,
+    carrying: bool = False,
+    pose: Pose | None = None,
+    reverse: tuple[tuple[str, Pose], ...] = (),
 ) -> str:
-    """The JSON of one command (``std_msgs/String`` on ``/shared_autonomy/command``)."""
+    """The JSON of one command (``std_msgs/String`` on ``/shared_autonomy/command``).
+
+    ``pose`` is where the call's last motion ends (the same as ``/shared_autonomy/target_pose``,
+    carried here too so that an adapter needs one topic and no ordering between two);
+    ``reverse`` lists, for an ``undo``, the grabs and releases it takes back, in order, each
+    as the operation that reverses it and the pose it is done at (a grab is reversed by a
+    ``release`` at the cell's grasp height)."""
     if op not in OPERATIONS:
         raise ConfigError(f"operation {op!r} is not one of: {', '.join(OPERATIONS)}")
     data: dict[str, Any] = {"seq": int(seq), "op": op, "cell": [int(cell[0]), int(cell[1])]}
     if start is not None:
         data["start"] = [int(start[0]), int(start[1])]
     data["carrying"] = bool(carrying)
+    if pose is not None:
+        data["pose"] = pose
+    if reverse:
+        data["reverse"] = [{"op": name, "pose": at} for name, at in reverse]
     return json.dumps(data, separators=(",", ":"))
+
+
+def pose_json(
+    frame_id: str,
+    position: NDArray[np.float64],
+    orientation: tuple[float, float, float, float],
+) -> Pose:
+    """A pose as the command's JSON carries it."""
+    return {
+        "frame_id": frame_id,
+        "position": [round(float(v), 6) for v in position],
+        "orientation": [round(float(v), 9) for v in orientation],
+    }
 
 
 def parse_command(text: str) -> Command:
