@@ -143,3 +143,34 @@ def test_the_quaternion_is_scipys_and_the_pose_is_the_cells() -> None:
         np.testing.assert_allclose(position, poses.position((2, 1), height))
         rotation = Rotation.from_quat(orientation).as_matrix()
         np.testing.assert_allclose(rotation, poses.approach((2, 1)), atol=1e-12)
+
+
+def test_serve_over_ros_without_ros_or_its_master_exits_2_saying_what_to_do(
+    tmp_path: Path,
+) -> None:
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    command = [sys.executable, "-m", "shared_autonomy", "serve", "--transport", "ros",
+               "--db", str(tmp_path / "study.sqlite"), "--port", "0"]  # fmt: skip
+    absent = {**os.environ, "SHARED_AUTONOMY_ROS_PATH": str(tmp_path / "no-ros")}
+    probe = "import importlib.util; print(importlib.util.find_spec('rospy') is None)"
+    own = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    if own.stdout.strip() == "True":  # not importable from the environment itself
+        done = subprocess.run(command, env=absent, capture_output=True, text=True, timeout=120)
+        assert done.returncode == 2, done.stderr
+        assert "ROS 1 is not installed: on Debian, `apt-get install ros-core" in done.stderr
+    from shared_autonomy.ros.node import available
+
+    if available() is None:
+        with socket.socket() as sock:
+            sock.bind(("127.0.0.1", 0))
+            port = sock.getsockname()[1]
+        nobody = {**os.environ, "ROS_MASTER_URI": f"http://127.0.0.1:{port}/"}
+        done = subprocess.run(command, env=nobody, capture_output=True, text=True, timeout=120)
+        assert done.returncode == 2
+        assert f"the ROS master at http://127.0.0.1:{port}/ does not answer" in done.stderr
+        assert "start it (`roscore`, or `rosmaster --core`)" in done.stderr
+    assert not (tmp_path / "study.sqlite").exists()  # nothing was created

@@ -96,11 +96,9 @@ class RosBackend(CellBackend):
         limit = self.config.connect_timeout_s if timeout_s is None else timeout_s
         deadline = time.monotonic() + limit
         while time.monotonic() < deadline:
-            if (
-                self._command_out.get_num_connections() > 0
-                and self._pose_out.get_num_connections() > 0
-                and self._arrived_in.get_num_connections() > 0
-            ):
+            # The pose topic is optional for an arm: the command carries the pose too.
+            listening = self._command_out.get_num_connections() > 0
+            if listening and self._arrived_in.get_num_connections() > 0:
                 self._connected = True
                 return
             time.sleep(0.01)
