@@ -24,7 +24,7 @@ def policy_file(tmp_path_factory: pytest.TempPathFactory) -> str:
 def ros_master(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Master]:
     """A master on a free loopback port; this process joins it as node ``shared_autonomy_tests``."""
     if REASON is not None:
-        pytest.skip(f"ROS 1 is not installed here: {REASON}")
+        pytest.skip(str(REASON))
     from shared_autonomy.ros.node import init_node
 
     master = Master(Path(tmp_path_factory.mktemp("ros")) / "master.log")

@@ -32,7 +32,7 @@ from shared_autonomy.store import read_study_frames
 from shared_autonomy.study.config import load_study_config
 from shared_autonomy.study.runner import execute_run, prepare_human
 
-pytestmark = pytest.mark.skipif(REASON is not None, reason=f"ROS 1 is not installed: {REASON}")
+pytestmark = pytest.mark.skipif(REASON is not None, reason=str(REASON))
 
 PERSON = "P-ros"
 VOLATILE = {"id", "run_id", "episode_id", "participant_id", "study_id", "started_at",
