@@ -131,17 +131,9 @@ def over_ros(presses: int, folder: Path) -> list[float]:
     started = [subprocess.Popen(["rosmaster", "--core", "-p", str(port)], env=env, stdout=log,
                                 stderr=subprocess.STDOUT)]  # fmt: skip
     try:
-        from shared_autonomy.ros.node import check_master, init_node, load_rospy
+        from shared_autonomy.ros.node import init_node, load_rospy, wait_for_master
 
-        deadline = time.monotonic() + 20
-        while True:
-            try:
-                check_master(0.5)
-                break
-            except ConnectionError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.1)
+        wait_for_master(20.0)
         arm = ["ros-arm", "--backend", "grid", "--study", str(study)]
         serve = ["serve", "--transport", "ros", "--study", str(study), "--port", "0",
                  "--db", str(folder / "ros.sqlite"), "--participant", "bench"]  # fmt: skip

@@ -18,7 +18,7 @@ from shared_autonomy.channels import Moment, Prompt, Signals
 from shared_autonomy.console.page_state import prompt_state, prompt_world
 from shared_autonomy.console.protocol import DIRECTIONS, compose
 from shared_autonomy.operators.base import EpisodeStart
-from shared_autonomy.ros.node import available, check_master
+from shared_autonomy.ros.node import available, wait_for_master
 
 REASON = available()
 """Why ROS 1 cannot be used here (``None``: it can)."""
@@ -52,23 +52,11 @@ class Master:
             stdout=self._log,
             stderr=subprocess.STDOUT,
         )
-        previous = os.environ.get("ROS_MASTER_URI")
-        os.environ["ROS_MASTER_URI"] = self.uri
         try:
-            deadline = time.monotonic() + 20
-            while True:
-                try:
-                    check_master(0.5)
-                    break
-                except ConnectionError:
-                    if time.monotonic() > deadline or self.process.poll() is not None:
-                        raise
-                    time.sleep(0.1)
-        finally:
-            if previous is None:
-                del os.environ["ROS_MASTER_URI"]
-            else:
-                os.environ["ROS_MASTER_URI"] = previous
+            wait_for_master(20.0, self.uri)
+        except ConnectionError:
+            self.stop()
+            raise
 
     def stop(self) -> None:
         self.process.terminate()

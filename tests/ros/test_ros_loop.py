@@ -8,6 +8,8 @@ import json
 import signal
 import sqlite3
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -85,24 +87,31 @@ def drive(person: JoyParticipant, console: Any, runs: int) -> int:
     return answered
 
 
-def test_the_ros_path_stores_what_the_in_process_session_stores(
-    ros_master: Master, policy_file: str, tmp_path: Path
-) -> None:
+@contextmanager
+def ros_study(master: Master, study: Path, db: Path) -> Iterator[tuple[Any, JoyParticipant]]:
+    """The stand-in arm, the ROS console in this process and the scripted person at /joy."""
     from shared_autonomy.ros.transport import build_ros_console
 
-    study = write_study(tmp_path / "study.toml", policy_file, ("EXP-2", "EXP-5"))
-    arm = start_arm(ros_master.env, study)
+    arm = start_arm(master.env, study)
     person = JoyParticipant()
-    console = build_ros_console(load_study_config(study), tmp_path / "ros.sqlite", PERSON, port=0)
+    console = build_ros_console(load_study_config(study), db, PERSON, port=0)
     try:
         console.start()
         person.connected()
-        answered = drive(person, console.console, runs=2)
-        person.wait(lambda s: s["phase"] == "done", timeout=60)
+        yield console, person
     finally:
         console.stop()
         person.close()
         arm.stop()
+
+
+def test_the_ros_path_stores_what_the_in_process_session_stores(
+    ros_master: Master, policy_file: str, tmp_path: Path
+) -> None:
+    study = write_study(tmp_path / "study.toml", policy_file, ("EXP-2", "EXP-5"))
+    with ros_study(ros_master, study, tmp_path / "ros.sqlite") as (console, person):
+        answered = drive(person, console.console, runs=2)
+        person.wait(lambda s: s["phase"] == "done", timeout=60)
     assert console.stopped is None and answered > 10
     in_process(study, tmp_path / "local.sqlite")
     ros, local = comparable(tmp_path / "ros.sqlite"), comparable(tmp_path / "local.sqlite")
@@ -117,15 +126,8 @@ def test_the_ros_path_stores_what_the_in_process_session_stores(
 def test_a_press_outside_its_window_is_refused_on_the_feedback_topic(
     ros_master: Master, policy_file: str, tmp_path: Path
 ) -> None:
-    from shared_autonomy.ros.transport import build_ros_console
-
     study = write_study(tmp_path / "study.toml", policy_file, ("EXP-2",))
-    arm = start_arm(ros_master.env, study)
-    person = JoyParticipant()
-    console = build_ros_console(load_study_config(study), tmp_path / "ros.sqlite", PERSON, port=0)
-    try:
-        console.start()
-        person.connected()
+    with ros_study(ros_master, study, tmp_path / "ros.sqlite") as (console, person):
         state = person.next_prompt(None)
         prompt = state["prompt"]["id"]
         person.press("Left")  # EXP-2 has no direct actions
@@ -144,10 +146,6 @@ def test_a_press_outside_its_window_is_refused_on_the_feedback_topic(
         after = person.next_prompt(prompt)
         assert console.console.operator.snapshot()["counters"]["n_negative"] == 1
         assert after["bad_armed"] is False
-    finally:
-        console.stop()
-        person.close()
-        arm.stop()
 
 
 def test_a_lost_arm_stops_the_episode_and_serving_again_resumes_it(

@@ -14,6 +14,7 @@ import importlib
 import os
 import sys
 import threading
+import time
 import xmlrpc.client
 from types import ModuleType
 from typing import Any
@@ -96,10 +97,10 @@ def init_node(name: str) -> str:
         return _node
 
 
-def check_master(timeout_s: float = 1.0) -> None:
-    """Raise :class:`MasterUnavailable`, naming the URI and the fix, unless the master answers
-    within ``timeout_s``."""
-    uri = master_uri()
+def check_master(timeout_s: float = 1.0, uri: str | None = None) -> None:
+    """Raise :class:`MasterUnavailable`, naming the URI and the fix, unless the master at
+    ``uri`` (default ``ROS_MASTER_URI``) answers within ``timeout_s``."""
+    uri = uri or master_uri()
     try:
         proxy = xmlrpc.client.ServerProxy(uri, transport=_Transport(timeout_s))
         answer: Any = proxy.getPid("/shared_autonomy")
@@ -111,6 +112,20 @@ def check_master(timeout_s: float = 1.0) -> None:
         ) from None
     if code != 1:
         raise MasterUnavailable(f"the ROS master at {uri} answered with an error (code {code!r})")
+
+
+def wait_for_master(timeout_s: float, uri: str | None = None) -> None:
+    """Return once the master at ``uri`` answers (one just started takes a moment), else raise
+    :class:`MasterUnavailable` after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            check_master(0.5, uri)
+            return
+        except MasterUnavailable:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
 
 
 class _Transport(xmlrpc.client.Transport):
