@@ -38,7 +38,8 @@ pytestmark = pytest.mark.skipif(REASON is not None, reason=str(REASON))
 
 PERSON = "P-ros"
 VOLATILE = {"id", "run_id", "episode_id", "participant_id", "study_id", "started_at",
-            "finished_at", "duration_s", "created_at"}  # fmt: skip
+            "finished_at", "duration_s", "created_at", "shown_wall", "shown_s", "decision_s",
+            "plan_decision_s"}  # fmt: skip
 
 
 def comparable(db: Path) -> dict[str, pd.DataFrame]:
@@ -117,6 +118,7 @@ def test_the_ros_path_stores_what_the_in_process_session_stores(
     ros, local = comparable(tmp_path / "ros.sqlite"), comparable(tmp_path / "local.sqlite")
     for name in ros:
         pd.testing.assert_frame_equal(ros[name], local[name], check_dtype=False, obj=name)
+    assert read_study_frames(str(tmp_path / "ros.sqlite"))["steps"]["decision_s"].notna().all()
     steps = ros["steps"]
     assert steps.override.any() and (steps.rating == 1).any() and (steps.rating == -1).any()
     assert steps.direct_action.notna().any()  # EXP-5's plan-start and after-override windows
@@ -335,6 +337,10 @@ def test_an_undo_tells_the_arm_which_grab_it_takes_back_and_where(
     arm = start_arm(ros_master.env, study)
     robot = RosBackend("lab", load_study_config(study).ros)
     try:
+        deadline = time.monotonic() + 20
+        while robot._command_out.get_num_connections() < 2:  # the arm and this listener
+            assert time.monotonic() < deadline
+            time.sleep(0.02)
         robot.home()
         for start, end in (((0, 0), (1, 0)), ((1, 0), (2, 0)), ((2, 0), (2, 1)), ((2, 1), (2, 2))):
             robot.move(start, end)

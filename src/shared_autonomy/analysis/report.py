@@ -42,6 +42,7 @@ from shared_autonomy.analysis.tables import (
     posthoc_table,
     reference_table,
 )
+from shared_autonomy.analysis.timing import decision_table
 
 STYLE = """
 body { font: 15px/1.45 system-ui, sans-serif; margin: 2em auto; max-width: 70em; color: #222;
@@ -230,6 +231,18 @@ def _subjective_section(stats: StudyStats) -> str:
     return f'<section id="subjective"><h2>Questionnaire (paper §7.3)</h2>{body}</section>'
 
 
+def _decision_section(stats: StudyStats) -> str:
+    if not stats.decision_times:
+        body = "<p>No decision times: the participants were simulated.</p>"
+    else:
+        body = (
+            "<p>How long the real participants took from a prompt shown to its answer, s "
+            "(<code>plan_median_s</code>: at the start of a plan).</p>"
+            + _table(decision_table(stats.decision_times))
+        )
+    return f'<section id="decisions"><h2>Decision times</h2>{body}</section>'
+
+
 def _figures_section(figures: Sequence[Path]) -> str:
     parts = ['<section id="figures"><h2>Figures</h2>']
     for path in figures:
@@ -261,6 +274,7 @@ def render_report(
             ("reference", "Paper vs ours"),
             ("reproduction", "Reproduction"),
             ("subjective", "Questionnaire"),
+            ("decisions", "Decision times"),
             ("figures", "Figures"),
         )
     )
@@ -272,6 +286,7 @@ def render_report(
         _reference_section(stats),
         _reproduction_section(reproduction),
         _subjective_section(stats),
+        _decision_section(stats),
         _figures_section(figures),
     ]
     return (

@@ -16,6 +16,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from shared_autonomy.analysis.config import AnalysisConfig, pair_key
+from shared_autonomy.analysis.timing import DecisionTime
 
 
 @dataclass(frozen=True)
@@ -162,3 +163,5 @@ class StudyStats:
     """None without questionnaire answers."""
     messages: tuple[str, ...]
     """Who was left out of which test, what was not testable or skipped."""
+    decision_times: tuple[DecisionTime, ...] = ()
+    """Real participants' decision times per experiment (:mod:`~.timing`; empty without)."""

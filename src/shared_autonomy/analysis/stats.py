@@ -28,6 +28,7 @@ from shared_autonomy.analysis.likert import cohen_d, cronbach_alpha, likert_stat
 from shared_autonomy.analysis.metrics import HIGHER_IS_BETTER, METRIC_LABELS, METRICS
 from shared_autonomy.analysis.numeric import complete_cases, finite, pingouin
 from shared_autonomy.analysis.results import InteractionResult, MetricResult, StudyStats
+from shared_autonomy.analysis.timing import decision_times
 
 __all__ = [
     "HIGHER_IS_BETTER",
@@ -169,4 +170,5 @@ def compute_stats(data: StudyData, settings: AnalysisConfig | None = None) -> St
         interaction=interaction,
         likert=likert,
         messages=tuple(messages),
+        decision_times=decision_times(data.steps, data.experiments),
     )

@@ -40,6 +40,7 @@ from shared_autonomy.analysis.reference import (
 )
 from shared_autonomy.analysis.results import LikertResult, StudyStats
 from shared_autonomy.analysis.summary import likert_summary, metric_summary
+from shared_autonomy.analysis.timing import decision_table
 
 __all__ = [
     "PER_LENGTH_NOTE",
@@ -369,6 +370,14 @@ def write_tables(
         matrix.to_csv(out_dir / "cohen_d.csv")
         written.append(out_dir / "cohen_d.csv")
         sections.append(_likert_section(stats))
+    if stats.decision_times:
+        times = decision_table(stats.decision_times)
+        times.to_csv(out_dir / "decision_times.csv", index=False)
+        written.append(out_dir / "decision_times.csv")
+        sections.append(
+            "## Decision times (real participants), s\n\nFrom a prompt shown to its answer; "
+            "`plan_median_s` at the start of a plan.\n\n" + markdown(times) + "\n"
+        )
     path = out_dir / "tables.md"
     path.write_text("\n".join([*sections, *extra]), encoding="utf-8")
     written.append(path)

@@ -69,6 +69,7 @@ from shared_autonomy.session.records import (
     world_view_of,
 )
 from shared_autonomy.session.result import EpisodeResult
+from shared_autonomy.session.timing import PromptClock, PromptTime
 from shared_autonomy.transitions import Source, Transition
 
 FloatArray = NDArray[np.float64]
@@ -127,6 +128,12 @@ class Session:
         self._pending: list[Transition] = []
         self._view: WorldView | None = None
         self._after = LastObservation()
+        self.clock = PromptClock()
+        self.timings: list[PromptTime | None] = []
+        """When each record's prompt was shown and how long it took to answer (parallel to
+        :attr:`transitions`; see :mod:`~shared_autonomy.session.timing`)."""
+        self._times: list[PromptTime | None] = []
+        self._asked: PromptTime | None = None
 
     # ------------------------------------------------------------------ episode
 
@@ -136,6 +143,8 @@ class Session:
         self.shft.reset()
         self.lh_step = lh_step
         self.transitions = []
+        self.timings = []
+        self.clock.restart()
         self.n_direct = 0
         self._after.clear()
         self._plan_start = True
@@ -191,12 +200,13 @@ class Session:
         saved = (dict(self.shft.__dict__), self._plan_start, self.n_direct)
         pending: list[Transition] = []
         self._pending = pending
+        self._times = []
         self._robot_moves = 0
         # The operator's view is the same at every prompt of the step: the world changes only
         # when the step's action is executed, at its end.
         self._view = world_view_of(self.env)
         try:
-            self._protocol_step(pending)
+            self._protocol_step()
         except SignalRefused:
             self.env.restore(world)
             self.shft.__dict__.clear()
@@ -209,13 +219,26 @@ class Session:
         finally:
             self._view = None
         self.transitions.extend(pending)
+        self.timings.extend(self._times)
         return pending
 
-    def _protocol_step(self, pending: list[Transition]) -> None:
+    @property
+    def last_timings(self) -> list[PromptTime | None]:
+        """The prompt times of the records :meth:`step` last returned, in the same order."""
+        return self._times
+
+    def _add(self, record: Transition, asked: PromptTime | None) -> None:
+        """Keep ``record`` of this step, with the time of the prompt that produced it."""
+        self._pending.append(record)
+        self._times.append(asked)
+
+    def _protocol_step(self) -> None:
         exp = self.experiment
         human: int | None = None
+        plan: float | None = None
         if self._plan_start and exp.direct_after_unload:
             human = self._ask(Moment.PLAN_START, _DIRECT).direct_action
+            plan = None if self._asked is None else self._asked.decision_s
             if human is not None:
                 self._human_acted(human)
         self._plan_start = False
@@ -239,16 +262,19 @@ class Session:
                 goal=shown.goal,
                 overridden=tuple(overridden),
             )
+            asked = self._asked
+            if plan is not None and asked is not None:  # the plan's time, on its first record
+                asked, plan = replace(asked, plan_decision_s=plan), None
             behaviour = behaviour_prob(probs, proposal, remaining, source)
             if not signals.override:
-                pending.append(
-                    self._execute(shown, proposal, source, behaviour, signals.rating, human)
+                self._add(
+                    self._execute(shown, proposal, source, behaviour, signals.rating, human), asked
                 )
                 return
             self._robot_undo()
             overridden.append(proposal)
             done = self._after_override(
-                pending, shown, tuple(overridden), source, behaviour, signals, human
+                shown, tuple(overridden), source, behaviour, signals, human, asked
             )
             if done:
                 return
@@ -260,13 +286,13 @@ class Session:
 
     def _after_override(
         self,
-        pending: list[Transition],
         shown: Decision,
         overridden: tuple[int, ...],
         source: Source,
         behaviour: float,
         signals: Signals,
         human: int | None,
+        asked: PromptTime | None,
     ) -> bool:
         """Record the proposal just overridden (``overridden[-1]``); where the experiment allows,
         ask for the human's direct action and execute it. True when it was (the step is over)."""
@@ -280,7 +306,8 @@ class Session:
                 proposed_by=source.value,
                 overridden=overridden,
             ).direct_action
-        pending.append(
+        follow_time = self._asked if self.experiment.direct_after_override else None
+        self._add(
             self._overridden(
                 shown,
                 proposal,
@@ -288,14 +315,15 @@ class Session:
                 behaviour,
                 signals.rating,
                 human if follow_up is None else follow_up,
-            )
+            ),
+            asked,
         )
         if follow_up is None:
             return False
         self._human_acted(follow_up)
         expert = replace(shown, probs=np.eye(N_ACTIONS)[follow_up], likelihood=None)
         self._robot_move(follow_up)
-        pending.append(self._execute(expert, follow_up, Source.HUMAN, 1.0, 0, follow_up))
+        self._add(self._execute(expert, follow_up, Source.HUMAN, 1.0, 0, follow_up), follow_time)
         return True
 
     def decide(self, human: int | None = None) -> Decision:
@@ -328,7 +356,8 @@ class Session:
             len(self.transitions) + len(self._pending),
             **shown,  # type: ignore[arg-type]
         )
-        return require(self.operator.respond(prompt), allowed, view, prompt.overridden)
+        signals, self._asked = self.clock.timed(lambda: self.operator.respond(prompt))
+        return require(signals, allowed, view, prompt.overridden)
 
     def world_view(self) -> WorldView:
         """The world as the operator sees it now."""

@@ -40,6 +40,7 @@ from sqlalchemy.exc import DatabaseError, OperationalError
 from sqlalchemy.orm import Session
 
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.session.timing import PromptTime
 from shared_autonomy.store import schema
 from shared_autonomy.store.rows import FINISH_EPISODE, insert_steps, update_row
 from shared_autonomy.store.upgrade import ADDED_EPISODE_COLUMNS as ADDED_EPISODE_COLUMNS
@@ -258,15 +259,21 @@ class StudyStore:
         with self.engine.begin() as connection:  # Core, not the ORM: once per episode
             return _insert_episode(connection, row)
 
-    def add_steps(self, episode_id: int, transitions: Sequence[Transition]) -> None:
-        """Insert one protocol step's records and commit them."""
+    def add_steps(
+        self,
+        episode_id: int,
+        transitions: Sequence[Transition],
+        timings: Sequence[PromptTime | None] | None = None,
+    ) -> None:
+        """Insert one protocol step's records (with their prompts' times, a real
+        participant's) and commit them."""
         if episode_id in self._pending:
             raise ValueError(
                 f"episode {episode_id} was begun deferred: its steps go to finish_episode"
             )
         if transitions:
             with self.engine.begin() as connection:
-                insert_steps(connection, episode_id, transitions)
+                insert_steps(connection, episode_id, transitions, timings)
 
     def finish_episode(
         self,

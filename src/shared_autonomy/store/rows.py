@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from sqlalchemy import Connection, bindparam, insert, update
 
+from shared_autonomy.session.timing import PromptTime
 from shared_autonomy.store import schema
 from shared_autonomy.transitions import Transition
 
@@ -33,14 +34,22 @@ STEP_COLUMNS = tuple(c.name for c in schema.Step.__table__.columns if not c.prim
 
 
 def insert_steps(
-    connection: Connection, episode_id: int, transitions: Sequence[Transition]
+    connection: Connection,
+    episode_id: int,
+    transitions: Sequence[Transition],
+    timings: Sequence[PromptTime | None] | None = None,
 ) -> None:
     """Insert the rows of ``transitions``. SQLite's driver takes the values as they are (the
     JSON columns as their text), so they go to it directly: SQLAlchemy's processing of every
     parameter of every row cost three times the insert itself (issue 17). Other databases get
-    SQLAlchemy's insert; the rows are the same."""
+    SQLAlchemy's insert; the rows are the same. ``timings`` (one per transition) are the
+    prompts' times of a real participant; without them those columns stay empty."""
+    times = list(timings) if timings is not None else [None] * len(transitions)
+    if len(times) != len(transitions):
+        raise ValueError(f"{len(times)} prompt times for {len(transitions)} step records")
     if connection.dialect.name != "sqlite":
-        connection.execute(insert(schema.Step), [step_row(episode_id, t) for t in transitions])
+        rows = [step_row(episode_id, t, timing=k) for t, k in zip(transitions, times, strict=True)]
+        connection.execute(insert(schema.Step), rows)
         return
     quote = connection.dialect.identifier_preparer.quote
     names = ", ".join(map(quote, STEP_COLUMNS))
@@ -48,7 +57,11 @@ def insert_steps(
     sql = f"INSERT INTO {quote(schema.Step.__tablename__)} ({names}) VALUES ({places})"
     values = itemgetter(*STEP_COLUMNS)
     connection.exec_driver_sql(
-        sql, [values(step_row(episode_id, t, json_text)) for t in transitions]
+        sql,
+        [
+            values(step_row(episode_id, t, json_text, k))
+            for t, k in zip(transitions, times, strict=True)
+        ],
     )
 
 
@@ -67,10 +80,14 @@ def _as_is(value: Any) -> Any:
 
 
 def step_row(
-    episode_id: int, t: Transition, json_column: Callable[[Any], Any] = _as_is
+    episode_id: int,
+    t: Transition,
+    json_column: Callable[[Any], Any] = _as_is,
+    timing: PromptTime | None = None,
 ) -> dict[str, Any]:
-    """The step row of ``t``; ``json_column`` makes a JSON column's value what is bound
-    (SQLAlchemy takes the value, a bare driver its text)."""
+    """The step row of ``t`` (with its prompt's ``timing``, if measured); ``json_column``
+    makes a JSON column's value what is bound (SQLAlchemy takes the value, a bare driver its
+    text)."""
     mask_bits = sum(1 << a for a, ok in enumerate(np.asarray(t.mask).tolist()) if ok)
     return {
         "episode_id": episode_id,
@@ -99,6 +116,10 @@ def step_row(
         "likelihood": json_column(None if t.likelihood is None else _floats(t.likelihood)),
         "obs": np.asarray(t.obs, dtype="<f4").tobytes(),
         "next_obs": np.asarray(t.next_obs, dtype="<f4").tobytes(),
+        "shown_wall": None if timing is None else timing.shown_wall,
+        "shown_s": None if timing is None else timing.shown_s,
+        "decision_s": None if timing is None else timing.decision_s,
+        "plan_decision_s": None if timing is None else timing.plan_decision_s,
     }
 
 

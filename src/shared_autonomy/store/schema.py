@@ -152,6 +152,15 @@ class Step(Base):
     obs: Mapped[bytes] = mapped_column(LargeBinary)
     """The encoded state, float32 little-endian."""
     next_obs: Mapped[bytes] = mapped_column(LargeBinary)
+    shown_wall: Mapped[float | None] = mapped_column(Float, nullable=True)
+    """When this record's prompt was shown, s since the Unix epoch (real participants only;
+    :mod:`shared_autonomy.session.timing`)."""
+    shown_s: Mapped[float | None] = mapped_column(Float, nullable=True)
+    """When it was shown, monotonic s since the episode began."""
+    decision_s: Mapped[float | None] = mapped_column(Float, nullable=True)
+    """How long the person took to answer it, s."""
+    plan_decision_s: Mapped[float | None] = mapped_column(Float, nullable=True)
+    """The decision time of the plan-start prompt that opened this record's step, if any."""
 
 
 class Update(Base):

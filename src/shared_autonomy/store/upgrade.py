@@ -47,11 +47,34 @@ ADDED_EPISODE_COLUMNS = ("n_shown", "satisfaction_per_length", "override_rate_pe
 column to an existing table), by today's names: they are added after the renames."""
 
 
+ADDED_STEP_COLUMNS = ("shown_wall", "shown_s", "decision_s", "plan_decision_s")
+"""Columns of ``step`` that databases written before them lack: the prompts' times (empty for
+the steps recorded before)."""
+
+
 def upgrade(engine: Engine) -> None:
     """Bring the tables of an earlier version to today's: renamed columns first, then the
     added ones (whose values are computed under today's names)."""
     rename_columns(engine)
     add_rates_per_shown(engine)
+    add_prompt_times(engine)
+
+
+def add_prompt_times(engine: Engine) -> None:
+    """Add the prompt-time columns to an older ``step`` table (nullable, left empty: the times
+    of steps recorded before were not measured)."""
+    name = schema.Step.__tablename__
+    if name not in inspect(engine).get_table_names():
+        return
+    stored = {c["name"] for c in inspect(engine).get_columns(name)}
+    columns = schema.Step.__table__.columns
+    missing = [c for c in ADDED_STEP_COLUMNS if c not in stored]
+    if not missing:
+        return
+    with engine.begin() as connection:
+        for column_name in missing:
+            kind = columns[column_name].type.compile(engine.dialect)
+            connection.execute(text(f"ALTER TABLE {name} ADD COLUMN {column_name} {kind}"))
 
 
 def stored_columns(engine: Engine, table: str) -> set[str]:

@@ -116,6 +116,7 @@ def execute_run(
         first = 0 if resumed is None else resumed + 1
         experiment = get_experiment(spec.experiment)
         per_step = operator is not None  # the console's operator: a person, commit as they go
+        timed = isinstance(spec.participant, HumanParticipant)  # decision times are a person's
         if operator is None:
             operator = spec.participant.operator()
         session = _session(config, experiment, start, operator, backend)
@@ -124,7 +125,7 @@ def execute_run(
             seed = derive_seed(*keys, lh_step, "episode")
             _run_episode(
                 store, spec.run_id, lh_step, seed, session, start, learns, per_step,
-                spec.record_steps,
+                spec.record_steps, timed,
             )  # fmt: skip
             if on_episode is not None:
                 on_episode(lh_step)
@@ -177,6 +178,7 @@ def _run_episode(
     learns: bool,
     per_step: bool,
     record_steps: bool = True,
+    timed: bool = False,
 ) -> None:
     """One LH step: the episode, then the long-horizon update (where ``learns``), the metrics
     and the checkpoint in one transaction. With ``per_step`` (a real person at the console)
@@ -184,14 +186,15 @@ def _run_episode(
     deterministic given its seeds, so the episode's row, its steps, metrics, update and
     checkpoint go in together, in one transaction at its end (``begin_episode(deferred=True)``):
     a crash mid-episode leaves nothing of it, and the resumed run replays it. Without
-    ``record_steps`` a simulated episode's steps are not stored at all."""
+    ``record_steps`` a simulated episode's steps are not stored at all. With ``timed`` (a real
+    participant) each step's prompt times are stored with it."""
     policy, sppo, buffer = state.policy, state.sppo, state.buffer
     episode_id = store.begin_episode(run_id, lh_step, seed, deferred=not per_step)
     session.reset(seed=seed, lh_step=lh_step)
     while not session.done:
         records = session.step()
         if per_step:
-            store.add_steps(episode_id, records)
+            store.add_steps(episode_id, records, session.last_timings if timed else None)
     result = session.result()
     session.operator.end_episode(result.success)
     stats = sppo.update(policy, buffer, result.transitions).as_dict() if learns else None

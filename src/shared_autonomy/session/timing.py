@@ -1,0 +1,54 @@
+"""Response times: when each prompt was shown and how long the operator took to answer it.
+
+The session times every prompt around the operator's ``respond`` (monotonic clock; the wall
+clock only stamps when it was shown) and attaches to each record the time of the prompt that
+produced it: the proposal for an executed or overridden action, the after-override prompt for
+the human's own action. The time of a plan-start prompt (EXP-4, EXP-5) goes with the first
+record of its step. For a person at the console this is the decision time, an HRI measure of
+its own; the study database keeps it for real participants (a simulated operator's is not a
+decision time, and is not stored).
+
+>>> clock = PromptClock()
+>>> answer, time = clock.timed(lambda: "Good")
+>>> answer, time.decision_s >= 0, time.shown_s >= 0
+('Good', True, True)
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TypeVar
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class PromptTime:
+    """When one prompt was shown and answered."""
+
+    shown_wall: float
+    """Wall-clock time the prompt was shown, s since the Unix epoch (UTC)."""
+    shown_s: float
+    """Monotonic time it was shown, s since the episode began."""
+    decision_s: float
+    """From shown to answered, s (monotonic)."""
+    plan_decision_s: float | None = None
+    """The decision time of the plan-start prompt that opened this record's step, if any."""
+
+
+class PromptClock:
+    """Times prompts against the episode's start (:meth:`restart` at each reset)."""
+
+    def __init__(self) -> None:
+        self.origin = time.monotonic()
+
+    def restart(self) -> None:
+        self.origin = time.monotonic()
+
+    def timed(self, respond: Callable[[], T]) -> tuple[T, PromptTime]:
+        """``respond()`` and the time it took."""
+        wall, shown = time.time(), time.monotonic()
+        answer = respond()
+        return answer, PromptTime(wall, shown - self.origin, time.monotonic() - shown)
