@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import shutil
 from collections.abc import Callable, Iterator
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -14,6 +15,7 @@ from console_kit import CHROMIUM, CHROMIUM_ARGS, lab_study
 from shared_autonomy.console import Console, build_console
 from shared_autonomy.env import WorldTables, get_encoder, load_layout
 from shared_autonomy.policy import Policy
+from shared_autonomy.study.procedure import ProcedureConfig
 
 
 @pytest.fixture(scope="session")
@@ -37,10 +39,13 @@ def make_console(policy_file: str, tmp_path: Path) -> Iterator[ConsoleFactory]:
         participant: str = "H01",
         db: Path | None = None,
         token: str | None = None,
+        procedure: ProcedureConfig | None = None,
     ) -> Console:
         target = db or tmp_path / f"study-{len(started)}" / "study.sqlite"
         target.parent.mkdir(parents=True, exist_ok=True)
         config = lab_study(policy_file, experiments or ("EXP-5",), episodes)
+        if procedure is not None:
+            config = replace(config, procedure=procedure)
         console = build_console(config, target, participant, port=0, token=token).start()
         started.append(console)
         return console

@@ -89,7 +89,8 @@ def test_bad_messages_are_refused_with_a_reason(raw: str, reason: str) -> None:
 
 def test_an_oversized_message_is_not_even_parsed() -> None:
     result = parse_message("x" * (MAX_MESSAGE_BYTES + 1))
-    assert result == f"message of {MAX_MESSAGE_BYTES + 1} bytes is longer than 4096: not read"
+    size = MAX_MESSAGE_BYTES
+    assert result == f"message of {size + 1} bytes is longer than {size}: not read"
 
 
 def enabled(states: dict[str, object]) -> set[str]:

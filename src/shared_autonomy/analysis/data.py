@@ -99,6 +99,10 @@ class StudyData:
     """Optional one-line description per experiment."""
     source: str = ""
     """Where the data came from (shown in the report)."""
+    workload: pd.DataFrame | None = None
+    """Real participants' NASA-TLX ratings (``participant, experiment, scale, score``), or None."""
+    comments: pd.DataFrame | None = None
+    """Real participants' comments (``participant, experiment, text``), or None."""
 
     @property
     def participants(self) -> tuple[str, ...]:
@@ -129,6 +133,8 @@ class StudyData:
         reference: str | None = None,
         descriptions: Mapping[str, str] | None = None,
         source: str = "",
+        workload: pd.DataFrame | None = None,
+        comments: pd.DataFrame | None = None,
     ) -> StudyData:
         """Validate and normalise the frames (copies them) into a :class:`StudyData`."""
         episodes = _normalise_episodes(episodes, source)
@@ -162,6 +168,8 @@ class StudyData:
             reference=ref,
             descriptions=dict(descriptions or {}),
             source=source,
+            workload=_keyed(workload, ("participant", "experiment", "scale", "score"), source),
+            comments=_keyed(comments, ("participant", "experiment", "text"), source),
         )
 
     def with_reference(self, reference: str) -> StudyData:
@@ -175,6 +183,8 @@ class StudyData:
             reference,
             self.descriptions,
             self.source,
+            self.workload,
+            self.comments,
         )
 
 
@@ -287,6 +297,21 @@ def _normalise_steps(frame: pd.DataFrame | None, source: str) -> pd.DataFrame | 
     out["participant"] = out["participant"].astype(str)
     out["experiment"] = out["experiment"].astype(str)
     out["source"] = out["source"].astype(str).str.strip().str.lower().str.replace("-", "_")
+    return out.reset_index(drop=True)
+
+
+def _keyed(
+    frame: pd.DataFrame | None, columns: tuple[str, ...], source: str
+) -> pd.DataFrame | None:
+    """An optional frame of answers with its ``columns``, participant and experiment as text."""
+    if frame is None or frame.empty:
+        return None
+    _require(frame, columns, "answers", source)
+    out = frame[list(columns)].copy()
+    out["participant"] = out["participant"].astype(str)
+    out["experiment"] = out["experiment"].astype(str)
+    if "text" in out.columns:  # an empty comment reads back from a CSV as NaN
+        out["text"] = out["text"].fillna("").astype(str)
     return out.reset_index(drop=True)
 
 

@@ -104,6 +104,8 @@ def load_study(input: str | Path, questionnaire_csv: str | Path | None = None) -
             data.reference,
             data.descriptions,
             data.source,
+            data.workload,
+            data.comments,
         )
     return data
 
@@ -125,7 +127,7 @@ def _from_directory(path: Path) -> StudyData:
             "by `shared-autonomy export`, or at the episode CSV itself"
         )
     frames: dict[str, Any] = {"episodes": _read_csv(episodes)}
-    for name in ("questionnaire", "steps"):
+    for name in ("questionnaire", "steps", "workload", "comments"):
         if (path / f"{name}.csv").is_file():
             frames[name] = _read_csv(path / f"{name}.csv")
     study = path / "study.json"
@@ -217,4 +219,6 @@ def study_from_frames(frames: Mapping[str, Any], source: str) -> StudyData:
         None if reference is None else str(reference),
         descriptions,
         source,
+        frames.get("workload"),
+        frames.get("comments"),
     )

@@ -43,6 +43,7 @@ from shared_autonomy.analysis.tables import (
     reference_table,
 )
 from shared_autonomy.analysis.timing import decision_table
+from shared_autonomy.analysis.workload import workload_table
 
 STYLE = """
 body { font: 15px/1.45 system-ui, sans-serif; margin: 2em auto; max-width: 70em; color: #222;
@@ -243,6 +244,29 @@ def _decision_section(stats: StudyStats) -> str:
     return f'<section id="decisions"><h2>Decision times</h2>{body}</section>'
 
 
+def _workload_section(data: StudyData, stats: StudyStats) -> str:
+    parts = []
+    if stats.workload:
+        parts.append(
+            "<p>Raw NASA-TLX per experiment, 0 very low .. 100 very high (performance: 0 "
+            "perfect, 100 failure).</p>" + _table(workload_table(stats.workload))
+        )
+    comments = data.comments
+    if comments is not None:
+        said = comments[comments["text"].astype(str).str.strip() != ""]
+        for experiment in [e for e in data.experiments if e in set(said["experiment"])]:
+            rows = said[said["experiment"] == experiment]
+            items = "".join(
+                f"<li><strong>{html.escape(str(r.participant))}</strong>: "
+                f"{html.escape(str(r.text))}</li>"
+                for r in rows.itertuples(index=False)
+            )
+            parts.append(f"<h3>Comments on {html.escape(experiment)}</h3><ul>{items}</ul>")
+    if not parts:
+        parts.append("<p>No workload ratings or comments were asked or given.</p>")
+    return f'<section id="workload"><h2>Workload and comments</h2>{"".join(parts)}</section>'
+
+
 def _figures_section(figures: Sequence[Path]) -> str:
     parts = ['<section id="figures"><h2>Figures</h2>']
     for path in figures:
@@ -275,6 +299,7 @@ def render_report(
             ("reproduction", "Reproduction"),
             ("subjective", "Questionnaire"),
             ("decisions", "Decision times"),
+            ("workload", "Workload"),
             ("figures", "Figures"),
         )
     )
@@ -287,6 +312,7 @@ def render_report(
         _reproduction_section(reproduction),
         _subjective_section(stats),
         _decision_section(stats),
+        _workload_section(data, stats),
         _figures_section(figures),
     ]
     return (

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 from shared_autonomy.analysis.config import AnalysisConfig, pair_key
 from shared_autonomy.analysis.timing import DecisionTime
+from shared_autonomy.analysis.workload import Workload
 
 
 @dataclass(frozen=True)
@@ -165,3 +166,5 @@ class StudyStats:
     """Who was left out of which test, what was not testable or skipped."""
     decision_times: tuple[DecisionTime, ...] = ()
     """Real participants' decision times per experiment (:mod:`~.timing`; empty without)."""
+    workload: tuple[Workload, ...] = ()
+    """Real participants' raw NASA-TLX per experiment (:mod:`~.workload`; empty without)."""

@@ -29,6 +29,7 @@ from shared_autonomy.analysis.metrics import HIGHER_IS_BETTER, METRIC_LABELS, ME
 from shared_autonomy.analysis.numeric import complete_cases, finite, pingouin
 from shared_autonomy.analysis.results import InteractionResult, MetricResult, StudyStats
 from shared_autonomy.analysis.timing import decision_times
+from shared_autonomy.analysis.workload import workload_summary
 
 __all__ = [
     "HIGHER_IS_BETTER",
@@ -171,4 +172,5 @@ def compute_stats(data: StudyData, settings: AnalysisConfig | None = None) -> St
         likert=likert,
         messages=tuple(messages),
         decision_times=decision_times(data.steps, data.experiments),
+        workload=workload_summary(data.workload, data.experiments),
     )

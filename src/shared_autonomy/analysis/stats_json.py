@@ -64,6 +64,7 @@ def stats_entries(stats: StudyStats) -> dict[str, Any]:
         "interaction": {metric: asdict(entry) for metric, entry in stats.interaction.items()},
         "likert": None if stats.likert is None else asdict(stats.likert),
         "decision_times": [asdict(t) for t in stats.decision_times],
+        "workload": [asdict(w) for w in stats.workload],
         "messages": list(stats.messages),
     }
 

@@ -41,6 +41,7 @@ from shared_autonomy.analysis.reference import (
 from shared_autonomy.analysis.results import LikertResult, StudyStats
 from shared_autonomy.analysis.summary import likert_summary, metric_summary
 from shared_autonomy.analysis.timing import decision_table
+from shared_autonomy.analysis.workload import workload_table
 
 __all__ = [
     "PER_LENGTH_NOTE",
@@ -377,6 +378,14 @@ def write_tables(
         sections.append(
             "## Decision times (real participants), s\n\nFrom a prompt shown to its answer; "
             "`plan_median_s` at the start of a plan.\n\n" + markdown(times) + "\n"
+        )
+    if stats.workload:
+        load = workload_table(stats.workload)
+        load.to_csv(out_dir / "workload.csv", index=False)
+        written.append(out_dir / "workload.csv")
+        sections.append(
+            "## Workload (raw NASA-TLX, real participants)\n\n0 very low .. 100 very high "
+            "(performance: 0 perfect, 100 failure).\n\n" + markdown(load) + "\n"
         )
     path = out_dir / "tables.md"
     path.write_text("\n".join([*sections, *extra]), encoding="utf-8")

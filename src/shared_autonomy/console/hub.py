@@ -188,7 +188,10 @@ class Hub:
             signals = Signals(message.override, message.rating, message.direct_action)
             return self.operator.submit(message.prompt, signals)
         if isinstance(message, QuestionnaireMessage):
-            return self.operator.submit_questionnaire(message.run, list(message.scores))
+            tlx = None if message.tlx is None else list(message.tlx)
+            return self.operator.submit_questionnaire(
+                message.run, list(message.scores), tlx, message.comment
+            )
         return f"unhandled message type {message.type!r}"  # pragma: no cover - schema forbids
 
 

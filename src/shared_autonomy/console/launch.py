@@ -133,7 +133,7 @@ def build_console(
     finally:
         store.close()
     layout = load_layout(config.layout)
-    operator = WebOperator(layout, participant=participant.strip())
+    operator = WebOperator(layout, participant=participant.strip(), procedure=config.procedure)
     report = report_dir if report_dir is not None else default_report_dir(db)
     sock = bind(host, port)
     settings = ConsoleConfig(host=host, port=int(sock.getsockname()[1]), report_dir=report)

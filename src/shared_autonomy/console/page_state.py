@@ -20,7 +20,9 @@ import numpy as np
 
 from shared_autonomy.channels import ExperimentConfig, Moment, Prompt, Signals
 from shared_autonomy.env.layout import Cell, Layout
+from shared_autonomy.study.procedure import ProcedureConfig
 from shared_autonomy.study.questionnaire import ITEMS, SCALE
+from shared_autonomy.study.workload import MAX_COMMENT, TLX_RANGE, TLX_SCALES, TLX_STEP
 
 from .protocol import action_name, direct_windows
 
@@ -172,15 +174,27 @@ def experiment_state(experiment: ExperimentConfig | None) -> dict[str, Any] | No
     }
 
 
-def questionnaire_state(run: RunInfo | None) -> dict[str, Any] | None:
-    """The Table-3 items of the open questionnaire (``None`` when none is open)."""
+def questionnaire_state(
+    run: RunInfo | None, procedure: ProcedureConfig | None = None
+) -> dict[str, Any] | None:
+    """The open questionnaire (``None`` when none is open): the Table-3 items and, where the
+    study's procedure asks them, the NASA-TLX subscales and a comment box."""
     if run is None:
         return None
+    procedure = procedure or ProcedureConfig()
+    tlx = [
+        {"scale": name, "text": text, "low": low, "high": high}
+        for name, (text, low, high) in TLX_SCALES.items()
+    ]
     return {
         "run": run.run_id,
         "experiment": run.experiment,
         "items": [{"item": k, "text": text} for k, text in ITEMS.items()],
         "scale": list(SCALE),
+        "tlx": tlx if procedure.tlx else None,
+        "tlx_range": [*TLX_RANGE, TLX_STEP],
+        "comment": procedure.comment,
+        "comment_max": MAX_COMMENT,
     }
 
 

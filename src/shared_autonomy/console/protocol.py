@@ -25,9 +25,11 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from shared_autonomy.channels import ExperimentConfig, Moment, Prompt, Signals, overridden_reason
 from shared_autonomy.study.questionnaire import ITEMS, SCALE
+from shared_autonomy.study.workload import MAX_COMMENT, TLX_RANGE, TLX_SCALES, TLX_STEP
 
-#: Longest message the console reads, bytes; anything longer is refused unread.
-MAX_MESSAGE_BYTES = 4096
+#: Longest message the console reads, bytes; anything longer is refused unread (room for a
+#: questionnaire with a 2,000-character comment).
+MAX_MESSAGE_BYTES = 16384
 
 #: Deepest nesting of arrays and objects a message may have (the page sends depth 2); deeper
 #: ones are refused before parsing, so no JSON of any shape can exhaust the parser's recursion.
@@ -67,6 +69,9 @@ class TakeControlMessage(_Message):
     type: Literal["take_control"]
 
 
+TlxRating = Annotated[int, Field(ge=TLX_RANGE[0], le=TLX_RANGE[1], multiple_of=TLX_STEP)]
+
+
 class QuestionnaireMessage(_Message):
     """The five Table-3 items answered on the 7-point scale, in item order."""
 
@@ -75,6 +80,13 @@ class QuestionnaireMessage(_Message):
     scores: list[Annotated[int, Field(ge=SCALE[0], le=SCALE[1])]] = Field(
         min_length=len(ITEMS), max_length=len(ITEMS)
     )
+    tlx: (
+        list[Annotated[int, Field(ge=TLX_RANGE[0], le=TLX_RANGE[1], multiple_of=TLX_STEP)]] | None
+    ) = Field(default=None, min_length=len(TLX_SCALES), max_length=len(TLX_SCALES))
+    """The NASA-TLX subscales in order (mental, physical, temporal, performance, effort,
+    frustration), when the study asks them."""
+    comment: str | None = Field(default=None, max_length=MAX_COMMENT)
+    """The free-text comment, when the study asks one."""
 
 
 class PingMessage(_Message):
@@ -94,6 +106,9 @@ _FIXES = {
     "direct_action": " (direct actions are L=0, R=1, F=2, B=3)",
     "rating": " (Bad = -1, none = 0, Good = +1)",
     "scores": f" (one score {SCALE[0]}..{SCALE[1]} for each of the {len(ITEMS)} items)",
+    "tlx": f" (one rating {TLX_RANGE[0]}..{TLX_RANGE[1]} in steps of {TLX_STEP} for each of "
+    f"{', '.join(TLX_SCALES)})",
+    "comment": f" (at most {MAX_COMMENT} characters)",
 }
 
 

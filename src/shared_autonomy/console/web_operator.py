@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import queue
 import threading
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable
 from dataclasses import asdict
 from typing import Any
 
@@ -39,7 +39,9 @@ from shared_autonomy.channels import (
 from shared_autonomy.env.layout import Layout
 from shared_autonomy.errors import SharedAutonomyError
 from shared_autonomy.operators.base import EpisodeStart
+from shared_autonomy.study.procedure import ProcedureConfig
 from shared_autonomy.study.questionnaire import ITEMS, SCALE
+from shared_autonomy.study.workload import TLX_SCALES, Answers, check_comment, check_tlx
 
 from .page_state import (
     Counters,
@@ -88,15 +90,23 @@ class WebOperator:
         layout: the world the participant sees (drawn by the page).
         participant: the participant's name (shown on the page).
         poll_s: how often a waiting ``respond`` checks whether the console was closed.
+        procedure: what the questionnaire asks besides Table 3 (NASA-TLX, a comment).
     """
 
-    def __init__(self, layout: Layout, participant: str = "", poll_s: float = 0.25) -> None:
+    def __init__(
+        self,
+        layout: Layout,
+        participant: str = "",
+        poll_s: float = 0.25,
+        procedure: ProcedureConfig | None = None,
+    ) -> None:
         self.layout = layout
         self.participant = participant
         self.poll_s = poll_s
+        self.procedure = procedure or ProcedureConfig()
         self._lock = threading.Lock()
         self._answers: queue.Queue[Signals | None] = queue.Queue()
-        self._scores: queue.Queue[dict[int, int] | None] = queue.Queue()
+        self._scores: queue.Queue[Answers | None] = queue.Queue()
         self._listeners: list[Listener] = []
         self._version = 0
         self._phase = "starting"
@@ -261,8 +271,16 @@ class WebOperator:
             signals = compose(name, prompt.moment, armed)
         return self.submit(prompt_id, signals)
 
-    def submit_questionnaire(self, run_id: int, scores: list[int]) -> str | None:
-        """Answer the open questionnaire; return the reason if refused."""
+    def submit_questionnaire(
+        self,
+        run_id: int,
+        scores: list[int],
+        tlx: list[int] | None = None,
+        comment: str | None = None,
+    ) -> str | None:
+        """Answer the open questionnaire (the Table-3 scores in item order; the NASA-TLX in
+        subscale order and the comment where the study asks them); return the reason if
+        refused."""
         with self._lock:
             if self._closed:
                 return "the console is shutting down"
@@ -276,12 +294,40 @@ class WebOperator:
             low, high = SCALE
             if len(scores) != len(ITEMS) or not all(low <= s <= high for s in scores):
                 return f"answer each of the {len(ITEMS)} items with a score {low}..{high}"
+            answers = self._extras(tlx, comment)
+            if isinstance(answers, str):
+                return answers
             self._questionnaire = None
             self._phase = "running"
             self._message = "answers saved"
-            self._scores.put(dict(zip(sorted(ITEMS), scores, strict=True)))
+            items = dict(zip(sorted(ITEMS), scores, strict=True))
+            self._scores.put(Answers(items, *answers))
             self._changed()
             return None
+
+    def _extras(
+        self, tlx: list[int] | None, comment: str | None
+    ) -> tuple[dict[str, int] | None, str | None] | str:
+        """The NASA-TLX and comment as the study asks them, or the reason they are refused."""
+        procedure, ratings = self.procedure, None
+        if procedure.tlx:
+            if tlx is None or len(tlx) != len(TLX_SCALES):
+                return (
+                    f"rate each of the {len(TLX_SCALES)} workload scales ({', '.join(TLX_SCALES)})"
+                )
+            ratings = dict(zip(TLX_SCALES, tlx, strict=True))
+            reason = check_tlx(ratings)
+            if reason is not None:
+                return reason
+        elif tlx is not None:
+            return "this study does not ask the workload scales: send the Table-3 scores only"
+        if procedure.comment:
+            text = comment or ""
+            reason = check_comment(text)
+            return reason if reason is not None else (ratings, text)
+        if comment:
+            return "this study does not ask for a comment: send the scores only"
+        return (ratings, None)
 
     # ------------------------------------------------------------------ from the runner
 
@@ -294,8 +340,9 @@ class WebOperator:
             self._message = f"{run.experiment} begins ({self._experiment.description})"
             self._changed()
 
-    def ask_questionnaire(self, spec: Any) -> Mapping[int, int]:
-        """Show the Table-3 items for the run of ``spec`` and wait for the answers.
+    def ask_questionnaire(self, spec: Any) -> Answers:
+        """Show the Table-3 items (and the NASA-TLX and comment box where the study asks them)
+        for the run of ``spec`` and wait for the answers.
 
         ``spec`` is the :class:`~shared_autonomy.study.runner.RunSpec`; this is the
         ``questionnaire`` callback of :func:`~shared_autonomy.study.runner.execute_run`.
@@ -383,7 +430,7 @@ class WebOperator:
             "counters": asdict(self._counters),
             "bad_armed": prompt is not None and self._armed == self._prompt_id,
             "last_answer": self._last,
-            "questionnaire": questionnaire_state(self._questionnaire),
+            "questionnaire": questionnaire_state(self._questionnaire, self.procedure),
             "report": self._report,
             "layout": layout_state(self.layout),
         }

@@ -17,7 +17,7 @@ True
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
@@ -325,9 +325,19 @@ class StudyStore:
             return None
         return int(row[0]), bytes(row[1])
 
-    def add_questionnaire(self, run_id: int, scores: dict[int, int], synthetic: bool) -> None:
+    def add_questionnaire(
+        self,
+        run_id: int,
+        scores: dict[int, int],
+        synthetic: bool,
+        tlx: Mapping[str, int] | None = None,
+        comment: str | None = None,
+    ) -> None:
+        """The run's Table-3 answers and, from a real participant, the NASA-TLX and the
+        comment, in one transaction (answers stored before for the run are replaced)."""
         with self.session() as s:
-            s.execute(delete(schema.Questionnaire).where(schema.Questionnaire.run_id == run_id))
+            for table in (schema.Questionnaire, schema.Workload, schema.Comment):
+                s.execute(delete(table).where(table.run_id == run_id))
             s.execute(
                 insert(schema.Questionnaire),
                 [
@@ -335,6 +345,11 @@ class StudyStore:
                     for item, score in sorted(scores.items())
                 ],
             )
+            if tlx:
+                rows = [{"run_id": run_id, "scale": k, "score": int(v)} for k, v in tlx.items()]
+                s.execute(insert(schema.Workload), rows)
+            if comment is not None:
+                s.execute(insert(schema.Comment), {"run_id": run_id, "text": comment})
 
     def counts(self) -> dict[str, int]:
         """Rows per table (for checks and progress)."""

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
-from sqlalchemy import select
+from sqlalchemy import inspect, select
 
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.store import schema
@@ -81,6 +81,8 @@ def study_frames(store: StudyStore, steps: bool = True) -> dict[str, Any]:
     questionnaire = runs[keys].merge(
         _frame(store, select(schema.Questionnaire)).drop(columns=["id"]), on="run_id"
     )
+    workload = _answers(store, runs[keys], schema.Workload, ["participant", "experiment", "scale"])
+    comments = _answers(store, runs[keys], schema.Comment, ["participant", "experiment"])
     participants = _frame(store, select(schema.Participant))
     study_rows = _frame(store, select(schema.Study))
     study = _study(study_rows)
@@ -94,7 +96,21 @@ def study_frames(store: StudyStore, steps: bool = True) -> dict[str, Any]:
         "updates": updates,
         "checkpoints": checkpoints,
         "questionnaire": questionnaire.sort_values(["participant", "experiment", "item"]),
+        "workload": workload,
+        "comments": comments,
     }
+
+
+def _answers(store: StudyStore, runs: pd.DataFrame, model: Any, order: list[str]) -> pd.DataFrame:
+    """A real participant's NASA-TLX ratings or comments, keyed like the questionnaire (empty
+    for a database written before them)."""
+    columns = [c.name for c in model.__table__.columns if c.name != "id"]
+    if model.__tablename__ not in inspect(store.engine).get_table_names():
+        frame = pd.DataFrame(columns=columns)
+    else:
+        frame = _frame(store, select(model)).drop(columns=["id"])
+    merged = runs.merge(frame, on="run_id")
+    return merged.sort_values(order).reset_index(drop=True)
 
 
 def _steps(store: StudyStore, keyed: pd.DataFrame) -> pd.DataFrame:
@@ -187,6 +203,8 @@ _FILES = {
     "updates": "updates",
     "checkpoints": "checkpoints",
     "questionnaire": "questionnaire",
+    "workload": "workload",
+    "comments": "comments",
 }
 
 

@@ -21,6 +21,7 @@ from sqlalchemy import (
     Integer,
     LargeBinary,
     String,
+    Text,
     UniqueConstraint,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
@@ -206,3 +207,27 @@ class Questionnaire(Base):
     item: Mapped[int] = mapped_column(Integer)
     score: Mapped[int] = mapped_column(Integer)
     synthetic: Mapped[bool] = mapped_column(Boolean)
+
+
+class Workload(Base):
+    """A real participant's raw NASA-TLX after one run (``[procedure] tlx``)."""
+
+    __tablename__ = "workload"
+    __table_args__ = (UniqueConstraint("run_id", "scale"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("run.id", ondelete="CASCADE"))
+    scale: Mapped[str] = mapped_column(String(20))
+    """One of ``mental, physical, temporal, performance, effort, frustration``."""
+    score: Mapped[int] = mapped_column(Integer)
+    """0..100 in steps of 5 (performance: 0 perfect, 100 failure)."""
+
+
+class Comment(Base):
+    """A real participant's free-text comment after one run (``[procedure] comment``)."""
+
+    __tablename__ = "comment"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("run.id", ondelete="CASCADE"), unique=True)
+    text: Mapped[str] = mapped_column(Text)

@@ -27,6 +27,10 @@ A study file (every key optional; defaults are the paper's study)::
     leniency = [0.2, 0.6]             # ranges as [low, high]
     arc_first_share = 0.5
 
+    [procedure]                       # what real participants are asked besides Table 3
+    tlx = true                        # the raw NASA-TLX after each experiment
+    comment = true                    # and a free-text comment
+
     [ros]                             # any RosConfig field (serve --transport ros)
     arrival_timeout_s = 10.0
 
@@ -55,6 +59,7 @@ from shared_autonomy.inference import InferenceConfig
 from shared_autonomy.operators.population import PopulationConfig
 from shared_autonomy.ros.config import RosConfig
 from shared_autonomy.sppo import SPPOConfig
+from shared_autonomy.study.procedure import ProcedureConfig
 
 PAPER_EXPERIMENTS = ("EXP-1", "EXP-2", "EXP-3", "EXP-4", "EXP-5")
 
@@ -84,6 +89,8 @@ class StudyConfig:
     buffer: BufferConfig = field(default_factory=BufferConfig)
     inference: InferenceConfig = field(default_factory=InferenceConfig)
     population: PopulationConfig = field(default_factory=PopulationConfig)
+    procedure: ProcedureConfig = field(default_factory=ProcedureConfig)
+    """What real participants are asked besides Table 3 (NASA-TLX, a comment)."""
     ros: RosConfig = field(default_factory=RosConfig)
     """The ROS transport's controller mapping, topics and time limits (``serve --transport
     ros``); not a setting of the study's results."""
@@ -136,6 +143,7 @@ _SECTIONS: dict[str, type[Any]] = {
     "buffer": BufferConfig,
     "inference": InferenceConfig,
     "population": PopulationConfig,
+    "procedure": ProcedureConfig,
     "ros": RosConfig,
 }
 

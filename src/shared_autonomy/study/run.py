@@ -32,6 +32,7 @@ from shared_autonomy.study.questionnaire import (
     synthetic_answers,
 )
 from shared_autonomy.study.seeding import HumanParticipant, derive_seed
+from shared_autonomy.study.workload import Answers, check_comment, check_tlx
 
 
 @dataclass(frozen=True)
@@ -86,7 +87,7 @@ def execute_run(
     spec: RunSpec,
     on_episode: Callable[[int], None] | None = None,
     operator: Operator | None = None,
-    questionnaire: Callable[[RunSpec], Mapping[int, int]] | None = None,
+    questionnaire: Callable[[RunSpec], Mapping[int, int] | Answers] | None = None,
     backend: RobotBackend | None = None,
 ) -> RunSummary:
     """Run (or resume) one participant × experiment, writing every step to the database.
@@ -96,8 +97,9 @@ def execute_run(
         operator: who answers the prompts; default the simulated participant's operator.
             The console passes its :class:`~shared_autonomy.console.WebOperator`.
         questionnaire: asks the Table-3 items after the last episode and returns scores
-            1..7 per item, stored as real answers (``synthetic = False``); default the
-            synthetic answers of a simulated participant.
+            1..7 per item, stored as real answers (``synthetic = False``), or
+            :class:`~shared_autonomy.study.workload.Answers` with the NASA-TLX and a comment
+            too; default the synthetic answers of a simulated participant.
         backend: the robot that executes every decision; default the study's ``robot``
             (:func:`~shared_autonomy.robot.make_backend`). ``serve --transport ros`` passes
             its :class:`~shared_autonomy.ros.backend.RosBackend`.
@@ -132,7 +134,12 @@ def execute_run(
         if questionnaire is None:
             _questionnaire(store, spec)
         else:
-            store.add_questionnaire(spec.run_id, _checked_scores(questionnaire(spec)), False)
+            answers = questionnaire(spec)
+            if isinstance(answers, Answers):
+                answers, scores = _checked_answers(answers), _checked_scores(answers.scores)
+                store.add_questionnaire(spec.run_id, scores, False, answers.tlx, answers.comment)
+            else:
+                store.add_questionnaire(spec.run_id, _checked_scores(answers), False)
         store.finish_run(spec.run_id)
         return RunSummary(
             spec.run_id,
@@ -213,6 +220,15 @@ def _start_state(store: StudyStore, spec: RunSpec) -> tuple[int | None, RunState
     policy, _ = resolve_policy(config)
     sppo = SharedPPO(replace(config.sppo, seed=derive_seed(*keys, 0, "sppo")))
     return None, RunState(policy, sppo, SharedRolloutBuffer(config.buffer))
+
+
+def _checked_answers(answers: Answers) -> Answers:
+    """Real answers' NASA-TLX and comment, checked (the Table-3 scores by their own check)."""
+    if answers.tlx is not None and (reason := check_tlx(answers.tlx)) is not None:
+        raise ConfigError(reason)
+    if answers.comment is not None and (reason := check_comment(answers.comment)) is not None:
+        raise ConfigError(reason)
+    return answers
 
 
 def _checked_scores(scores: Mapping[int, int]) -> dict[int, int]:

@@ -211,6 +211,50 @@
       }
       holder.append(fieldset);
     }
+    if (q.tlx) {
+      const [low, high, step] = q.tlx_range;
+      const intro = document.createElement("p");
+      intro.textContent = `How was the workload? Move each slider (${low} to ${high}).`;
+      holder.append(intro);
+      for (const { scale, text, low: lowText, high: highText } of q.tlx) {
+        const fieldset = document.createElement("fieldset");
+        fieldset.className = "tlx";
+        const legend = document.createElement("legend");
+        legend.textContent = text;
+        const input = document.createElement("input");
+        input.type = "range";
+        input.name = `tlx-${scale}`;
+        input.min = String(low);
+        input.max = String(high);
+        input.step = String(step);
+        input.value = String((low + high) / 2);
+        input.setAttribute("aria-label", text);
+        input.dataset.touched = "";
+        const shown = document.createElement("output");
+        shown.textContent = "not yet rated";
+        input.addEventListener("input", () => {
+          input.dataset.touched = "yes";
+          shown.textContent = input.value;
+          checkQuestionnaire();
+        });
+        const ends = document.createElement("span");
+        ends.className = "tlx-ends";
+        ends.textContent = `${lowText} — ${highText}`;
+        fieldset.append(legend, input, shown, ends);
+        holder.append(fieldset);
+      }
+    }
+    if (q.comment) {
+      const label = document.createElement("label");
+      label.className = "comment";
+      label.textContent = "Anything you would like to tell us about this part (optional):";
+      const box = document.createElement("textarea");
+      box.id = "questionnaire-comment";
+      box.maxLength = q.comment_max;
+      box.rows = 3;
+      label.append(box);
+      holder.append(label);
+    }
     checkQuestionnaire();
     panel.scrollIntoView({ block: "start" });
     const first = holder.querySelector("input");
@@ -225,15 +269,34 @@
     });
     return scores.every((s) => s !== null) ? scores : null;
   }
+  function questionnaireTlx() {
+    const q = api.state && api.state.questionnaire;
+    if (!q || !q.tlx) return null;
+    const ratings = q.tlx.map(({ scale }) => {
+      const input = document.querySelector(`input[name="tlx-${scale}"]`);
+      return input && input.dataset.touched ? Number(input.value) : null;
+    });
+    return ratings.every((r) => r !== null) ? ratings : null;
+  }
   function checkQuestionnaire() {
-    const ok = questionnaireScores() !== null && api.you && api.you.control;
+    const q = api.state && api.state.questionnaire;
+    const tlxDone = !q || !q.tlx || questionnaireTlx() !== null;
+    const ok = questionnaireScores() !== null && tlxDone && api.you && api.you.control;
     $("questionnaire-submit").disabled = !ok;
   }
   $("questionnaire").addEventListener("submit", (event) => {
     event.preventDefault();
     const scores = questionnaireScores();
     const q = api.state && api.state.questionnaire;
-    if (scores && q) send({ type: "questionnaire", run: q.run, scores });
+    if (!scores || !q) return;
+    const answer = { type: "questionnaire", run: q.run, scores };
+    if (q.tlx) {
+      const tlx = questionnaireTlx();
+      if (!tlx) return;
+      answer.tlx = tlx;
+    }
+    if (q.comment) answer.comment = $("questionnaire-comment").value;
+    send(answer);
   });
 
   // ------------------------------------------------------------------ drawing
