@@ -168,7 +168,8 @@ def test_questionnaire_waits_for_five_scores() -> None:
     assert op.submit_questionnaire(7, [4] * 4) == "answer each of the 5 items with a score 1..7"
     assert op.submit_questionnaire(7, [1, 2, 3, 4, 7]) is None
     asking.join(30)
-    assert answers == [{1: 1, 2: 2, 3: 3, 4: 4, 5: 7}]
+    assert [dict(a.scores) for a in answers] == [{1: 1, 2: 2, 3: 3, 4: 4, 5: 7}]
+    assert answers[0].tlx is None and answers[0].comment is None  # not asked in this study
     assert op.submit_questionnaire(7, [1, 2, 3, 4, 7]) == "no questionnaire is open"
 
 

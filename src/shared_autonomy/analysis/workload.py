@@ -5,7 +5,7 @@ Per experiment, the raw TLX of each participant (the unweighted mean of the six 
 with each subscale's mean beside it. A study without TLX answers has none.
 
 >>> import pandas as pd
->>> rows = [(p, "EXP-1", s, score) for p, score in (("P1", 40), ("P2", 60)) for s in TLX_SCALES]
+>>> rows = [(p, "EXP-1", s, score) for p, score in (("P1", 40), ("P2", 60)) for s in _scales()]
 >>> frame = pd.DataFrame(rows, columns=["participant", "experiment", "scale", "score"])
 >>> [(w.experiment, w.participants, w.raw_mean, w.raw_sd) for w in workload_summary(frame)]
 [('EXP-1', 2, 50.0, 14.142135623730951)]
@@ -19,7 +19,13 @@ from dataclasses import dataclass
 
 import pandas as pd
 
-from shared_autonomy.study.workload import TLX_SCALES
+
+def _scales() -> tuple[str, ...]:
+    # Imported when used: the analysis package does not load the study runner (and its
+    # database) on import.
+    from shared_autonomy.study.workload import TLX_SCALES
+
+    return tuple(TLX_SCALES)
 
 
 @dataclass(frozen=True)
@@ -42,10 +48,11 @@ def workload_summary(frame: pd.DataFrame | None, order: Sequence[str] = ()) -> t
     wide = frame.pivot_table(
         index=["experiment", "participant"], columns="scale", values="score", aggfunc="mean"
     )
-    wide = wide.reindex(columns=list(TLX_SCALES)).dropna()
+    scales = list(_scales())
+    wide = wide.reindex(columns=scales).dropna()
     if wide.empty:
         return ()
-    wide["raw"] = wide[list(TLX_SCALES)].mean(axis=1)
+    wide["raw"] = wide[scales].mean(axis=1)
     found = list(dict.fromkeys(wide.index.get_level_values("experiment")))
     names = [e for e in order if e in found] + [e for e in found if e not in order]
     out = []
@@ -58,7 +65,7 @@ def workload_summary(frame: pd.DataFrame | None, order: Sequence[str] = ()) -> t
                 participants=len(rows),
                 raw_mean=float(rows["raw"].mean()),
                 raw_sd=None if sd is None or not math.isfinite(sd) else sd,
-                scales={k: float(rows[k].mean()) for k in TLX_SCALES},
+                scales={k: float(rows[k].mean()) for k in scales},
             )
         )
     return tuple(out)
@@ -74,5 +81,5 @@ def workload_table(summary: Sequence[Workload]) -> pd.DataFrame:
          **{k: round(v, 2) for k, v in w.scales.items()}}
         for w in summary
     ]  # fmt: skip
-    columns = ["experiment", "participants", "raw_tlx", "raw_tlx_sd", *TLX_SCALES]
+    columns = ["experiment", "participants", "raw_tlx", "raw_tlx_sd", *_scales()]
     return pd.DataFrame(rows, columns=columns)
