@@ -7,8 +7,8 @@ files are never edited to make the test pass. They were recorded again once, aft
 vocabulary renamed the metrics ``overrides`` → ``override_rate`` and ``overrides_per_length``
 → ``override_rate_per_length`` (keys, CSV cells and the figure's file name), once a check had
 shown the new files equal to the old ones with those names replaced, every value
-byte-identical; and once more when issue 15 added ``"decision_times": []`` and
-``"workload": []`` to ``stats.json``, every other key and file unchanged.
+byte-identical; and once more when issue 15 added ``"decision_times": []``, ``"workload": []`` and
+``"order_effects": {}`` to ``stats.json``, every other key and file unchanged.
 """
 
 from __future__ import annotations

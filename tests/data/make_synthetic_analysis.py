@@ -6,9 +6,10 @@ This script ran once on main *before* that change (commit f9aca0e); the test
 ``stats.json``, ``tables.md`` and every CSV byte for byte with what was recorded here. Rerun
 it only when a change is *meant* to move the output, and say so in the CHANGELOG. (It was
 rerun twice since: for issue 16's renamed metrics ``override_rate`` and
-``override_rate_per_length``, the values did not move; for issue 15's decision times and
-workload, which add the keys ``"decision_times": []`` and ``"workload": []`` to
-``stats.json`` (a synthetic study has neither) and change nothing else, checked key by key.)
+``override_rate_per_length``, the values did not move; for issue 15's decision times,
+workload and order effects, which add the keys ``"decision_times": []``, ``"workload": []``
+and ``"order_effects": {}`` to ``stats.json`` (a synthetic study has none of them) and change
+nothing else, checked key by key.)
 
     python tests/data/make_synthetic_analysis.py      # writes tests/data/synthetic_analysis/
 

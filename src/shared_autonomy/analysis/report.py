@@ -22,6 +22,7 @@ import pandas as pd
 from shared_autonomy import __version__
 from shared_autonomy.analysis.data import StudyData
 from shared_autonomy.analysis.hypotheses import HypothesisVerdict
+from shared_autonomy.analysis.order import order_table
 from shared_autonomy.analysis.reproduction import (
     Reproduction,
     ReproductionUnavailable,
@@ -267,6 +268,22 @@ def _workload_section(data: StudyData, stats: StudyStats) -> str:
     return f'<section id="workload"><h2>Workload and comments</h2>{"".join(parts)}</section>'
 
 
+def _order_section(stats: StudyStats) -> str:
+    if not stats.order_effects:
+        body = (
+            "<p>Every participant ran the experiments in the same order: no order effect to "
+            "test.</p>"
+        )
+    else:
+        body = (
+            "<p>The participants ran the experiments in different orders: repeated-measures "
+            "ANOVA with the experiment's position in each participant's order as the factor "
+            "(a position effect is learning or fatigue).</p>"
+            + _table(order_table(stats.order_effects))
+        )
+    return f'<section id="order"><h2>Order effects</h2>{body}</section>'
+
+
 def _figures_section(figures: Sequence[Path]) -> str:
     parts = ['<section id="figures"><h2>Figures</h2>']
     for path in figures:
@@ -300,6 +317,7 @@ def render_report(
             ("subjective", "Questionnaire"),
             ("decisions", "Decision times"),
             ("workload", "Workload"),
+            ("order", "Order effects"),
             ("figures", "Figures"),
         )
     )
@@ -313,6 +331,7 @@ def render_report(
         _subjective_section(stats),
         _decision_section(stats),
         _workload_section(data, stats),
+        _order_section(stats),
         _figures_section(figures),
     ]
     return (

@@ -13,7 +13,7 @@ is JSON: :mod:`~shared_autonomy.analysis.stats_json` turns the records into ``st
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from shared_autonomy.analysis.config import AnalysisConfig, pair_key
 from shared_autonomy.analysis.timing import DecisionTime
@@ -168,3 +168,6 @@ class StudyStats:
     """Real participants' decision times per experiment (:mod:`~.timing`; empty without)."""
     workload: tuple[Workload, ...] = ()
     """Real participants' raw NASA-TLX per experiment (:mod:`~.workload`; empty without)."""
+    order_effects: Mapping[int, Mapping[str, AnovaResult]] = field(default_factory=dict)
+    """LH step → metric → the RM-ANOVA of the experiment's position in each participant's
+    order (:mod:`~.order`; empty when every participant ran the same order)."""

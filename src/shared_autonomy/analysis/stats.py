@@ -27,6 +27,7 @@ from shared_autonomy.analysis.data import StudyData, natural_key
 from shared_autonomy.analysis.likert import cohen_d, cronbach_alpha, likert_stats
 from shared_autonomy.analysis.metrics import HIGHER_IS_BETTER, METRIC_LABELS, METRICS
 from shared_autonomy.analysis.numeric import complete_cases, finite, pingouin
+from shared_autonomy.analysis.order import order_effects
 from shared_autonomy.analysis.results import InteractionResult, MetricResult, StudyStats
 from shared_autonomy.analysis.timing import decision_times
 from shared_autonomy.analysis.workload import workload_summary
@@ -173,4 +174,5 @@ def compute_stats(data: StudyData, settings: AnalysisConfig | None = None) -> St
         messages=tuple(messages),
         decision_times=decision_times(data.steps, data.experiments),
         workload=workload_summary(data.workload, data.experiments),
+        order_effects=order_effects(data.episodes, tuple(steps), data.metrics),
     )

@@ -65,6 +65,10 @@ def stats_entries(stats: StudyStats) -> dict[str, Any]:
         "likert": None if stats.likert is None else asdict(stats.likert),
         "decision_times": [asdict(t) for t in stats.decision_times],
         "workload": [asdict(w) for w in stats.workload],
+        "order_effects": {
+            str(step): {metric: asdict(test) for metric, test in tests.items()}
+            for step, tests in stats.order_effects.items()
+        },
         "messages": list(stats.messages),
     }
 

@@ -31,6 +31,7 @@ from shared_autonomy.analysis.formatting import (
     p_text,
 )
 from shared_autonomy.analysis.metrics import METRIC_LABELS, METRICS, PER_LENGTH_METRICS
+from shared_autonomy.analysis.order import order_table
 from shared_autonomy.analysis.reference import (
     PAPER_ANOVA_P,
     PAPER_CRONBACH_ALPHA,
@@ -386,6 +387,15 @@ def write_tables(
         sections.append(
             "## Workload (raw NASA-TLX, real participants)\n\n0 very low .. 100 very high "
             "(performance: 0 perfect, 100 failure).\n\n" + markdown(load) + "\n"
+        )
+    if stats.order_effects:
+        order = order_table(stats.order_effects)
+        order.to_csv(out_dir / "order_effects.csv", index=False)
+        written.append(out_dir / "order_effects.csv")
+        sections.append(
+            "## Order effects\n\nThe participants ran the experiments in different orders: "
+            "repeated-measures ANOVA with the experiment's position in each participant's order "
+            "as the factor.\n\n" + markdown(order) + "\n"
         )
     path = out_dir / "tables.md"
     path.write_text("\n".join([*sections, *extra]), encoding="utf-8")

@@ -177,6 +177,18 @@ class StudyStore:
             {"kind": kind, "seed": seed, "params": params},
         )
 
+    def participant_rank(self, study_id: int, participant_id: int) -> int:
+        """How many participants of the same kind joined the study before this one (its
+        index in enrolment order: the row of a counterbalanced order it gets)."""
+        with self.session() as s:
+            kind = s.get_one(schema.Participant, participant_id).kind
+            earlier = select(func.count()).where(
+                schema.Participant.study_id == study_id,
+                schema.Participant.kind == kind,
+                schema.Participant.id < participant_id,
+            )
+            return int(s.scalar(earlier) or 0)
+
     def run(self, study_id: int, participant_id: int, experiment: str, position: int) -> int:
         """The id of the participant's run of ``experiment``, created on first call."""
         return self._id_of(

@@ -61,7 +61,7 @@ def study_frames(store: StudyStore, steps: bool = True) -> dict[str, Any]:
         select(schema.Episode.run_id, *episode_cols).where(schema.Episode.status == "complete"),
     ).rename(columns={"id": "episode_id"})
     episodes = (
-        runs[keys]
+        runs[[*keys, "position"]]
         .merge(episodes, on="run_id")
         .sort_values(["participant", "experiment", "lh_step"])
     )

@@ -131,6 +131,7 @@ class StudyConfig:
             "population": asdict(self.population),
             **({"arbitration": {k: dict(v) for k, v in self.arbitration.items()}}
                if self.arbitration else {}),
+            **({"order": self.procedure.order} if self.procedure.order != "fixed" else {}),
         }  # fmt: skip
 
     def with_overrides(self, **values: Any) -> StudyConfig:

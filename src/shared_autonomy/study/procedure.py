@@ -2,15 +2,18 @@
 section of a study file.
 
     [procedure]
+    order = "latin"     # each participant's experiment order: "fixed" (the paper's) or a
+                        # row of Williams' balanced Latin square, by enrolment
     tlx = true          # the raw NASA-TLX after each experiment (real participants)
     comment = true      # a free-text comment after each experiment (real participants)
 
->>> ProcedureConfig().tlx, ProcedureConfig(comment=True).comment
-(False, True)
+>>> ProcedureConfig().tlx, ProcedureConfig(comment=True).comment, ProcedureConfig().order
+(False, True, 'fixed')
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from shared_autonomy.errors import ConfigError
@@ -20,6 +23,9 @@ from shared_autonomy.errors import ConfigError
 class ProcedureConfig:
     """What a real participant is asked besides the protocol and Table 3."""
 
+    order: str = "fixed"
+    """The experiment order per participant: ``fixed`` (as the study lists them, the paper's
+    §6.4) or ``latin`` (:func:`experiment_order`)."""
     tlx: bool = False
     """Ask the raw NASA-TLX (six subscales 0..100) after each experiment."""
     comment: bool = False
@@ -30,3 +36,56 @@ class ProcedureConfig:
             value = getattr(self, name)
             if not isinstance(value, bool):
                 raise ConfigError(f"[procedure] field {name!r} = {value!r} must be true or false")
+        if self.order not in ORDERS:
+            raise ConfigError(
+                f"[procedure] field 'order' = {self.order!r} must be one of {', '.join(ORDERS)}"
+            )
+
+
+ORDERS = ("fixed", "latin")
+"""How the experiments are ordered per participant (:func:`experiment_order`)."""
+
+
+def balanced_latin_square(n: int) -> list[list[int]]:
+    """Williams' balanced Latin square of ``n`` conditions: every condition once in every
+    position, and every condition immediately after every other equally often (first-order
+    carry-over balanced). ``n`` rows for an even ``n``; for an odd ``n`` the ``n`` rows and
+    their mirror images, ``2n`` rows (Williams 1949).
+
+    >>> balanced_latin_square(4)
+    [[0, 1, 3, 2], [1, 2, 0, 3], [2, 3, 1, 0], [3, 0, 2, 1]]
+    >>> len(balanced_latin_square(5)), balanced_latin_square(5)[5]
+    (10, [3, 2, 4, 1, 0])
+    """
+    if n < 1:
+        raise ConfigError(f"a Latin square needs at least one condition, not {n}")
+    first = [0]
+    low, high = 1, n - 1
+    for k in range(1, n):  # 0, 1, n−1, 2, n−2, …
+        if k % 2:
+            first.append(low)
+            low += 1
+        else:
+            first.append(high)
+            high -= 1
+    rows = [[(c + r) % n for c in first] for r in range(n)]
+    if n % 2:
+        rows += [row[::-1] for row in rows]
+    return rows
+
+
+def experiment_order(experiments: Sequence[str], index: int, order: str) -> tuple[str, ...]:
+    """The order participant ``index`` (0-based, in enrolment order) runs ``experiments`` in:
+    as listed (``fixed``, the paper's), or row ``index`` of the balanced Latin square, cycling
+    (``latin``; balanced when the participant count is a multiple of its rows).
+
+    >>> experiment_order(["EXP-1", "EXP-2", "EXP-3", "EXP-4"], 1, "latin")
+    ('EXP-2', 'EXP-3', 'EXP-1', 'EXP-4')
+    """
+    names = tuple(experiments)
+    if order == "fixed":
+        return names
+    if order != "latin":
+        raise ConfigError(f"[procedure] field 'order' = {order!r} must be one of {ORDERS}")
+    rows = balanced_latin_square(len(names))
+    return tuple(names[k] for k in rows[index % len(rows)])

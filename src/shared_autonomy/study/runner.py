@@ -33,6 +33,7 @@ from shared_autonomy.store.database import StudyRecord, StudyStore
 from shared_autonomy.study import executors
 from shared_autonomy.study.config import StudyConfig
 from shared_autonomy.study.executors import Progress
+from shared_autonomy.study.procedure import experiment_order
 from shared_autonomy.study.run import RunSpec, RunSummary, execute_run, metrics_of
 from shared_autonomy.study.seeding import HUMAN_KEY_BASE, HumanParticipant, derive_seed, human_key
 
@@ -95,8 +96,10 @@ def prepare_study(
             k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(person.params).items()
         }
         participant_id = store.participant(study_id, person.name, "simulated", person.seed, params)
-        for e_index, experiment in enumerate(config.experiments):
-            run_id = store.run(study_id, participant_id, experiment, e_index)
+        order = experiment_order(config.experiments, p_index, config.procedure.order)
+        for position, experiment in enumerate(order):
+            e_index = config.experiments.index(experiment)  # seeds follow the experiment
+            run_id = store.run(study_id, participant_id, experiment, position)
             specs.append(
                 RunSpec(
                     db=str(db),
@@ -130,17 +133,19 @@ def prepare_human(
     key = human_key(text)
     person = HumanParticipant(text, key)
     participant_id = store.participant(study_id, text, "human", (key - HUMAN_KEY_BASE) >> 1, {})
+    rank = store.participant_rank(study_id, participant_id)  # enrolment order among people
+    order = experiment_order(config.experiments, rank, config.procedure.order)
     specs = [
         RunSpec(
             db=str(db),
-            run_id=store.run(study_id, participant_id, experiment, e_index),
+            run_id=store.run(study_id, participant_id, experiment, position),
             participant=person,
             participant_index=key,
             experiment=experiment,
-            experiment_index=e_index,
+            experiment_index=config.experiments.index(experiment),
             config=config,
         )
-        for e_index, experiment in enumerate(config.experiments)
+        for position, experiment in enumerate(order)
     ]
     return store, study_id, specs
 
