@@ -57,7 +57,9 @@ def test_the_questionnaire_shows_the_tlx_and_the_comment_box_when_the_study_asks
     thread.join(10)
     assert got == [Answers(dict(zip(sorted(ITEMS), SCORES, strict=True)), None, None)]
 
-    op = WebOperator(load_layout("lab"), poll_s=0.01, procedure=ProcedureConfig(True, True))
+    op = WebOperator(
+        load_layout("lab"), poll_s=0.01, procedure=ProcedureConfig(tlx=True, comment=True)
+    )
     thread, got = asked(op)
     state = op.snapshot()["questionnaire"]
     assert [s["scale"] for s in state["tlx"]] == list(TLX_SCALES)

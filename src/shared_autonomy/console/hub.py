@@ -187,6 +187,8 @@ class Hub:
         if isinstance(message, SignalsMessage):
             signals = Signals(message.override, message.rating, message.direct_action)
             return self.operator.submit(message.prompt, signals)
+        if message.type == "proceed":
+            return self.operator.proceed()
         if isinstance(message, QuestionnaireMessage):
             tlx = None if message.tlx is None else list(message.tlx)
             return self.operator.submit_questionnaire(

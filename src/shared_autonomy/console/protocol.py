@@ -8,8 +8,9 @@ and the fix. Nothing is ever acted on before it parses.
 SignalsMessage(type='signals', prompt=3, override=False, rating=1, direct_action=None)
 >>> parse_message('{"type": "signals", "prompt": 3, "direct_action": 7}')
 "field 'direct_action' = 7: must be at most 3 (direct actions are L=0, R=1, F=2, B=3)"
->>> parse_message('{"type": "dance"}')
-"unknown message type 'dance'; expected one of: hello, signals, take_control, questionnaire, ping"
+>>> print(parse_message('{"type": "dance"}').replace("; ", ";\\n"))
+unknown message type 'dance';
+expected one of: hello, signals, take_control, questionnaire, proceed, ping
 
 :func:`button_states` says, for the open prompt of an experiment, which of the controller's
 buttons are enabled and, for each disabled one, why (Table 2's windows).
@@ -89,6 +90,12 @@ class QuestionnaireMessage(_Message):
     """The free-text comment, when the study asks one."""
 
 
+class ProceedMessage(_Message):
+    """Continue at the gate between episodes (``[procedure] gate``)."""
+
+    type: Literal["proceed"]
+
+
 class PingMessage(_Message):
     """Keep-alive; answered with ``pong``."""
 
@@ -96,9 +103,14 @@ class PingMessage(_Message):
 
 
 ClientMessage = (
-    HelloMessage | SignalsMessage | TakeControlMessage | QuestionnaireMessage | PingMessage
+    HelloMessage
+    | SignalsMessage
+    | TakeControlMessage
+    | QuestionnaireMessage
+    | ProceedMessage
+    | PingMessage
 )
-_TYPES = ("hello", "signals", "take_control", "questionnaire", "ping")
+_TYPES = ("hello", "signals", "take_control", "questionnaire", "proceed", "ping")
 _ADAPTER: TypeAdapter[ClientMessage] = TypeAdapter(
     Annotated[ClientMessage, Field(discriminator="type")]
 )

@@ -58,7 +58,7 @@ from .page_state import (
     proposal_state,
     questionnaire_state,
 )
-from .protocol import BUTTONS, action_name, button_states, compose
+from .protocol import BUTTONS, ButtonState, action_name, button_states, compose
 
 __all__ = ["PHASES", "ConsoleClosed", "Counters", "Listener", "RunInfo", "Snapshot", "WebOperator"]
 
@@ -71,6 +71,7 @@ PHASES = (
     "running",  # an episode is under way, the robot is deciding
     "prompt",  # a prompt is open: the participant's turn
     "learning",  # the long-horizon update runs between episodes
+    "gate",  # between episodes: waiting for Continue before the next one begins
     "questionnaire",  # the Table-3 items after an experiment
     "report",  # the analysis report is being written
     "done",  # every run of the participant is complete
@@ -107,6 +108,7 @@ class WebOperator:
         self._lock = threading.Lock()
         self._answers: queue.Queue[Signals | None] = queue.Queue()
         self._scores: queue.Queue[Answers | None] = queue.Queue()
+        self._gates: queue.Queue[bool | None] = queue.Queue()
         self._listeners: list[Listener] = []
         self._version = 0
         self._phase = "starting"
@@ -249,6 +251,8 @@ class WebOperator:
             if self._closed:
                 return "the console is shutting down"
             prompt, prompt_id = self._prompt, self._prompt_id
+            if prompt is None and self._phase == "gate" and name == "Continue":
+                return self._proceed()
             if prompt is None:
                 return f"no prompt is open ({self._message})"
             if name not in BUTTONS:
@@ -270,6 +274,49 @@ class WebOperator:
                 return None
             signals = compose(name, prompt.moment, armed)
         return self.submit(prompt_id, signals)
+
+    def wait_at_gate(self, done: int, episodes: int) -> None:
+        """Between episodes (``[procedure] gate``): show that ``done`` of ``episodes`` are
+        finished and wait until Continue is pressed (:meth:`proceed`).
+
+        Raises:
+            ConsoleClosed: the console was shut down while waiting.
+        """
+        with self._lock:
+            if self._closed:
+                raise ConsoleClosed("the console was shut down")
+            while not self._gates.empty():  # a press before the gate opened does not count
+                self._gates.get_nowait()
+            self._prompt = None
+            self._phase = "gate"
+            self._message = (
+                f"Episode {done} of {episodes} is done. Press Continue when the scene is reset "
+                "and you are ready for the next one."
+            )
+            self._changed()
+        while True:
+            try:
+                answer = self._gates.get(timeout=self.poll_s)
+            except queue.Empty:
+                continue
+            if answer is None:
+                raise ConsoleClosed("the console was shut down at the gate between episodes")
+            return
+
+    def proceed(self) -> str | None:
+        """Let the next episode begin (the gate's Continue); the reason if nothing waits."""
+        with self._lock:
+            if self._closed:
+                return "the console is shutting down"
+            return self._proceed()
+
+    def _proceed(self) -> str | None:
+        if self._phase != "gate":
+            return f"nothing waits for Continue now ({self._message})"
+        self._phase, self._message = "running", "the next episode begins"
+        self._gates.put(True)
+        self._changed()
+        return None
 
     def submit_questionnaire(
         self,
@@ -397,6 +444,7 @@ class WebOperator:
             self._phase, self._message = "closed", "the console was shut down"
             self._answers.put(None)
             self._scores.put(None)
+            self._gates.put(None)
             self._changed()
 
     @property
@@ -413,6 +461,8 @@ class WebOperator:
     def _snapshot(self) -> Snapshot:
         prompt, experiment, run = self._prompt, self._experiment, self._run
         buttons = button_states(prompt, experiment, self._message)
+        if self._phase == "gate":
+            buttons["Continue"] = ButtonState(True)
         return {
             "version": self._version,
             "phase": self._phase,

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from shared_autonomy.channels import get_experiment
@@ -80,6 +80,7 @@ class ParticipantWorker(threading.Thread):
                 operator.expect_replay(_interrupted(spec))
                 execute_run(
                     spec,
+                    on_episode=self._gate(spec),
                     operator=operator,
                     questionnaire=operator.ask_questionnaire,
                     backend=self.backend,
@@ -92,6 +93,18 @@ class ParticipantWorker(threading.Thread):
             log.exception("the participant's runs stopped")
             self.error = error
             operator.set_phase("error", f"the study stopped: {type(error).__name__}: {error}")
+
+    def _gate(self, spec: RunSpec) -> Callable[[int], None] | None:
+        """Between two episodes of ``spec``'s run, where the study asks: wait for Continue."""
+        episodes = spec.config.episodes
+        if spec.config.procedure.gate == "none":
+            return None
+
+        def gate(lh_step: int) -> None:
+            if lh_step + 1 < episodes:  # after the last, the questionnaire follows
+                self.operator.wait_at_gate(lh_step + 1, episodes)
+
+        return gate
 
     def _report(self) -> str:
         """Write the report; return a note for the page if it could not be written."""

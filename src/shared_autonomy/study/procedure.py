@@ -4,6 +4,7 @@ section of a study file.
     [procedure]
     order = "latin"     # each participant's experiment order: "fixed" (the paper's) or a
                         # row of Williams' balanced Latin square, by enrolment
+    gate = "participant"  # between episodes, wait until the participant presses Continue
     tlx = true          # the raw NASA-TLX after each experiment (real participants)
     comment = true      # a free-text comment after each experiment (real participants)
 
@@ -19,13 +20,17 @@ from dataclasses import dataclass
 from shared_autonomy.errors import ConfigError
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ProcedureConfig:
     """What a real participant is asked besides the protocol and Table 3."""
 
     order: str = "fixed"
     """The experiment order per participant: ``fixed`` (as the study lists them, the paper's
     §6.4) or ``latin`` (:func:`experiment_order`)."""
+    gate: str = "none"
+    """Between two episodes of an experiment: ``none`` (the next begins at once) or
+    ``participant`` (the console waits until Continue is pressed, on the page or the
+    controller: time for the arm to home and the scene to be reset)."""
     tlx: bool = False
     """Ask the raw NASA-TLX (six subscales 0..100) after each experiment."""
     comment: bool = False
@@ -36,11 +41,18 @@ class ProcedureConfig:
             value = getattr(self, name)
             if not isinstance(value, bool):
                 raise ConfigError(f"[procedure] field {name!r} = {value!r} must be true or false")
+        if self.gate not in GATES:
+            raise ConfigError(
+                f"[procedure] field 'gate' = {self.gate!r} must be one of {', '.join(GATES)}"
+            )
         if self.order not in ORDERS:
             raise ConfigError(
                 f"[procedure] field 'order' = {self.order!r} must be one of {', '.join(ORDERS)}"
             )
 
+
+GATES = ("none", "participant")
+"""Who lets the next episode begin (:attr:`ProcedureConfig.gate`)."""
 
 ORDERS = ("fixed", "latin")
 """How the experiments are ordered per participant (:func:`experiment_order`)."""

@@ -115,6 +115,10 @@
   function press(name) {
     const state = api.state;
     const el = buttons[name];
+    if (state && state.phase === "gate" && name === "Continue" && !el.disabled) {
+      send({ type: "proceed" });
+      return;
+    }
     if (!state || !state.prompt || el.disabled) return;
     const prompt = state.prompt;
     const answer = { type: "signals", prompt: prompt.id, override: false, rating: 0, direct_action: null };
@@ -474,7 +478,7 @@
       bars.hidden = true;
     }
 
-    $("instruction").textContent = prompt ? state.message : "";
+    $("instruction").textContent = prompt || state.phase === "gate" ? state.message : "";
     const hints = new Map();
     const live = you.control && !closedForGood && document.body.dataset.connection === "open";
     for (const name of ORDER) {

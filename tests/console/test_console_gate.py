@@ -1,0 +1,93 @@
+"""The gate between episodes (``[procedure] gate = "participant"``): the next episode begins
+only when Continue is pressed — on the page, by key, or on the controller (ROS)."""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import pytest
+from console_kit import api_state, open_console, page_state, press
+
+from shared_autonomy.console import ConsoleClosed, WebOperator
+from shared_autonomy.env import load_layout
+from shared_autonomy.errors import ConfigError
+from shared_autonomy.store import read_study_frames
+from shared_autonomy.study.procedure import ProcedureConfig
+
+GATED = ProcedureConfig(gate="participant")
+
+
+def test_the_gate_waits_for_continue_and_nothing_else() -> None:
+    op = WebOperator(load_layout("lab"), poll_s=0.01)
+    passed: list[bool] = []
+    thread = threading.Thread(target=lambda: passed.append(op.wait_at_gate(1, 3) is None))
+    thread.start()
+    deadline = time.monotonic() + 10
+    while op.snapshot()["phase"] != "gate":
+        assert time.monotonic() < deadline
+        time.sleep(0.002)
+    state = op.snapshot()
+    assert state["message"] == (
+        "Episode 1 of 3 is done. Press Continue when the scene is reset and you are ready for "
+        "the next one."
+    )
+    assert [n for n, b in state["buttons"].items() if b["enabled"]] == ["Continue"]
+    assert op.press("Good").startswith("no prompt is open (Episode 1 of 3 is done.")
+    time.sleep(0.05)
+    assert thread.is_alive() and not passed
+    assert op.press("Continue") is None  # the page's button, a key, or the controller's Y
+    thread.join(10)
+    assert passed == [True] and op.snapshot()["phase"] == "running"
+    assert op.proceed() == "nothing waits for Continue now (the next episode begins)"
+
+
+def test_closing_the_console_at_the_gate_stops_the_runner_cleanly() -> None:
+    op = WebOperator(load_layout("lab"), poll_s=0.01)
+    raised: list[BaseException] = []
+
+    def wait() -> None:
+        try:
+            op.wait_at_gate(2, 3)
+        except ConsoleClosed as error:
+            raised.append(error)
+
+    thread = threading.Thread(target=wait)
+    thread.start()
+    while op.snapshot()["phase"] != "gate":
+        time.sleep(0.002)
+    op.close()
+    thread.join(10)
+    assert len(raised) == 1 and "gate" in str(raised[0])
+
+
+def test_a_bad_gate_names_the_field() -> None:
+    with pytest.raises(ConfigError, match=r"\[procedure\] field 'gate' = 'robot' must be one of"):
+        ProcedureConfig(gate="robot")
+
+
+def test_a_gated_console_holds_the_next_episode_until_continue(
+    make_console: Any, new_page: Any
+) -> None:
+    console = make_console("EXP-1", episodes=2, procedure=GATED)
+    page = new_page()
+    state = open_console(page, console)
+    while state["phase"] == "prompt":
+        state = press(page, "Continue")
+    page.wait_for_function("() => window.saConsole.state.phase === 'gate'")
+    instruction = page.locator("#instruction")
+    assert instruction.is_visible() and instruction.inner_text().startswith("Episode 1 of 2 is")
+    time.sleep(0.3)  # nothing moves on its own
+    assert api_state(console)["phase"] == "gate"
+    frames = read_study_frames(str(console.specs[0].db))
+    assert list(frames["episodes"].lh_step) == [0]  # the first episode is stored already
+    continue_button = page.get_by_role("button", name="Continue", exact=True)
+    assert continue_button.is_enabled()
+    continue_button.click()
+    page.wait_for_function("() => window.saConsole.state.prompt !== null")
+    assert page_state(page)["lh_step"] == 1
+    state = page_state(page)
+    while state["phase"] == "prompt":
+        state = press(page, "Continue")
+    page.wait_for_function("() => window.saConsole.state.phase === 'questionnaire'")  # no gate
