@@ -22,3 +22,7 @@ EPISODE_RENAMES: dict[str, str] = {
 
 STEP_RENAMES: dict[str, str] = {"satisfaction": "rating"}
 """Step records (the ``step`` table, ``steps.csv``)."""
+
+PRACTICE = "practice"
+"""The run name of a participant's practice block (``[procedure] practice``): recorded and
+exported, left out of the analysis."""

@@ -46,6 +46,7 @@ from shared_autonomy.analysis.data import (
 )
 from shared_autonomy.analysis.metrics import METRICS, PER_LENGTH_METRICS
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.vocabulary import PRACTICE
 
 __all__ = [
     "ACTIONS",
@@ -168,9 +169,21 @@ def _from_database(url: str) -> StudyData:
     return study_from_frames(frames, url)
 
 
+def without_practice(frames: Mapping[str, Any]) -> dict[str, Any]:
+    """The frames without the rows of practice blocks (run ``practice``): recorded, not
+    analysed."""
+    out = dict(frames)
+    for name in ("episodes", "steps", "questionnaire", "workload", "comments"):
+        frame = out.get(name)
+        if isinstance(frame, pd.DataFrame) and "experiment" in frame.columns:
+            out[name] = frame[frame["experiment"].astype(str) != PRACTICE]
+    return out
+
+
 def study_from_frames(frames: Mapping[str, Any], source: str) -> StudyData:
     """The :class:`StudyData` of the frames ``read_study_frames`` returns (``study`` describes
-    the experiments and settings)."""
+    the experiments and settings); practice blocks are left out."""
+    frames = without_practice(frames)
     study = frames.get("study") or {}
     if not isinstance(study, Mapping):
         raise ConfigError(f"study description of {source!r} must be a JSON object")

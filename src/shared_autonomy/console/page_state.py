@@ -68,6 +68,9 @@ class RunInfo:
     """``N_s``, episodes of this experiment."""
     learning: bool
     """A long-horizon update follows each episode."""
+    protocol: str | None = None
+    """The experiment whose channels the run uses, where ``experiment`` names a practice
+    block."""
 
 
 def cell(value: Cell) -> list[int]:

@@ -382,7 +382,7 @@ class WebOperator:
         """A new experiment of the participant starts (or resumes)."""
         with self._lock:
             self._run = run
-            self._experiment = get_experiment(run.experiment)
+            self._experiment = get_experiment(run.protocol or run.experiment)
             self._phase = "running"
             self._message = f"{run.experiment} begins ({self._experiment.description})"
             self._changed()

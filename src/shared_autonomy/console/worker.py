@@ -66,15 +66,16 @@ class ParticipantWorker(threading.Thread):
         operator = self.operator
         try:
             for index, spec in enumerate(self.specs):
-                experiment = get_experiment(spec.experiment)
+                experiment = get_experiment(spec.protocol)
                 operator.begin_run(
                     RunInfo(
                         run_id=spec.run_id,
                         experiment=spec.experiment,
                         index=index,
                         total=len(self.specs),
-                        episodes=spec.config.episodes,
+                        episodes=spec.episodes,
                         learning=spec.config.lhft and experiment.lhft,
+                        protocol=spec.practice,
                     )
                 )
                 operator.expect_replay(_interrupted(spec))
@@ -96,7 +97,7 @@ class ParticipantWorker(threading.Thread):
 
     def _gate(self, spec: RunSpec) -> Callable[[int], None] | None:
         """Between two episodes of ``spec``'s run, where the study asks: wait for Continue."""
-        episodes = spec.config.episodes
+        episodes = spec.episodes
         if spec.config.procedure.gate == "none":
             return None
 

@@ -5,6 +5,8 @@ section of a study file.
     order = "latin"     # each participant's experiment order: "fixed" (the paper's) or a
                         # row of Williams' balanced Latin square, by enrolment
     gate = "participant"  # between episodes, wait until the participant presses Continue
+    practice = 3        # episodes of practice before the first experiment (real participants),
+    practice_experiment = "EXP-5"   # with this experiment's channels; recorded, not analysed
     tlx = true          # the raw NASA-TLX after each experiment (real participants)
     comment = true      # a free-text comment after each experiment (real participants)
 
@@ -17,7 +19,12 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from shared_autonomy.channels import get_experiment
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.vocabulary import PRACTICE
+
+__all__ = ["GATES", "ORDERS", "PRACTICE", "ProcedureConfig", "balanced_latin_square",
+           "experiment_order"]  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -31,6 +38,12 @@ class ProcedureConfig:
     """Between two episodes of an experiment: ``none`` (the next begins at once) or
     ``participant`` (the console waits until Continue is pressed, on the page or the
     controller: time for the arm to home and the scene to be reset)."""
+    practice: int = 0
+    """Episodes of a practice block a real participant runs before the first experiment:
+    recorded (as the run ``practice``), left out of the analysis; no questionnaire."""
+    practice_experiment: str = "EXP-5"
+    """The experiment whose channels the practice block uses (the paper's participants first
+    "interacted with the system under non-experiment related conditions", §6.4)."""
     tlx: bool = False
     """Ask the raw NASA-TLX (six subscales 0..100) after each experiment."""
     comment: bool = False
@@ -41,6 +54,15 @@ class ProcedureConfig:
             value = getattr(self, name)
             if not isinstance(value, bool):
                 raise ConfigError(f"[procedure] field {name!r} = {value!r} must be true or false")
+        count = self.practice
+        if isinstance(count, bool) or not isinstance(count, int) or not 0 <= count <= 100:
+            raise ConfigError(
+                f"[procedure] field 'practice' = {count!r} must be a number of episodes 0..100"
+            )
+        try:
+            get_experiment(self.practice_experiment)
+        except ConfigError as error:
+            raise ConfigError(f"[procedure] field 'practice_experiment': {error}") from None
         if self.gate not in GATES:
             raise ConfigError(
                 f"[procedure] field 'gate' = {self.gate!r} must be one of {', '.join(GATES)}"

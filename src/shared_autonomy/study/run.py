@@ -49,6 +49,19 @@ class RunSpec:
     record_steps: bool = True
     """Store every protocol step's records (``False``: only the episodes' metrics, updates
     and checkpoints, what a power analysis needs; ``--steps none``)."""
+    practice: str | None = None
+    """For a practice block (``experiment`` is then ``practice``): the experiment whose
+    channels it uses; ``None`` for an experiment of the study."""
+
+    @property
+    def protocol(self) -> str:
+        """The experiment whose channels, rewards and fine-tunings the run uses."""
+        return self.practice or self.experiment
+
+    @property
+    def episodes(self) -> int:
+        """Episodes of the run: ``N_s``, or the practice block's."""
+        return self.config.procedure.practice if self.practice else self.config.episodes
 
 
 @dataclass(frozen=True)
@@ -116,14 +129,14 @@ def execute_run(
         keys = (config.seed, spec.participant_index, spec.experiment_index)
         resumed, start = _start_state(store, spec)
         first = 0 if resumed is None else resumed + 1
-        experiment = get_experiment(spec.experiment)
+        experiment = get_experiment(spec.protocol)
         per_step = operator is not None  # the console's operator: a person, commit as they go
         timed = isinstance(spec.participant, HumanParticipant)  # decision times are a person's
         if operator is None:
             operator = spec.participant.operator()
         session = _session(config, experiment, start, operator, backend)
         learns = config.lhft and experiment.lhft
-        for lh_step in range(first, config.episodes):
+        for lh_step in range(first, spec.episodes):
             seed = derive_seed(*keys, lh_step, "episode")
             _run_episode(
                 store, spec.run_id, lh_step, seed, session, start, learns, per_step,
@@ -131,7 +144,9 @@ def execute_run(
             )  # fmt: skip
             if on_episode is not None:
                 on_episode(lh_step)
-        if questionnaire is None:
+        if spec.practice:
+            pass  # a practice block asks no questionnaire
+        elif questionnaire is None:
             _questionnaire(store, spec)
         else:
             answers = questionnaire(spec)
@@ -145,7 +160,7 @@ def execute_run(
             spec.run_id,
             spec.participant.name,
             spec.experiment,
-            config.episodes - first,
+            spec.episodes - first,
             replayed,
             resumed,
         )

@@ -33,7 +33,7 @@ from shared_autonomy.store.database import StudyRecord, StudyStore
 from shared_autonomy.study import executors
 from shared_autonomy.study.config import StudyConfig
 from shared_autonomy.study.executors import Progress
-from shared_autonomy.study.procedure import experiment_order
+from shared_autonomy.study.procedure import PRACTICE, experiment_order
 from shared_autonomy.study.run import RunSpec, RunSummary, execute_run, metrics_of
 from shared_autonomy.study.seeding import HUMAN_KEY_BASE, HumanParticipant, derive_seed, human_key
 
@@ -135,7 +135,21 @@ def prepare_human(
     participant_id = store.participant(study_id, text, "human", (key - HUMAN_KEY_BASE) >> 1, {})
     rank = store.participant_rank(study_id, participant_id)  # enrolment order among people
     order = experiment_order(config.experiments, rank, config.procedure.order)
-    specs = [
+    practice = []
+    if config.procedure.practice:
+        practice = [
+            RunSpec(
+                db=str(db),
+                run_id=store.run(study_id, participant_id, PRACTICE, -1),
+                participant=person,
+                participant_index=key,
+                experiment=PRACTICE,
+                experiment_index=len(config.experiments),  # seeds apart from every experiment
+                config=config,
+                practice=config.procedure.practice_experiment,
+            )
+        ]
+    specs = practice + [
         RunSpec(
             db=str(db),
             run_id=store.run(study_id, participant_id, experiment, position),
