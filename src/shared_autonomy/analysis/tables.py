@@ -372,31 +372,32 @@ def write_tables(
         matrix.to_csv(out_dir / "cohen_d.csv")
         written.append(out_dir / "cohen_d.csv")
         sections.append(_likert_section(stats))
-    if stats.decision_times:
-        times = decision_table(stats.decision_times)
-        times.to_csv(out_dir / "decision_times.csv", index=False)
-        written.append(out_dir / "decision_times.csv")
-        sections.append(
+    optional = (  # real participants' extras and the order effects, where the study has them
+        (
+            decision_table(stats.decision_times) if stats.decision_times else None,
+            "decision_times.csv",
             "## Decision times (real participants), s\n\nFrom a prompt shown to its answer; "
-            "`plan_median_s` at the start of a plan.\n\n" + markdown(times) + "\n"
-        )
-    if stats.workload:
-        load = workload_table(stats.workload)
-        load.to_csv(out_dir / "workload.csv", index=False)
-        written.append(out_dir / "workload.csv")
-        sections.append(
+            "`plan_median_s` at the start of a plan.",
+        ),
+        (
+            workload_table(stats.workload) if stats.workload else None,
+            "workload.csv",
             "## Workload (raw NASA-TLX, real participants)\n\n0 very low .. 100 very high "
-            "(performance: 0 perfect, 100 failure).\n\n" + markdown(load) + "\n"
-        )
-    if stats.order_effects:
-        order = order_table(stats.order_effects)
-        order.to_csv(out_dir / "order_effects.csv", index=False)
-        written.append(out_dir / "order_effects.csv")
-        sections.append(
+            "(performance: 0 perfect, 100 failure).",
+        ),
+        (
+            order_table(stats.order_effects) if stats.order_effects else None,
+            "order_effects.csv",
             "## Order effects\n\nThe participants ran the experiments in different orders: "
             "repeated-measures ANOVA with the experiment's position in each participant's order "
-            "as the factor.\n\n" + markdown(order) + "\n"
-        )
+            "as the factor.",
+        ),
+    )
+    for table, name, heading in optional:
+        if table is not None:
+            table.to_csv(out_dir / name, index=False)
+            written.append(out_dir / name)
+            sections.append(f"{heading}\n\n{markdown(table)}\n")
     path = out_dir / "tables.md"
     path.write_text("\n".join([*sections, *extra]), encoding="utf-8")
     written.append(path)
