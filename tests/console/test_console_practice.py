@@ -66,6 +66,8 @@ def test_the_practice_block_is_recorded_first_and_left_out_of_the_analysis(
     export_study(db, tmp_path / "export")  # recorded in the export
     assert "practice" in (tmp_path / "export" / "episodes.csv").read_text()
     assert load_study(str(tmp_path / "export")).experiments == ("EXP-1", "EXP-2")
+    episodes_csv = str(tmp_path / "export" / "episodes.csv")  # the metrics alone, too
+    assert load_study(episodes_csv).experiments == ("EXP-1", "EXP-2")
     analyze(data, tmp_path / "report")
     store, _, again = prepare_human(config, db, "H08")  # resumed: the same runs, all done
     store.close()

@@ -80,7 +80,8 @@ def load_study(input: str | Path, questionnaire_csv: str | Path | None = None) -
         if path.is_dir():
             data = _from_directory(path)
         elif path.is_file() and path.suffix.lower() == ".csv":
-            data = StudyData.from_frames(_read_csv(path), source=str(path))
+            episodes = without_practice({"episodes": _read_csv(path)})["episodes"]
+            data = StudyData.from_frames(episodes, source=str(path))
         elif not path.exists():
             raise ConfigError(
                 f"INPUT {text!r} does not exist: give a CSV of episode metrics, a directory "
