@@ -246,7 +246,8 @@ class WebOperator:
         answer exactly as the page composes its buttons (:func:`~.protocol.compose`; Bad marks
         the proposal and the next Override or Continue carries the −1) and submitted. Return
         the reason if refused (a button that is off now says why, as the page's hint does);
-        then nothing changed. A controller on ROS answers through this."""
+        then nothing changed. At the gate between episodes Continue lets the next one begin
+        (:meth:`proceed`). A controller on ROS answers through this."""
         with self._lock:
             if self._closed:
                 return "the console is shutting down"
