@@ -91,6 +91,10 @@ def test_an_oversized_message_is_not_even_parsed() -> None:
     result = parse_message("x" * (MAX_MESSAGE_BYTES + 1))
     size = MAX_MESSAGE_BYTES
     assert result == f"message of {size + 1} bytes is longer than {size}: not read"
+    wide = "界" * (size // 3 + 1)  # fewer characters than the cap, more bytes
+    assert len(wide) < size
+    expected = f"message of {3 * len(wide)} bytes is longer than {size}: not read"
+    assert parse_message(wide) == expected
 
 
 def enabled(states: dict[str, object]) -> set[str]:

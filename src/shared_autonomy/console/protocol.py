@@ -126,8 +126,10 @@ _FIXES = {
 
 def parse_message(raw: str | bytes) -> ClientMessage | str:
     """The message in ``raw``, or the reason it is refused."""
-    if len(raw) > MAX_MESSAGE_BYTES:
-        return f"message of {len(raw)} bytes is longer than {MAX_MESSAGE_BYTES}: not read"
+    # A text frame is measured in UTF-8 bytes, not characters (a CJK comment is 3 bytes each).
+    size = len(raw) if isinstance(raw, bytes) else len(raw.encode("utf-8", "surrogatepass"))
+    if size > MAX_MESSAGE_BYTES:
+        return f"message of {size} bytes is longer than {MAX_MESSAGE_BYTES}: not read"
     if _depth(raw) > MAX_MESSAGE_DEPTH:
         return f"message nests arrays or objects deeper than {MAX_MESSAGE_DEPTH}: not read"
     try:
