@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -313,6 +313,16 @@ def _keyed(
     if "text" in out.columns:  # an empty comment reads back from a CSV as NaN
         out["text"] = out["text"].fillna("").astype(str)
     return out.reset_index(drop=True)
+
+
+def in_study_order(found: Iterable[str], order: Sequence[str]) -> list[str]:
+    """The experiments ``found`` (each once), those of ``order`` first in its order.
+
+    >>> in_study_order(["EXP-5", "x", "EXP-1", "EXP-5"], ["EXP-1", "EXP-5"])
+    ['EXP-1', 'EXP-5', 'x']
+    """
+    names = list(dict.fromkeys(found))
+    return [e for e in order if e in names] + [e for e in names if e not in order]
 
 
 def default_reference(order: Sequence[str]) -> str:

@@ -20,6 +20,8 @@ from dataclasses import asdict, dataclass
 
 import pandas as pd
 
+from shared_autonomy.analysis.data import in_study_order
+
 
 @dataclass(frozen=True)
 class DecisionTime:
@@ -49,10 +51,8 @@ def decision_times(
     timed = steps[pd.to_numeric(steps["decision_s"], errors="coerce").notna()]
     if timed.empty:
         return ()
-    found = list(dict.fromkeys(timed["experiment"].astype(str)))
-    names = [e for e in order if e in found] + [e for e in found if e not in order]
     out = []
-    for name in names:
+    for name in in_study_order(timed["experiment"].astype(str), order):
         rows = timed[timed["experiment"].astype(str) == name]
         values = pd.to_numeric(rows["decision_s"]).astype(float)
         plan = pd.Series(dtype=float)

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import pandas as pd
 
+from shared_autonomy.analysis.data import in_study_order
+
 
 def _scales() -> tuple[str, ...]:
     # Imported when used: the analysis package does not load the study runner (and its
@@ -53,10 +55,8 @@ def workload_summary(frame: pd.DataFrame | None, order: Sequence[str] = ()) -> t
     if wide.empty:
         return ()
     wide["raw"] = wide[scales].mean(axis=1)
-    found = list(dict.fromkeys(wide.index.get_level_values("experiment")))
-    names = [e for e in order if e in found] + [e for e in found if e not in order]
     out = []
-    for name in names:
+    for name in in_study_order(wide.index.get_level_values("experiment"), order):
         rows = wide.xs(name, level="experiment")
         sd = float(rows["raw"].std(ddof=1)) if len(rows) > 1 else None
         out.append(

@@ -328,6 +328,15 @@ class CellBackend(ABC):
         """Release the carried ``objects`` at the given spots of ``cell`` (O2)."""
 
 
+def arrived(motion: Motion, target: Cell, duration_s: float = 0.0) -> MoveOutcome:
+    """The outcome of a call that ended exactly on ``target`` (an instant backend's, or one
+    whose arm reported arrival)."""
+    return MoveOutcome(
+        motion=motion, target=target, cell=target, reached=True, error_mm=0.0,
+        duration_s=duration_s,
+    )  # fmt: skip
+
+
 def _as(outcome: MoveOutcome, motion: Motion, target: Cell) -> MoveOutcome:
     """``outcome`` reported as the call ``motion`` to ``target`` (a copy only where a hook
     reported otherwise: the instant backend's outcomes already say so)."""

@@ -21,7 +21,7 @@ unchanged on the arm.
 from __future__ import annotations
 
 from shared_autonomy.env.layout import Cell
-from shared_autonomy.robot.backend import CellBackend, Motion, MoveOutcome, Spot
+from shared_autonomy.robot.backend import CellBackend, Motion, MoveOutcome, Spot, arrived
 
 
 class GridBackend(CellBackend):
@@ -31,22 +31,17 @@ class GridBackend(CellBackend):
         layout: a :class:`~shared_autonomy.env.Layout` or the name or path of one.
     """
 
-    def _done(self, motion: Motion, target: Cell) -> MoveOutcome:
-        return MoveOutcome(
-            motion=motion, target=target, cell=target, reached=True, error_mm=0.0, duration_s=0.0
-        )
-
     def _home(self) -> MoveOutcome:
-        return self._done(Motion.HOME, self.layout.start)
+        return arrived(Motion.HOME, self.layout.start)
 
     def _move(self, start: Cell, end: Cell, carrying: bool) -> MoveOutcome:
-        return self._done(Motion.MOVE, end)
+        return arrived(Motion.MOVE, end)
 
     def _undo(self, start: Cell, end: Cell, carrying: bool) -> MoveOutcome:
-        return self._done(Motion.UNDO, start)
+        return arrived(Motion.UNDO, start)
 
     def _grab(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
-        return self._done(Motion.GRAB, cell)
+        return arrived(Motion.GRAB, cell)
 
     def _release(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
-        return self._done(Motion.RELEASE, cell)
+        return arrived(Motion.RELEASE, cell)

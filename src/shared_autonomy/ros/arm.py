@@ -79,15 +79,11 @@ class ArmNode:
             if joints is not None
             else None
         )
+        # The grid and MuJoCo arms work from the command's cells: no pose topic needed.
         self._commands = rospy.Subscriber(
             c.topic("command"), String, self._on_command, queue_size=10, tcp_nodelay=True
         )
-        self._poses = rospy.Subscriber(c.topic("target_pose"), _pose_type(), self._on_pose)
-        self.last_pose: Any = None
         self._publish_joints()
-
-    def _on_pose(self, message: Any) -> None:
-        self.last_pose = message  # the grid and MuJoCo arms work from the command's cells
 
     def _on_command(self, message: Any) -> None:
         ok = True
@@ -115,13 +111,6 @@ class ArmNode:
     def close(self) -> None:
         """Stop listening."""
         self._commands.unregister()
-        self._poses.unregister()
-
-
-def _pose_type() -> Any:
-    from geometry_msgs.msg import PoseStamped
-
-    return PoseStamped
 
 
 def make_arm(backend: str, layout: str, config: RosConfig | None = None) -> ArmNode:

@@ -26,7 +26,7 @@ from typing import Any
 
 from shared_autonomy.env.layout import Cell, Layout
 from shared_autonomy.errors import RobotLost
-from shared_autonomy.robot.backend import CellBackend, Motion, MoveOutcome, Spot
+from shared_autonomy.robot.backend import CellBackend, Motion, MoveOutcome, Spot, arrived
 from shared_autonomy.robot.poses import CellPoses, Workspace
 
 from .config import RosConfig
@@ -125,11 +125,9 @@ class RosBackend(CellBackend):
         )
         o = pose.pose.orientation
         o.x, o.y, o.z, o.w = orientation
-        frame = self.config.frame_id
         reverse = tuple(self._reversed) if motion is Motion.UNDO else ()
-        text = command_text(
-            self._seq, op, cell, start, carrying, pose_json(frame, position, orientation), reverse
-        )
+        at = pose_json(self.config.frame_id, position, orientation)
+        text = command_text(self._seq, op, cell, start, carrying, at, reverse)
         self._event.clear()
         began = time.monotonic()
         self._pose_out.publish(pose)
@@ -148,14 +146,7 @@ class RosBackend(CellBackend):
                 f"the arm reported that command {self._seq} ({op} to {list(cell)}) failed: "
                 "the episode stops here, its step under way not recorded"
             )
-        return MoveOutcome(
-            motion=motion,
-            target=cell,
-            cell=cell,
-            reached=True,
-            error_mm=0.0,
-            duration_s=time.monotonic() - began,
-        )
+        return arrived(motion, cell, time.monotonic() - began)
 
     def close(self) -> None:
         """Leave the arm's topics."""
@@ -176,22 +167,15 @@ class RosBackend(CellBackend):
     def _grab(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
         if self._undoing:  # part of the undo command the arm is about to get
             self._reversal("grab", cell)
-            return _booked(Motion.GRAB, cell)
+            return arrived(Motion.GRAB, cell)
         return self._send(Motion.GRAB, cell, None, False)
 
     def _release(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
         if self._undoing:
             self._reversal("release", cell)
-            return _booked(Motion.RELEASE, cell)
+            return arrived(Motion.RELEASE, cell)
         return self._send(Motion.RELEASE, cell, None, True)
 
     def _reversal(self, op: str, cell: Cell) -> None:
         position, orientation = target_pose(self.poses, op, cell, op == "release")
         self._reversed.append((op, pose_json(self.config.frame_id, position, orientation)))
-
-
-def _booked(motion: Motion, cell: Cell) -> MoveOutcome:
-    """A grab or release reversed within an undo: kept in the books, sent as part of it."""
-    return MoveOutcome(
-        motion=motion, target=cell, cell=cell, reached=True, error_mm=0.0, duration_s=0.0
-    )

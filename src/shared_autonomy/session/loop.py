@@ -306,7 +306,6 @@ class Session:
                 proposed_by=source.value,
                 overridden=overridden,
             ).direct_action
-        follow_time = self._asked if self.experiment.direct_after_override else None
         self._add(
             self._overridden(
                 shown,
@@ -320,6 +319,7 @@ class Session:
         )
         if follow_up is None:
             return False
+        follow_time = self._asked  # the after-override prompt, the last one asked
         self._human_acted(follow_up)
         expert = replace(shown, probs=np.eye(N_ACTIONS)[follow_up], likelihood=None)
         self._robot_move(follow_up)

@@ -63,18 +63,26 @@ def upgrade(engine: Engine) -> None:
 def add_prompt_times(engine: Engine) -> None:
     """Add the prompt-time columns to an older ``step`` table (nullable, left empty: the times
     of steps recorded before were not measured)."""
-    name = schema.Step.__tablename__
-    if name not in inspect(engine).get_table_names():
+    if schema.Step.__tablename__ not in inspect(engine).get_table_names():
         return
-    stored = {c["name"] for c in inspect(engine).get_columns(name)}
-    columns = schema.Step.__table__.columns
-    missing = [c for c in ADDED_STEP_COLUMNS if c not in stored]
-    if not missing:
-        return
-    with engine.begin() as connection:
-        for column_name in missing:
-            kind = columns[column_name].type.compile(engine.dialect)
-            connection.execute(text(f"ALTER TABLE {name} ADD COLUMN {column_name} {kind}"))
+    missing = _missing(engine, schema.Step, ADDED_STEP_COLUMNS)
+    if missing:
+        with engine.begin() as connection:
+            _add_columns(connection, engine, schema.Step, missing)
+
+
+def _missing(engine: Engine, model: Any, names: Collection[str]) -> list[str]:
+    """Those of ``names`` that ``model``'s stored table lacks."""
+    stored = {c["name"] for c in inspect(engine).get_columns(model.__tablename__)}
+    return [name for name in names if name not in stored]
+
+
+def _add_columns(connection: Connection, engine: Engine, model: Any, names: list[str]) -> None:
+    """Add ``names`` (columns of ``model``, nullable) to its stored table."""
+    table, columns = model.__tablename__, model.__table__.columns
+    for name in names:
+        kind = columns[name].type.compile(engine.dialect)
+        connection.execute(text(f"ALTER TABLE {table} ADD COLUMN {name} {kind}"))
 
 
 def stored_columns(engine: Engine, table: str) -> set[str]:
@@ -131,10 +139,7 @@ def add_rates_per_shown(engine: Engine) -> None:
     ``*_per_length`` columns, and ``n_shown``, ``satisfaction`` and ``override_rate`` are
     recomputed from the episode's steps, so that a resumed study holds one definition throughout.
     """
-    name = schema.Episode.__tablename__
-    columns = schema.Episode.__table__.columns
-    stored = {c["name"] for c in inspect(engine).get_columns(name)}
-    missing = [name for name in ADDED_EPISODE_COLUMNS if name not in stored]
+    missing = _missing(engine, schema.Episode, ADDED_EPISODE_COLUMNS)
     if not missing:
         return
     episode, step = schema.Episode, schema.Step
@@ -145,9 +150,7 @@ def add_rates_per_shown(engine: Engine) -> None:
     )
     denominator = case((shown > 0, shown), else_=1)
     with engine.begin() as connection:
-        for column_name in missing:
-            kind = columns[column_name].type.compile(engine.dialect)
-            connection.execute(text(f"ALTER TABLE {name} ADD COLUMN {column_name} {kind}"))
+        _add_columns(connection, engine, episode, missing)
         connection.execute(
             update(episode)
             .where(episode.status == "complete")
