@@ -35,6 +35,20 @@ def lab_study(policy_file: str, experiments: tuple[str, ...], episodes: int = 1)
 
 
 def api_state(console: Console) -> dict[str, Any]:
+    """The console's full state, as the experimenter's dashboard sees it."""
+    base = f"http://127.0.0.1:{console.settings.port}"
+    response = httpx.get(
+        f"{base}/api/experimenter/state",
+        headers={"X-Console-Token": console.settings.experimenter_token},
+        timeout=10,
+    )
+    response.raise_for_status()
+    data: dict[str, Any] = response.json()
+    return data
+
+
+def participant_state(console: Console) -> dict[str, Any]:
+    """The blinded state the participant's page is sent."""
     base = f"http://127.0.0.1:{console.settings.port}"
     response = httpx.get(
         f"{base}/api/state", headers={"X-Console-Token": console.settings.token}, timeout=10

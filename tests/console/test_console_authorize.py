@@ -6,14 +6,18 @@ import pytest
 from starlette.requests import HTTPConnection
 
 from shared_autonomy.console.security import (
+    EXPERIMENTER,
     LOOPBACK,
+    PARTICIPANT,
     ConsoleConfig,
     Refusal,
     authorize,
+    role_of,
 )
 
 TOKEN = "0123456789abcdef-token"
-SETTINGS = ConsoleConfig(port=8765, token=TOKEN)
+EXPERIMENTER_TOKEN = "fedcba9876543210-token"
+SETTINGS = ConsoleConfig(port=8765, token=TOKEN, experimenter_token=EXPERIMENTER_TOKEN)
 OWN = "http://127.0.0.1:8765"
 
 
@@ -22,11 +26,13 @@ def connection(
     host: str | None = "127.0.0.1:8765",
     origin: str | None = None,
     query: str = "",
+    path: str = "/",
     **headers: str,
 ) -> HTTPConnection:
     pairs = {"host": host, "origin": origin, **{k.replace("_", "-"): v for k, v in headers.items()}}
     raw = [(k.encode(), v.encode()) for k, v in pairs.items() if v is not None]
-    return HTTPConnection({"type": kind, "headers": raw, "query_string": query.encode()})
+    scope = {"type": kind, "path": path, "headers": raw, "query_string": query.encode()}
+    return HTTPConnection(scope)
 
 
 @pytest.mark.parametrize(
@@ -74,3 +80,28 @@ def test_loopback_console_answers_to_every_loopback_name() -> None:
     for name in LOOPBACK:
         host = f"[{name}]:8765" if ":" in name else f"{name}:8765"
         assert authorize(SETTINGS, connection(host=host, x_console_token=TOKEN)) is None
+
+
+def test_each_role_opens_its_own_paths_only() -> None:
+    """The participant's token opens the blinded page, never the dashboard or the report; the
+    experimenter's opens those, never the participant's page (which has its own cookie)."""
+    assert (role_of("/"), role_of("/ws"), role_of("/api/state")) == (PARTICIPANT,) * 3
+    experimenter = ("/experimenter", "/ws/experimenter", "/api/experimenter/state", "/report/x")
+    assert {role_of(path) for path in experimenter} == {EXPERIMENTER}
+    for path in experimenter:
+        refused = authorize(SETTINGS, connection(path=path, x_console_token=TOKEN))
+        assert refused is not None and refused.status == 401, path
+        assert refused.reason.startswith("the experimenter's token is missing or wrong")
+        assert authorize(SETTINGS, connection(path=path, x_console_token=EXPERIMENTER_TOKEN)) is None
+    cookie = f"{SETTINGS.cookie_of(EXPERIMENTER)}={EXPERIMENTER_TOKEN}"
+    assert authorize(SETTINGS, connection(path="/experimenter", cookie=cookie)) is None
+    assert authorize(SETTINGS, connection(path="/", cookie=cookie)) is not None
+    for path in ("/", "/ws", "/api/state"):
+        assert authorize(SETTINGS, connection(path=path, x_console_token=EXPERIMENTER_TOKEN))
+    for token in (TOKEN, EXPERIMENTER_TOKEN):  # the page files hold nothing of the study
+        assert authorize(SETTINGS, connection(path="/static/app.js", x_console_token=token)) is None
+
+
+def test_the_two_tokens_must_differ() -> None:
+    with pytest.raises(ValueError, match="tokens are equal"):
+        ConsoleConfig(token=TOKEN, experimenter_token=TOKEN)

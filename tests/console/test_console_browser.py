@@ -25,6 +25,7 @@ from console_kit import (
 )
 
 from shared_autonomy.store import read_study_frames
+from shared_autonomy.study.procedure import ProcedureConfig
 from shared_autonomy.study.questionnaire import ITEMS
 
 NAMES = ("Left", "Right", "Forward", "Back")
@@ -48,7 +49,7 @@ def db_of(console: Any) -> str:
 def test_a_full_exp5_episode_clicked_through_is_stored_like_a_simulated_one(
     make_console: Any, new_page: Any
 ) -> None:
-    console = make_console("EXP-5")
+    console = make_console("EXP-5", procedure=ProcedureConfig(bars=True))
     page = new_page()
     state = open_console(page, console)
     assert state["prompt"]["moment"] == "plan_start" and state["prompt"]["step"] == 0
@@ -74,7 +75,7 @@ def test_a_full_exp5_episode_clicked_through_is_stored_like_a_simulated_one(
             state = press(page, NAMES[action], key=ARROWS[action])
             overridden_then_direct = True
         elif accept_next:  # the proposal right after a plan-start direction: SHFT aligned it
-            assert prompt["shft"] and prompt["proposed_by"] == "shft"
+            assert prompt["shft"] and api_state(console)["prompt"]["proposed_by"] == "shft"
             assert page.locator("#posterior-group").is_visible()
             bars = page.locator("#bars").get_by_role("listitem", name="Left")
             assert bars.count() == 2  # prior and posterior
@@ -123,9 +124,12 @@ def test_a_full_exp5_episode_clicked_through_is_stored_like_a_simulated_one(
         group.get_by_label(str(score), exact=True).check()
     submit.click()
     page.wait_for_function("() => window.saConsole.state.phase === 'done'", timeout=120_000)
-    link = page.get_by_role("link", name="Open the analysis report")
-    assert link.is_visible()
-    with page.context.expect_page() as opened:
+    assert page.get_by_role("link", name="Open the analysis report").count() == 0  # blinded
+    dashboard = page.context.new_page()
+    dashboard.goto(console.settings.experimenter_url)
+    link = dashboard.get_by_role("link", name="Open the analysis report")
+    link.wait_for(state="visible")
+    with dashboard.context.expect_page() as opened:
         link.click()
     report = opened.value
     report.wait_for_load_state()
@@ -175,12 +179,12 @@ def test_buttons_are_gated_as_table_2_says(
     feedback = {"Good", "Bad", "Override", "Continue"}
     assert enabled(page) == feedback
     expected = {
-        "EXP-1": "EXP-1 has no direct actions: rate the robot's action, or override it",
-        "EXP-2": "EXP-2 has no direct actions: rate the robot's action, or override it",
-        "EXP-3": "EXP-3: direct actions come only right after an override",
-        "EXP-4": "EXP-4: direct actions come right after an override, and at the start of each "
+        "EXP-1": "no direct actions in this part: rate the robot's action, or override it",
+        "EXP-2": "no direct actions in this part: rate the robot's action, or override it",
+        "EXP-3": "direct actions come only right after an override",
+        "EXP-4": "direct actions come right after an override, and at the start of each "
         "plan (after each unload)",
-        "EXP-5": "EXP-5: direct actions come right after an override, and at the start of each "
+        "EXP-5": "direct actions come right after an override, and at the start of each "
         "plan (after each unload)",
     }[experiment]
     assert f"Left, Right, Forward, Back: {expected}" in hints.inner_text()
@@ -188,7 +192,7 @@ def test_buttons_are_gated_as_table_2_says(
     state = press(page, "Override")
     if experiment in ("EXP-1", "EXP-2"):  # R4 w/o aH: the autonomy's next best, no window
         assert state["prompt"]["moment"] == "proposal"
-        assert state["prompt"]["proposed_by"] == "next_best"
+        assert api_state(console)["prompt"]["proposed_by"] == "next_best"
         assert enabled(page) == feedback
     else:  # R4 w/ aH: the human may give the action now
         assert state["prompt"]["moment"] == "after_override"
@@ -232,6 +236,7 @@ def test_keyboard_shortcuts_drive_every_channel(make_console: Any, new_page: Any
         "n_positive": 1,
         "n_negative": 1,
         "n_direct": 2,
+        "n_shown": 3,
     }
     rows = step_rows(db_of(console))
     assert [r["source"] for r in rows[:2]] == ["overridden", "human"]

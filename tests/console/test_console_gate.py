@@ -86,7 +86,7 @@ def test_a_gated_console_holds_the_next_episode_until_continue(
     assert continue_button.is_enabled()
     continue_button.click()
     page.wait_for_function("() => window.saConsole.state.prompt !== null")
-    assert page_state(page)["lh_step"] == 1
+    assert page_state(page)["episode"] == 2
     state = page_state(page)
     while state["phase"] == "prompt":
         state = press(page, "Continue")

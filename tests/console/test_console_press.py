@@ -97,7 +97,7 @@ def test_a_button_that_is_off_is_refused_with_the_pages_hint_and_nothing_changes
     asked = Asked(op, prompt(Moment.PROPOSAL, proposal=2, proposed_by="autonomy")).opened()
     before = op.snapshot()["version"]
     assert op.press("Left") == (
-        "Left is off now: EXP-5: direct actions come right after an override, and at the start "
+        "Left is off now: direct actions come right after an override, and at the start "
         "of each plan (after each unload)"
     )
     assert op.press("Jump") == (

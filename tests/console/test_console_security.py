@@ -22,11 +22,21 @@ def base(console: Console) -> str:
 def test_every_http_request_needs_the_token(make_console) -> None:  # type: ignore[no-untyped-def]
     console = make_console("EXP-5")
     token = console.settings.token
-    for path in ("/", "/api/state", "/static/app.js", "/report/report.html"):
+    for path in ("/", "/api/state", "/static/app.js", "/report/report.html", "/experimenter"):
         missing = httpx.get(base(console) + path)
         assert missing.status_code == 401, path
-        assert "session token is missing or wrong" in missing.json()["error"]
+        assert "token is missing or wrong" in missing.json()["error"]
         assert httpx.get(base(console) + path, params={"token": token + "x"}).status_code == 401
+    for path in ("/report/report.html", "/experimenter", "/api/experimenter/state"):
+        blind = httpx.get(base(console) + path, params={"token": token})
+        assert blind.status_code == 401, path  # the participant's token opens no dashboard
+        assert "experimenter's token" in blind.json()["error"]
+    dashboard = httpx.get(console.settings.experimenter_url)
+    assert dashboard.status_code == 200 and "Experimenter's dashboard" in dashboard.text
+    assert dashboard.cookies.get(console.settings.cookie_of("experimenter")) == (
+        console.settings.experimenter_token
+    )
+    assert console.settings.cookie not in dashboard.cookies
     assert httpx.get(base(console) + "/api/state", params={"token": token}).status_code == 200
     bearer = {"Authorization": f"Bearer {token}"}
     assert httpx.get(base(console) + "/static/style.css", headers=bearer).status_code == 200
@@ -55,9 +65,10 @@ def test_foreign_host_or_origin_is_refused(make_console) -> None:  # type: ignor
     assert foreign.status_code == 403 and "is not this console's own" in foreign.json()["error"]
     own = f"http://127.0.0.1:{console.settings.port}"
     assert httpx.get(base(console) + "/api/state", headers={**headers, "Origin": own}).is_success
-    outside = httpx.get(base(console) + "/report/../../etc/passwd", headers=headers)
-    assert outside.status_code == 404
-    nul = httpx.get(base(console) + "/report/report%00.html", headers=headers)
+    experimenter = {"X-Console-Token": console.settings.experimenter_token}
+    outside = httpx.get(base(console) + "/report/../../etc/passwd", headers=experimenter)
+    assert outside.status_code in (401, 404) and "root:" not in outside.text
+    nul = httpx.get(base(console) + "/report/report%00.html", headers=experimenter)
     assert nul.status_code == 404 and "NUL byte" in nul.json()["error"]
 
 
@@ -81,6 +92,7 @@ def test_api_state_reports_world_proposal_experiment_and_counters(make_console) 
         "n_positive": 0,
         "n_negative": 0,
         "n_direct": 0,
+        "n_shown": 0,
     }
     assert state["progress"]["experiment"] == "EXP-1" and state["progress"]["episodes"] == 1
     assert state["control"] == {"held": False, "tabs": 0}

@@ -49,9 +49,13 @@ def test_serve_prints_a_tokened_loopback_url_and_serves_until_interrupted(
         assert f"report: {report} (written when the participant has finished)" in lines
         url = lines[-1].removeprefix("open: ")
         assert url.startswith("http://127.0.0.1:") and "/?token=" in url
-        api = url.replace("/?token=", "/api/state?token=")
+        dashboard = lines[-2].removeprefix("experimenter's dashboard: ")
+        assert dashboard.startswith(url.split("?")[0] + "experimenter?token=")
+        assert dashboard.split("=", 1)[1] != url.split("=", 1)[1]  # a token of its own
+        blind = httpx.get(url.replace("/?token=", "/api/state?token="), timeout=10).json()
+        assert blind["participant"] == "H09" and "experiment" not in blind
+        api = dashboard.replace("/experimenter?token=", "/api/experimenter/state?token=")
         state = httpx.get(api, timeout=10).json()
-        assert state["participant"] == "H09"
         assert httpx.get(url.split("?")[0] + "api/state", timeout=10).status_code == 401
         for _ in range(500):  # --experiment EXP-5 overrides the file's two experiments
             if state["progress"] is not None:

@@ -81,6 +81,7 @@ def test_respond_waits_for_valid_signals_and_refuses_the_rest(
         "n_positive": 0,
         "n_negative": 0,
         "n_direct": 0,
+        "n_shown": 0,
     }
     # Refused: nothing is handed to the session, which keeps waiting on the same prompt.
     assert op.submit(pid, Signals(override=True)).startswith("an override is not allowed now")
@@ -123,6 +124,7 @@ def test_respond_waits_for_valid_signals_and_refuses_the_rest(
         "n_positive": result.n_positive,
         "n_negative": result.n_negative,
         "n_direct": result.n_direct,
+        "n_shown": result.n_shown,
     }
     assert counters == {
         "n_steps": 2,
@@ -130,6 +132,7 @@ def test_respond_waits_for_valid_signals_and_refuses_the_rest(
         "n_positive": 0,
         "n_negative": 1,
         "n_direct": 2,
+        "n_shown": 1,
     }
     versions = [s["version"] for s in seen]
     assert versions == sorted(versions) and len(set(versions)) == len(versions)

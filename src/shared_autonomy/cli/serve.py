@@ -122,6 +122,7 @@ def run(args: argparse.Namespace) -> int:
             f"warning: bound to {args.host}: anyone who can reach this address and has the "
             "token can operate the console"
         )
+    print(f"experimenter's dashboard: {console.settings.experimenter_url}")
     print(f"open: {console.url}", flush=True)
     if ros is not None:
         code = 0

@@ -7,6 +7,13 @@ checked against who holds control and handed to the operator, which checks it ag
 open prompt. A refusal comes back with its reason and changes nothing. One tab holds control
 (the first to say hello, kept across its reloads); other tabs watch.
 
+A socket has a role (:data:`~shared_autonomy.console.security.PARTICIPANT` on ``/ws``,
+:data:`~shared_autonomy.console.security.EXPERIMENTER` on ``/ws/experimenter``). The
+participant's sockets get the blinded snapshot
+(:func:`~shared_autonomy.console.page_state.blinded`); the experimenter's get the full one and
+may send only ``pause``, ``resume``, ``replay``, ``end_episode``, ``proceed`` and ``ping``
+(they never answer a prompt, and never hold the participant's control).
+
 Socket protocol (JSON text frames). From the page::
 
     {"type": "hello", "client": "<tab id>"}              first, on every (re)connection
@@ -14,7 +21,10 @@ Socket protocol (JSON text frames). From the page::
      "rating": 1, "direct_action": null}                  is Continue
     {"type": "questionnaire", "run": 3, "scores": [6, 5, 7, 6, 5]}
     {"type": "take_control"}                              when no tab holds control
+    {"type": "proceed"}                                   Continue at the gate
     {"type": "ping"}
+
+From the dashboard: ``{"type": "pause" | "resume" | "replay" | "end_episode" | "proceed"}``.
 
 From the console::
 
@@ -30,19 +40,23 @@ from __future__ import annotations
 
 import asyncio
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 from shared_autonomy.channels import Signals
 
+from .page_state import blinded
 from .protocol import (
+    EXPERIMENTER_ONLY,
     ClientMessage,
     HelloMessage,
     QuestionnaireMessage,
     SignalsMessage,
     parse_message,
 )
-from .security import TokenBucket
+from .security import EXPERIMENTER, PARTICIPANT, TokenBucket
 from .web_operator import Snapshot, WebOperator
 
 Outgoing = dict[str, Any]
@@ -57,6 +71,8 @@ class Connection:
     bucket: TokenBucket
     client: str | None = None
     """The tab id of its hello (``None`` until then)."""
+    role: str = PARTICIPANT
+    """Whose socket it is: the participant's page or the experimenter's dashboard."""
     dropped: int = 0
     """Messages dropped for flooding."""
     last_flood_notice: float = -1e9
@@ -74,6 +90,7 @@ class Hub:
         self.connections: list[Connection] = []
         self.holder: str | None = None
         self.latest: Snapshot = operator.snapshot()
+        self.latest_blind: Snapshot = blinded(self.latest)
         self.loop: asyncio.AbstractEventLoop | None = None
 
     # ------------------------------------------------------------------ state to the pages
@@ -88,6 +105,7 @@ class Hub:
         if snapshot["version"] < self.latest["version"]:
             return
         self.latest = snapshot
+        self.latest_blind = blinded(snapshot)
         self.broadcast()
 
     def broadcast(self) -> None:
@@ -95,9 +113,11 @@ class Hub:
             conn.put(self.state_message(conn))
 
     def state_message(self, conn: Connection) -> Outgoing:
+        if conn.role == EXPERIMENTER:
+            return {"type": "state", "state": self.latest, "control": self.control()}
         return {
             "type": "state",
-            "state": self.latest,
+            "state": self.latest_blind,
             "you": {
                 "control": self._holds(conn),
                 "why": self._why_not(conn),
@@ -107,7 +127,9 @@ class Hub:
         }
 
     def control(self) -> dict[str, Any]:
-        return {"held": self.holder is not None, "tabs": len(self.connections)}
+        """Whether a participant's tab holds control, and how many are open."""
+        tabs = sum(1 for c in self.connections if c.role == PARTICIPANT)
+        return {"held": self.holder is not None, "tabs": tabs}
 
     def _holds(self, conn: Connection) -> bool:
         return conn.client is not None and conn.client == self.holder
@@ -176,6 +198,10 @@ class Hub:
 
     def _act(self, conn: Connection, message: ClientMessage) -> str | None:
         """Do what ``message`` asks if this tab may; return the reason if refused."""
+        if conn.role == EXPERIMENTER:
+            return self._experimenter(message)
+        if message.type in EXPERIMENTER_ONLY:
+            return f"only the experimenter's dashboard can send {message.type!r}"
         if isinstance(message, HelloMessage):
             return self.hello(conn, message.client)
         if conn.client is None:
@@ -188,13 +214,31 @@ class Hub:
             signals = Signals(message.override, message.rating, message.direct_action)
             return self.operator.submit(message.prompt, signals)
         if message.type == "proceed":
-            return self.operator.proceed()
+            return self.operator.proceed("participant")
         if isinstance(message, QuestionnaireMessage):
             tlx = None if message.tlx is None else list(message.tlx)
             return self.operator.submit_questionnaire(
                 message.run, list(message.scores), tlx, message.comment
             )
         return f"unhandled message type {message.type!r}"  # pragma: no cover - schema forbids
+
+    def _experimenter(self, message: ClientMessage) -> str | None:
+        """What the dashboard may do: pause, resume, replay or end the episode, Continue."""
+        operator = self.operator
+        actions: dict[str, Callable[[], str | None]] = {
+            "pause": operator.pause,
+            "resume": operator.resume,
+            "replay": operator.replay_episode,
+            "end_episode": operator.end_episode_now,
+            "proceed": partial(operator.proceed, "experimenter"),
+        }
+        act = actions.get(message.type)
+        if act is None:
+            return (
+                f"the dashboard does not send {message.type!r}: it watches the participant "
+                "and can pause, resume, replay or end the episode, or Continue at the gate"
+            )
+        return act()
 
 
 def _flooded(conn: Connection) -> None:

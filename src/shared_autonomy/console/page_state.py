@@ -40,11 +40,14 @@ class Counters:
     n_positive: int = 0
     n_negative: int = 0
     n_direct: int = 0
+    n_shown: int = 0
+    """Autonomous actions shown (answered proposals): the denominator of the §6.3 rates."""
 
     def count(self, prompt: Prompt, signals: Signals) -> None:
         """Add the accepted answer ``signals`` to ``prompt``."""
         if prompt.moment is Moment.PROPOSAL:
             self.n_steps += 1
+            self.n_shown += 1
             self.n_overrides += int(signals.override)
             self.n_positive += int(signals.rating > 0)
             self.n_negative += int(signals.rating < 0)
@@ -71,6 +74,10 @@ class RunInfo:
     protocol: str | None = None
     """The experiment whose channels the run uses, where ``experiment`` names a practice
     block."""
+    part: int = 0
+    """The participant's name for the run: part ``part`` of ``parts`` (1-based; 0 for the
+    practice block), numbered without naming the experiment."""
+    parts: int = 0
 
 
 def cell(value: Cell) -> list[int]:
@@ -229,3 +236,76 @@ def describe(prompt: Prompt, signals: Signals) -> str:
     if signals.direct_action is not None:
         parts.append(action_name(signals.direct_action) or "")
     return " + ".join(parts) or "Continue"
+
+
+BRIEFING = (
+    "Your task: the robot collects the objects one at a time and brings each into the storage "
+    "cell, in the order you choose. At each step it proposes a move: press Good if it is "
+    "the move you want, Bad if it is not, and Override to stop a move and take it back. "
+    "When the page allows it, give the direction you want with the arrows."
+)
+"""The task as the participant's page states it (no condition, no method)."""
+
+_BLIND_MESSAGES = {
+    "report": "Thank you! Your session is being saved…",
+    "done": "Thank you: the study is complete.",
+    "error": "The session has stopped: please call the experimenter.",
+}
+"""What the participant reads in the phases whose message is the experimenter's."""
+
+
+def blinded(snapshot: Snapshot) -> Snapshot:
+    """The participant's view of the console's full ``snapshot``: the task, the world, the
+    robot's proposal in plain words, the controller and the questionnaire, with no experiment
+    name, no condition, no method words (π, SHFT, LH, rewards), no report; the probability
+    bars (and the inferred goal) only where the study's ``[procedure] bars`` shows them.
+
+    >>> from shared_autonomy.console import WebOperator
+    >>> from shared_autonomy.env import load_layout
+    >>> full = WebOperator(load_layout("lab"), participant="H01").snapshot()
+    >>> sorted(set(full) - set(blinded(full)))
+    ['experiment', 'experiment_info', 'in_episode', 'lh_step', 'procedure', 'report', 'stopping']
+    """
+    bars = bool(snapshot["procedure"]["bars"])
+    run = snapshot["progress"]
+    lh_step = snapshot["lh_step"]
+    prompt = snapshot["prompt"]
+    if prompt is not None:
+        prompt = {k: v for k, v in prompt.items() if k not in ("proposed_by",)}
+        if not bars:
+            prompt = {**prompt, "probs": None, "prior": None, "shft": False, "goal": None}
+    proposal = snapshot["proposal"]
+    if proposal is not None:
+        proposal = {"action": proposal["action"], "name": proposal["name"]}
+    questionnaire = snapshot["questionnaire"]
+    if questionnaire is not None:
+        questionnaire = {k: v for k, v in questionnaire.items() if k != "experiment"}
+    phase = snapshot["phase"]
+    return {
+        "version": snapshot["version"],
+        "phase": phase,
+        "message": _BLIND_MESSAGES.get(phase, snapshot["message"]),
+        "notice": snapshot["notice"],
+        "participant": snapshot["participant"],
+        "briefing": BRIEFING,
+        "progress": None
+        if run is None
+        else {
+            "practice": run["protocol"] is not None,
+            "part": run["part"],
+            "parts": run["parts"],
+            "episodes": run["episodes"],
+        },
+        "episode": None if lh_step is None else lh_step + 1,
+        "world": snapshot["world"],
+        "proposal": proposal,
+        "prompt": prompt,
+        "buttons": snapshot["buttons"],
+        "counters": snapshot["counters"],
+        "bad_armed": snapshot["bad_armed"],
+        "last_answer": snapshot["last_answer"],
+        "questionnaire": questionnaire,
+        "layout": snapshot["layout"],
+        "paused": snapshot["paused"],
+        "bars": bars,
+    }

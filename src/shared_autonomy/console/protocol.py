@@ -10,7 +10,8 @@ SignalsMessage(type='signals', prompt=3, override=False, rating=1, direct_action
 "field 'direct_action' = 7: must be at most 3 (direct actions are L=0, R=1, F=2, B=3)"
 >>> print(parse_message('{"type": "dance"}').replace("; ", ";\\n"))
 unknown message type 'dance';
-expected one of: hello, signals, take_control, questionnaire, proceed, ping
+expected one of: hello, signals, take_control, questionnaire, proceed, ping, pause, resume,
+replay, end_episode
 
 :func:`button_states` says, for the open prompt of an experiment, which of the controller's
 buttons are enabled and, for each disabled one, why (Table 2's windows).
@@ -96,6 +97,17 @@ class ProceedMessage(_Message):
     type: Literal["proceed"]
 
 
+class ControlMessage(_Message):
+    """The experimenter's dashboard: pause or resume the participant, replay the episode under
+    way from its first step, or end it now (kept, as an episode the experimenter ended)."""
+
+    type: Literal["pause", "resume", "replay", "end_episode"]
+
+
+EXPERIMENTER_ONLY = ("pause", "resume", "replay", "end_episode")
+"""Message types only the experimenter's dashboard may send."""
+
+
 class PingMessage(_Message):
     """Keep-alive; answered with ``pong``."""
 
@@ -109,8 +121,10 @@ ClientMessage = (
     | QuestionnaireMessage
     | ProceedMessage
     | PingMessage
+    | ControlMessage
 )
-_TYPES = ("hello", "signals", "take_control", "questionnaire", "proceed", "ping")
+_TYPES = ("hello", "signals", "take_control", "questionnaire", "proceed", "ping",
+          *EXPERIMENTER_ONLY)  # fmt: skip
 _ADAPTER: TypeAdapter[ClientMessage] = TypeAdapter(
     Annotated[ClientMessage, Field(discriminator="type")]
 )
@@ -218,14 +232,16 @@ def direct_hint(experiment: ExperimentConfig) -> str:
     """Why the direction buttons are off at a proposal of ``experiment``.
 
     >>> from shared_autonomy.channels import EXPERIMENTS
+    The words never name the experiment: the participant's page shows them.
+
     >>> direct_hint(EXPERIMENTS["EXP-1"])
-    "EXP-1 has no direct actions: rate the robot's action, or override it"
+    "no direct actions in this part: rate the robot's action, or override it"
     >>> direct_hint(EXPERIMENTS["EXP-3"])
-    'EXP-3: direct actions come only right after an override'
+    'direct actions come only right after an override'
     """
     if not (experiment.direct_after_override or experiment.direct_after_unload):
-        return f"{experiment.name} has no direct actions: rate the robot's action, or override it"
-    return f"{experiment.name}: direct actions come {direct_windows(experiment)}"
+        return "no direct actions in this part: rate the robot's action, or override it"
+    return f"direct actions come {direct_windows(experiment)}"
 
 
 def button_states(

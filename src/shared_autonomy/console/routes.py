@@ -1,4 +1,5 @@
-"""The console's routes: the page and its files, ``GET /api/state``, the report, the WebSocket.
+"""The console's routes: the participant's page, the experimenter's dashboard, their files,
+their states (``GET /api/state``, ``GET /api/experimenter/state``), the report, the sockets.
 
 Every HTTP request has passed :func:`~shared_autonomy.console.security.authorize` (the app's
 middleware) before it reaches a route here; the WebSocket, which that middleware does not see,
@@ -16,9 +17,17 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from fastapi.responses import FileResponse, JSONResponse, Response
 
 from .hub import Connection, Hub
-from .security import POLICY_VIOLATION, ConsoleConfig, TokenBucket, authorize
+from .page_state import blinded
+from .security import (
+    EXPERIMENTER,
+    PARTICIPANT,
+    POLICY_VIOLATION,
+    ConsoleConfig,
+    TokenBucket,
+    authorize,
+)
 
-_STATIC = {"app.js": "text/javascript", "style.css": "text/css"}
+_STATIC = {"app.js": "text/javascript", "dashboard.js": "text/javascript", "style.css": "text/css"}
 
 #: The report is self-contained: inline styles and embedded images, no scripts.
 _REPORT_POLICY = (
@@ -32,12 +41,17 @@ def refuse(status: int, reason: str) -> JSONResponse:
 
 
 def page_routes(settings: ConsoleConfig, hub: Hub) -> APIRouter:
-    """``/``, ``/static/{name}``, ``/api/state`` and ``/report/{path}``."""
+    """``/``, ``/experimenter``, ``/static/{name}``, ``/api/state``,
+    ``/api/experimenter/state`` and ``/report/{path}``."""
     router = APIRouter()
 
     @router.get("/")
     async def index() -> FileResponse:
         return FileResponse(_static("index.html"), media_type="text/html")
+
+    @router.get("/experimenter")
+    async def dashboard() -> FileResponse:
+        return FileResponse(_static("dashboard.html"), media_type="text/html")
 
     @router.get("/static/{name}")
     async def static(name: str) -> Response:
@@ -47,6 +61,10 @@ def page_routes(settings: ConsoleConfig, hub: Hub) -> APIRouter:
 
     @router.get("/api/state")
     async def state() -> JSONResponse:
+        return JSONResponse({**blinded(hub.operator.snapshot()), "control": hub.control()})
+
+    @router.get("/api/experimenter/state")
+    async def experimenter_state() -> JSONResponse:
         return JSONResponse({**hub.operator.snapshot(), "control": hub.control()})
 
     @router.get("/report/{path:path}")
@@ -57,29 +75,38 @@ def page_routes(settings: ConsoleConfig, hub: Hub) -> APIRouter:
 
 
 def socket_route(settings: ConsoleConfig, hub: Hub) -> APIRouter:
-    """``/ws``: authorize, join the hub, then read frames until the page goes away."""
+    """``/ws`` (the participant's page) and ``/ws/experimenter`` (the dashboard): authorize,
+    join the hub, then read frames until the page goes away."""
     router = APIRouter()
 
     @router.websocket("/ws")
     async def ws(websocket: WebSocket) -> None:
-        await websocket.accept()
-        refusal = authorize(settings, websocket)
-        if refusal is not None:
-            await websocket.close(code=POLICY_VIOLATION, reason=refusal.close_reason)
-            return
-        conn = Connection(asyncio.Queue(), TokenBucket(settings.rate, settings.burst))
-        hub.join(conn)
-        pump = asyncio.create_task(_pump(websocket, conn))
-        try:
-            await _read(websocket, hub, conn)
-        except WebSocketDisconnect:
-            pass
-        finally:
-            conn.put(None)
-            hub.leave(conn)
-            await asyncio.gather(pump, return_exceptions=True)
+        await _serve_socket(websocket, settings, hub, PARTICIPANT)
+
+    @router.websocket("/ws/experimenter")
+    async def ws_experimenter(websocket: WebSocket) -> None:
+        await _serve_socket(websocket, settings, hub, EXPERIMENTER)
 
     return router
+
+
+async def _serve_socket(websocket: WebSocket, settings: ConsoleConfig, hub: Hub, role: str) -> None:
+    await websocket.accept()
+    refusal = authorize(settings, websocket)
+    if refusal is not None:
+        await websocket.close(code=POLICY_VIOLATION, reason=refusal.close_reason)
+        return
+    conn = Connection(asyncio.Queue(), TokenBucket(settings.rate, settings.burst), role=role)
+    hub.join(conn)
+    pump = asyncio.create_task(_pump(websocket, conn))
+    try:
+        await _read(websocket, hub, conn)
+    except WebSocketDisconnect:
+        pass
+    finally:
+        conn.put(None)
+        hub.leave(conn)
+        await asyncio.gather(pump, return_exceptions=True)
 
 
 def _static(name: str) -> Path:

@@ -1,4 +1,4 @@
-"""Who may use the console: its settings, the session token, Host and Origin, the rate limit.
+"""Who may use the console: its settings, the session tokens, Host and Origin, the rate limit.
 
 The console drives a robot and writes a study, so:
 
@@ -6,6 +6,10 @@ The console drives a robot and writes a study, so:
   ``token`` query parameter, an ``X-Console-Token`` or ``Authorization: Bearer`` header, or the
   cookie the page gets when opened with ``?token=`` (``HttpOnly``, ``SameSite=Strict``); without
   it HTTP answers 401 and the WebSocket is closed with 1008 (policy violation);
+- there are two tokens, one per role (:func:`role_of`): the participant's opens the blinded
+  page (``/``, ``/ws``, ``/api/state``); the experimenter's opens the dashboard
+  (``/experimenter``, ``/ws/experimenter``, ``/api/experimenter/state``) and the report
+  (``/report/``). Neither opens the other's; the page files (``/static/``) take either;
 - the ``Host`` must be the console's own address (no DNS rebinding), and an ``Origin``, which a
   WebSocket must always carry, must be the console's own origin (403 / 1008 otherwise);
 - each socket connection has a :class:`TokenBucket`; a flood beyond it is dropped with a reason.
@@ -18,6 +22,8 @@ every WebSocket; :func:`harden` adds the security headers to an HTTP answer.
 (True, False)
 >>> settings.url
 'http://127.0.0.1:8765/?token=0123456789abcdef'
+>>> role_of("/report/report.html"), role_of("/ws"), role_of("/static/app.js")
+('experimenter', 'participant', None)
 """
 
 from __future__ import annotations
@@ -41,6 +47,22 @@ LOOPBACK = ("127.0.0.1", "localhost", "::1")
 """Addresses that reach only this machine (binding elsewhere exposes the console)."""
 _ANY = ("0.0.0.0", "::", "")
 
+PARTICIPANT, EXPERIMENTER = "participant", "experimenter"
+"""The console's two roles, each with its own token (:func:`role_of`)."""
+
+_EXPERIMENTER_PATHS = ("/experimenter", "/ws/experimenter", "/api/experimenter/", "/report/")
+
+
+def role_of(path: str) -> str | None:
+    """Whose token ``path`` needs: the experimenter's (the dashboard, its socket and state, the
+    report), the participant's (the page, its socket and state), or either (``None``: the
+    page files, which hold nothing of the study)."""
+    if path.startswith("/static/"):
+        return None
+    if path in ("/experimenter", "/ws/experimenter") or path.startswith(_EXPERIMENTER_PATHS[2:]):
+        return EXPERIMENTER
+    return PARTICIPANT
+
 
 @dataclass(frozen=True)
 class ConsoleConfig:
@@ -51,7 +73,9 @@ class ConsoleConfig:
     port: int = 8765
     """TCP port (the bound one when 0 was asked)."""
     token: str = field(default_factory=lambda: secrets.token_urlsafe(24))
-    """The session token every request must carry."""
+    """The participant's session token (the blinded page)."""
+    experimenter_token: str = field(default_factory=lambda: secrets.token_urlsafe(24))
+    """The experimenter's token (the dashboard and the report)."""
     rate: float = 20.0
     """Messages per second a connection may send on average (token bucket refill)."""
     burst: int = 40
@@ -60,25 +84,46 @@ class ConsoleConfig:
     """Folder of the analysis report (``report.html``), served under ``/report/``."""
 
     def __post_init__(self) -> None:
-        if len(self.token) < 16:
-            raise ConfigError("console token must be at least 16 characters")
+        if len(self.token) < 16 or len(self.experimenter_token) < 16:
+            raise ConfigError("console tokens must be at least 16 characters")
+        if self.token == self.experimenter_token:
+            raise ConfigError(
+                "the participant's and the experimenter's console tokens are equal: give two"
+            )
         if self.rate <= 0 or self.burst < 1:
             raise ConfigError(f"rate = {self.rate}, burst = {self.burst} must be positive")
 
     @property
     def cookie(self) -> str:
-        """Name of the token cookie (per port: cookies do not tell ports apart)."""
+        """Name of the participant's token cookie (per port: cookies do not tell ports apart)."""
         return f"sa_console_{self.port}"
+
+    def cookie_of(self, role: str) -> str:
+        """Name of ``role``'s token cookie."""
+        return self.cookie if role == PARTICIPANT else f"sa_experimenter_{self.port}"
+
+    def token_of(self, role: str) -> str:
+        """``role``'s token."""
+        return self.token if role == PARTICIPANT else self.experimenter_token
 
     @property
     def url(self) -> str:
-        """The address to open, token included."""
+        """The participant's address to open, token included."""
+        return f"{self._origin}/?token={quote(self.token)}"
+
+    @property
+    def experimenter_url(self) -> str:
+        """The experimenter's dashboard, token included."""
+        return f"{self._origin}/experimenter?token={quote(self.experimenter_token)}"
+
+    @property
+    def _origin(self) -> str:
         host = self.host
         if host in _ANY:
             host = "127.0.0.1"
         elif ":" in host:
             host = f"[{host}]"
-        return f"http://{host}:{self.port}/?token={quote(self.token)}"
+        return f"http://{host}:{self.port}"
 
     def host_allowed(self, header: str | None) -> bool:
         """Whether a ``Host`` header names this console (any host when bound to all)."""
@@ -136,12 +181,20 @@ class Refusal:
     """The WebSocket close frame's reason (short: a close reason holds at most 123 bytes)."""
 
 
-_TOKEN_REFUSAL = Refusal(
-    401,
-    "the session token is missing or wrong: open the URL that "
-    "`shared-autonomy serve` printed (it ends in ?token=…)",
-    "session token missing or wrong",
-)
+_TOKEN_REFUSALS = {
+    PARTICIPANT: Refusal(
+        401,
+        "the session token is missing or wrong: open the URL that "
+        "`shared-autonomy serve` printed (it ends in ?token=…)",
+        "session token missing or wrong",
+    ),
+    EXPERIMENTER: Refusal(
+        401,
+        "the experimenter's token is missing or wrong: open the dashboard URL that "
+        "`shared-autonomy serve` printed (it ends in /experimenter?token=…)",
+        "experimenter token missing or wrong",
+    ),
+}
 
 
 def authorize(settings: ConsoleConfig, connection: HTTPConnection) -> Refusal | None:
@@ -149,7 +202,8 @@ def authorize(settings: ConsoleConfig, connection: HTTPConnection) -> Refusal | 
 
     Returns ``None`` when the Host is the console's, the Origin its own (required of a
     WebSocket: a browser always sends one, so a missing one is not a browser of this page)
-    and the session token right; otherwise the first check that failed.
+    and the token of the path's role (:func:`role_of`) right; otherwise the first check that
+    failed.
     """
     headers = connection.headers
     host, origin = headers.get("host"), headers.get("origin")
@@ -160,12 +214,14 @@ def authorize(settings: ConsoleConfig, connection: HTTPConnection) -> Refusal | 
     if (socket or origin is not None) and not settings.origin_allowed(origin, host):
         brief = "origin is not this console's own"
         return Refusal(403, f"origin {origin!r} is not this console's own", brief)
-    if not _token_ok(settings, _token_of(settings, connection)):
-        return _TOKEN_REFUSAL
+    role = role_of(connection.scope["path"])
+    roles = (PARTICIPANT, EXPERIMENTER) if role is None else (role,)
+    if not any(_token_ok(settings, r, _token_of(settings, connection, r)) for r in roles):
+        return _TOKEN_REFUSALS[role or PARTICIPANT]
     return None
 
 
-def _token_of(settings: ConsoleConfig, connection: HTTPConnection) -> str | None:
+def _token_of(settings: ConsoleConfig, connection: HTTPConnection, role: str) -> str | None:
     headers = connection.headers
     auth = headers.get("authorization", "")
     bearer = auth[7:].strip() if auth.lower().startswith("bearer ") else None
@@ -173,14 +229,14 @@ def _token_of(settings: ConsoleConfig, connection: HTTPConnection) -> str | None
         connection.query_params.get("token")
         or headers.get("x-console-token")
         or bearer
-        or connection.cookies.get(settings.cookie)
+        or connection.cookies.get(settings.cookie_of(role))
     )
     return token
 
 
-def _token_ok(settings: ConsoleConfig, token: str | None) -> bool:
+def _token_ok(settings: ConsoleConfig, role: str, token: str | None) -> bool:
     return token is not None and secrets.compare_digest(
-        token.encode("utf-8", "replace"), settings.token.encode("utf-8")
+        token.encode("utf-8", "replace"), settings.token_of(role).encode("utf-8")
     )
 
 
@@ -202,7 +258,12 @@ def harden(response: Response, settings: ConsoleConfig, connection: HTTPConnecti
             f"connect-src 'self' ws://{host}; base-uri 'none'; form-action 'none'; "
             "frame-ancestors 'none'"
         )
-    if connection.query_params.get("token"):
+    role = role_of(connection.scope["path"])
+    if role is not None and connection.query_params.get("token"):
         response.set_cookie(
-            settings.cookie, settings.token, httponly=True, samesite="strict", path="/"
+            settings.cookie_of(role),
+            settings.token_of(role),
+            httponly=True,
+            samesite="strict",
+            path="/",
         )

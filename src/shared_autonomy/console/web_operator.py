@@ -9,6 +9,11 @@ with what the page sent, which validate it against the open prompt *before* anyt
 of a refusal, while the runner waits on. Every change of the console's state is pushed to
 the subscribers as a JSON-ready snapshot (:meth:`WebOperator.snapshot`), in order.
 
+The experimenter's dashboard acts through :meth:`WebOperator.pause`, :meth:`~WebOperator.resume`,
+:meth:`~WebOperator.replay_episode`, :meth:`~WebOperator.end_episode_now` and
+:meth:`~WebOperator.proceed` (``by="experimenter"``); the participant's page is sent
+:func:`~shared_autonomy.console.page_state.blinded` snapshots.
+
 Because the runner is blocked in ``respond`` while nobody answers, a reload or a dropped
 connection loses nothing: the reconnecting page gets the same open prompt (same id, same
 step), and an answer to a prompt that is no longer open is refused, so nothing is doubled.
@@ -23,6 +28,7 @@ from __future__ import annotations
 
 import queue
 import threading
+import time
 from collections.abc import Callable, Iterable
 from dataclasses import asdict
 from typing import Any
@@ -38,7 +44,7 @@ from shared_autonomy.channels import (
 )
 from shared_autonomy.env.layout import Layout
 from shared_autonomy.errors import SharedAutonomyError
-from shared_autonomy.operators.base import EpisodeStart
+from shared_autonomy.operators.base import EpisodeInterrupted, EpisodeStart
 from shared_autonomy.study.procedure import ProcedureConfig
 from shared_autonomy.study.questionnaire import ITEMS, SCALE
 from shared_autonomy.study.workload import TLX_SCALES, Answers, check_comment, check_tlx
@@ -78,6 +84,14 @@ PHASES = (
     "error",  # the runner stopped on an error (message says which)
     "closed",  # the console was shut down
 )
+
+
+PAUSED = "the study is paused by the experimenter: please wait until it resumes"
+"""Why every answer is refused while paused."""
+
+_INTERRUPT = Signals()
+"""Put in the answer queue to wake a waiting ``respond`` for the experimenter's interrupt
+(compared by identity: a Continue from the page is another object)."""
 
 
 class ConsoleClosed(SharedAutonomyError):
@@ -129,6 +143,13 @@ class WebOperator:
         self._armed: int | None = None
         """Id of the prompt at which Bad was pressed (by :meth:`press`), waiting for Override
         or Continue."""
+        self._in_episode = False
+        self._interrupt: str | None = None
+        """``replay`` or ``end``: what the experimenter asked of the episode under way."""
+        self._restarted: set[int] = set()
+        """LH steps the experimenter replays (the page says so when each begins again)."""
+        self._paused_since: float | None = None
+        self._paused_total = 0.0
 
     # ------------------------------------------------------------------ subscribers
 
@@ -160,7 +181,15 @@ class WebOperator:
             self._phase = "running"
             self._message = f"episode {start.lh_step + 1} begins: the robot is deciding"
             self._notice = ""
-            if start.lh_step in self._replays:
+            self._in_episode = True
+            self._interrupt = None
+            if start.lh_step in self._restarted:
+                self._restarted.discard(start.lh_step)
+                self._notice = (
+                    f"Episode {start.lh_step + 1} starts again from its first step "
+                    "(the experimenter restarted it)."
+                )
+            elif start.lh_step in self._replays:
                 self._replays.discard(start.lh_step)
                 self._notice = (
                     f"Episode {start.lh_step + 1} was interrupted when the console stopped: it "
@@ -177,6 +206,7 @@ class WebOperator:
         with self._lock:
             if self._closed:
                 raise ConsoleClosed("the console was shut down")
+            self._raise_interrupt()
             self._prompt_id += 1
             self._prompt = prompt
             self._world = prompt_world(prompt)
@@ -190,18 +220,38 @@ class WebOperator:
                 continue
             if answer is None:
                 raise ConsoleClosed("the console was shut down while a prompt was open")
+            if answer is _INTERRUPT:
+                with self._lock:
+                    self._raise_interrupt()
+                continue  # pragma: no cover - an interrupt is always pending with its token
             return answer
+
+    def _raise_interrupt(self) -> None:
+        """Raise the interrupt the experimenter asked for, if any (the caller holds the lock)."""
+        kind = self._interrupt
+        if kind is None:
+            return
+        self._interrupt = None
+        while not self._answers.empty():  # an answer racing the interrupt does not count
+            self._answers.get_nowait()
+        self._prompt = None
+        if kind == "replay":
+            self._in_episode = False
+            raise EpisodeInterrupted("replay", "the experimenter replays the episode")
+        raise EpisodeInterrupted("end", "the experimenter ended the episode")
 
     def end_episode(self, success: bool) -> None:
         with self._lock:
             self._prompt = None
+            self._in_episode = False
+            self._interrupt = None
             self._notice = ""
             if success:  # every object is in storage and the end-effector unloaded there
                 storage = cell(self.layout.storage)
                 self._world = {
                     **self._world, "cell": storage, "carried": 0, "remaining": [], "mask": None,
                 }  # no prompt at storage: no permissible-action mask to show  # fmt: skip
-            outcome = "the task is done" if success else "the step limit was reached"
+            outcome = "the task is done" if success else "the episode has ended"
             learning = self._run.learning if self._run is not None else True
             if learning:
                 self._phase = "learning"
@@ -223,6 +273,8 @@ class WebOperator:
             prompt = self._prompt
             if prompt is None:
                 return f"no prompt is open ({self._message})"
+            if self._paused_since is not None:
+                return PAUSED
             if prompt_id != self._prompt_id:
                 return (
                     f"prompt {prompt_id} is not the open one (prompt {self._prompt_id}): it was "
@@ -252,8 +304,10 @@ class WebOperator:
             if self._closed:
                 return "the console is shutting down"
             prompt, prompt_id = self._prompt, self._prompt_id
+            if self._paused_since is not None:
+                return PAUSED
             if prompt is None and self._phase == "gate" and name == "Continue":
-                return self._proceed()
+                return self._proceed("participant")
             if prompt is None:
                 return f"no prompt is open ({self._message})"
             if name not in BUTTONS:
@@ -293,6 +347,9 @@ class WebOperator:
             self._message = (
                 f"Episode {done} of {episodes} is done. Press Continue when the scene is reset "
                 "and you are ready for the next one."
+                if self.procedure.gate != "experimenter"
+                else f"Episode {done} of {episodes} is done. The experimenter starts the next "
+                "one when the scene is reset."
             )
             self._changed()
         while True:
@@ -304,20 +361,88 @@ class WebOperator:
                 raise ConsoleClosed("the console was shut down at the gate between episodes")
             return
 
-    def proceed(self) -> str | None:
-        """Let the next episode begin (the gate's Continue); the reason if nothing waits."""
+    def proceed(self, by: str = "participant") -> str | None:
+        """Let the next episode begin (the gate's Continue, pressed ``by`` the participant or
+        the experimenter); the reason if nothing waits or ``by`` may not. With ``gate =
+        "experimenter"`` only the experimenter's dashboard may; it always may."""
         with self._lock:
             if self._closed:
                 return "the console is shutting down"
-            return self._proceed()
+            if self._paused_since is not None:
+                return PAUSED
+            return self._proceed(by)
 
-    def _proceed(self) -> str | None:
+    def _proceed(self, by: str) -> str | None:
         if self._phase != "gate":
             return f"nothing waits for Continue now ({self._message})"
+        if by != "experimenter" and self.procedure.gate == "experimenter":
+            return "the experimenter starts the next episode: please wait"
         self._phase, self._message = "running", "the next episode begins"
         self._gates.put(True)
         self._changed()
         return None
+
+    # ------------------------------------------------------------------ the experimenter
+
+    def pause(self) -> str | None:
+        """Pause the participant: every answer is refused until :meth:`resume` (the open
+        prompt stays open; the time paused is not part of its decision time)."""
+        with self._lock:
+            if self._closed:
+                return "the console is shutting down"
+            if self._paused_since is not None:
+                return "the study is paused already"
+            if self._phase in ("done", "error", "closed"):
+                return f"nothing to pause: {self._message}"
+            self._paused_since = time.monotonic()
+            self._changed()
+            return None
+
+    def resume(self) -> str | None:
+        """End a pause."""
+        with self._lock:
+            if self._paused_since is None:
+                return "the study is not paused"
+            self._paused_total += time.monotonic() - self._paused_since
+            self._paused_since = None
+            self._changed()
+            return None
+
+    def paused_s(self) -> float:
+        """Seconds the console has been paused so far (monotonic, cumulative)."""
+        with self._lock:
+            since = self._paused_since
+            return self._paused_total + (0.0 if since is None else time.monotonic() - since)
+
+    def replay_episode(self) -> str | None:
+        """Discard the episode under way and play it again from its first step (at its next
+        prompt, or now if one is open)."""
+        return self._interrupt_episode("replay")
+
+    def end_episode_now(self) -> str | None:
+        """End the episode under way after its last executed step; it is kept, marked ended
+        by the experimenter, and the study goes on as after the step limit."""
+        return self._interrupt_episode("end")
+
+    def _interrupt_episode(self, kind: str) -> str | None:
+        with self._lock:
+            if self._closed:
+                return "the console is shutting down"
+            if not self._in_episode:
+                return f"no episode is under way ({self._message})"
+            if self._interrupt is not None:
+                return f"the episode is being stopped already ({self._interrupt})"
+            self._interrupt = kind
+            if kind == "replay" and self._lh_step is not None:
+                self._restarted.add(self._lh_step)
+            self._message = (
+                "the experimenter restarts the episode"
+                if kind == "replay"
+                else "the experimenter ended the episode"
+            )
+            self._answers.put(_INTERRUPT)
+            self._changed()
+            return None
 
     def submit_questionnaire(
         self,
@@ -334,6 +459,8 @@ class WebOperator:
                 return "the console is shutting down"
             if self._questionnaire is None:
                 return "no questionnaire is open"
+            if self._paused_since is not None:
+                return PAUSED
             if run_id != self._questionnaire.run_id:
                 return (
                     f"run {run_id} is not the run whose questionnaire is open "
@@ -385,7 +512,9 @@ class WebOperator:
             self._run = run
             self._experiment = get_experiment(run.protocol or run.experiment)
             self._phase = "running"
-            self._message = f"{run.experiment} begins ({self._experiment.description})"
+            self._message = (
+                "The practice begins" if run.protocol is not None else f"Part {run.part} begins"
+            )
             self._changed()
 
     def ask_questionnaire(self, spec: Any) -> Answers:
@@ -404,7 +533,7 @@ class WebOperator:
             self._questionnaire = run
             self._prompt = None
             self._phase = "questionnaire"
-            self._message = f"{run.experiment} is complete: please answer five questions"
+            self._message = "This part is complete: please answer a few questions about it"
             self._changed()
         while True:
             try:
@@ -461,9 +590,16 @@ class WebOperator:
 
     def _snapshot(self) -> Snapshot:
         prompt, experiment, run = self._prompt, self._experiment, self._run
+        paused = self._paused_since is not None
         buttons = button_states(prompt, experiment, self._message)
         if self._phase == "gate":
-            buttons["Continue"] = ButtonState(True)
+            by_experimenter = self.procedure.gate == "experimenter"
+            buttons["Continue"] = ButtonState(
+                not by_experimenter,
+                "the experimenter starts the next episode" if by_experimenter else "",
+            )
+        if paused:
+            buttons = {name: ButtonState(False, PAUSED) for name in buttons}
         return {
             "version": self._version,
             "phase": self._phase,
@@ -484,4 +620,8 @@ class WebOperator:
             "questionnaire": questionnaire_state(self._questionnaire, self.procedure),
             "report": self._report,
             "layout": layout_state(self.layout),
+            "paused": paused,
+            "in_episode": self._in_episode,
+            "stopping": self._interrupt,
+            "procedure": {"gate": self.procedure.gate, "bars": self.procedure.bars},
         }

@@ -64,9 +64,12 @@ class ParticipantWorker(threading.Thread):
 
     def run(self) -> None:
         operator = self.operator
+        parts = sum(1 for spec in self.specs if spec.practice is None)
+        part = 0
         try:
             for index, spec in enumerate(self.specs):
                 experiment = get_experiment(spec.protocol)
+                part += spec.practice is None
                 operator.begin_run(
                     RunInfo(
                         run_id=spec.run_id,
@@ -76,6 +79,8 @@ class ParticipantWorker(threading.Thread):
                         episodes=spec.episodes,
                         learning=spec.config.lhft and experiment.lhft,
                         protocol=spec.practice,
+                        part=part if spec.practice is None else 0,
+                        parts=parts,
                     )
                 )
                 operator.expect_replay(_interrupted(spec))
@@ -87,7 +92,7 @@ class ParticipantWorker(threading.Thread):
                     backend=self.backend,
                 )
             note = self._report()
-            operator.set_phase("done", "thank you: every experiment is complete" + note)
+            operator.set_phase("done", "Thank you: the study is complete." + note)
         except ConsoleClosed:
             return
         except Exception as error:  # the page must say why the study stopped

@@ -6,7 +6,7 @@
 - :func:`draw_population` — N participants from one seed.
 """
 
-from shared_autonomy.operators.base import EpisodeStart, Operator
+from shared_autonomy.operators.base import EpisodeInterrupted, EpisodeStart, Operator, Pausable
 from shared_autonomy.operators.population import (
     Participant,
     PopulationConfig,
@@ -16,10 +16,12 @@ from shared_autonomy.operators.scripted import ScriptedOperator
 from shared_autonomy.operators.simulated import OperatorParams, SimulatedOperator
 
 __all__ = [
+    "EpisodeInterrupted",
     "EpisodeStart",
     "Operator",
     "OperatorParams",
     "Participant",
+    "Pausable",
     "PopulationConfig",
     "ScriptedOperator",
     "SimulatedOperator",

@@ -9,9 +9,10 @@ operator and a person in the browser console are interchangeable.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Literal, Protocol, runtime_checkable
 
 from shared_autonomy.channels import Prompt, Signals
+from shared_autonomy.errors import SharedAutonomyError
 
 
 @dataclass(frozen=True)
@@ -40,3 +41,28 @@ class Operator(Protocol):
 
     def end_episode(self, success: bool) -> None:
         """Called after the last step of an episode."""
+
+
+class EpisodeInterrupted(SharedAutonomyError):
+    """Raised by an operator's ``respond`` to stop the episode under way (the experimenter's
+    dashboard does, :class:`~shared_autonomy.console.WebOperator`): the protocol step that
+    asked is undone as a refused signal is, and the run then
+
+    - ``replay``: discards the episode's records and plays it again from its first step, with
+      the same seed (as a resumed run replays a half-written episode);
+    - ``end``: ends the episode after its last executed step, as the step limit would, and
+      keeps it, marked ended by the experimenter (the long-horizon update runs on it).
+    """
+
+    def __init__(self, kind: Literal["replay", "end"], reason: str = "") -> None:
+        super().__init__(reason or f"the episode was interrupted ({kind})")
+        self.kind = kind
+
+
+@runtime_checkable
+class Pausable(Protocol):
+    """An operator whose answers can be paused (the console's): the time a prompt stayed
+    open while paused is not part of the person's decision time."""
+
+    def paused_s(self) -> float:
+        """Seconds spent paused so far (monotonic, cumulative)."""

@@ -38,6 +38,7 @@ and the whole protocol step is rolled back: world, robot and records are as befo
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -58,7 +59,7 @@ from shared_autonomy.env.actions import N_ACTIONS
 from shared_autonomy.env.feller_buncher import FellerBuncherEnv
 from shared_autonomy.env.geometry import next_cell
 from shared_autonomy.inference import InferenceConfig, ShortHorizonStep
-from shared_autonomy.operators.base import EpisodeStart, Operator
+from shared_autonomy.operators.base import EpisodeInterrupted, EpisodeStart, Operator, Pausable
 from shared_autonomy.robot.backend import RobotBackend
 from shared_autonomy.session.decision import Decision, PolicyLike, behaviour_prob
 from shared_autonomy.session.records import (
@@ -134,6 +135,7 @@ class Session:
         :attr:`transitions`; see :mod:`~shared_autonomy.session.timing`)."""
         self._times: list[PromptTime | None] = []
         self._asked: PromptTime | None = None
+        self._paused: Callable[[], float] | None = None
 
     # ------------------------------------------------------------------ episode
 
@@ -145,6 +147,8 @@ class Session:
         self.transitions = []
         self.timings = []
         self.clock.restart()
+        operator = self.operator
+        self._paused = operator.paused_s if isinstance(operator, Pausable) else None
         self.n_direct = 0
         self._after.clear()
         self._plan_start = True
@@ -161,6 +165,11 @@ class Session:
                 storage=layout.storage,
             )
         )
+
+    def stop(self) -> None:
+        """End the episode after its last executed step (the experimenter ended it): it counts
+        as truncated, as at the step limit."""
+        self._ended = self._truncated = True
 
     @property
     def done(self) -> bool:
@@ -207,7 +216,7 @@ class Session:
         self._view = world_view_of(self.env)
         try:
             self._protocol_step()
-        except SignalRefused:
+        except (SignalRefused, EpisodeInterrupted):
             self.env.restore(world)
             self.shft.__dict__.clear()
             self.shft.__dict__.update(saved[0])
@@ -356,7 +365,8 @@ class Session:
             len(self.transitions) + len(self._pending),
             **shown,  # type: ignore[arg-type]
         )
-        signals, self._asked = self.clock.timed(lambda: self.operator.respond(prompt))
+        operator = self.operator
+        signals, self._asked = self.clock.timed(lambda: operator.respond(prompt), self._paused)
         return require(signals, allowed, view, prompt.overridden)
 
     def world_view(self) -> WorldView:

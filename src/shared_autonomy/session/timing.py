@@ -6,7 +6,8 @@ produced it: the proposal for an executed or overridden action, the after-overri
 the human's own action. The time of a plan-start prompt (EXP-4, EXP-5) goes with the first
 record of its step. For a person at the console this is the decision time, an HRI measure of
 its own; the study database keeps it for real participants (a simulated operator's is not a
-decision time, and is not stored).
+decision time, and is not stored). Time the study spent paused while the prompt was open (the
+experimenter's dashboard) is not part of the decision time.
 
 >>> clock = PromptClock()
 >>> answer, time = clock.timed(lambda: "Good")
@@ -47,8 +48,21 @@ class PromptClock:
     def restart(self) -> None:
         self.origin = time.monotonic()
 
-    def timed(self, respond: Callable[[], T]) -> tuple[T, PromptTime]:
-        """``respond()`` and the time it took."""
+    def timed(
+        self, respond: Callable[[], T], paused: Callable[[], float] | None = None
+    ) -> tuple[T, PromptTime]:
+        """``respond()`` and the time it took, less the time ``paused()`` (cumulative seconds
+        paused, if given) grew meanwhile.
+
+        >>> pauses = iter([2.0, 2.5])
+        >>> _, time = PromptClock().timed(lambda: None, paused=lambda: next(pauses))
+        >>> time.decision_s >= 0
+        True
+        """
         wall, shown = time.time(), time.monotonic()
+        before = paused() if paused is not None else 0.0
         answer = respond()
-        return answer, PromptTime(wall, shown - self.origin, time.monotonic() - shown)
+        taken = time.monotonic() - shown
+        if paused is not None:
+            taken = max(0.0, taken - (paused() - before))
+        return answer, PromptTime(wall, shown - self.origin, taken)

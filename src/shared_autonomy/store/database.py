@@ -93,6 +93,8 @@ class EpisodeMetrics:
     """The paper's literal override rate: overrides per episode length."""
     task_return: float
     elapsed_s: float
+    ended_by: str | None = None
+    """``experimenter`` when the dashboard ended the episode early."""
 
 
 class StudyStore:
@@ -235,6 +237,20 @@ class StudyStore:
                 s.execute(delete(schema.Episode).where(schema.Episode.id.in_(ids)))
             s.execute(update(schema.Run).where(schema.Run.id == run_id).values(status="running"))
             return len(ids)
+
+    def discard_episode(self, episode_id: int) -> None:
+        """Delete one half-written episode and its steps (the experimenter replays it); a
+        complete episode is never deleted."""
+        if self._pending.pop(episode_id, None) is not None:
+            return
+        with self.session() as s:
+            row = s.get(schema.Episode, episode_id)
+            if row is None:
+                return
+            if row.status == "complete":
+                raise ValueError(f"episode {episode_id} is complete: it is kept")
+            s.execute(delete(schema.Step).where(schema.Step.episode_id == episode_id))
+            s.execute(delete(schema.Episode).where(schema.Episode.id == episode_id))
 
     def incomplete_lh_steps(self, run_id: int) -> list[int]:
         """LH steps of the run's half-written episodes (what resuming deletes and replays)."""

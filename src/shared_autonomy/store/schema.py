@@ -114,6 +114,9 @@ class Episode(Base):
     """The paper's literal override rate: overrides per episode length."""
     task_return: Mapped[float | None] = mapped_column(Float, nullable=True)
     elapsed_s: Mapped[float | None] = mapped_column(Float, nullable=True)
+    ended_by: Mapped[str | None] = mapped_column(String(20), nullable=True)
+    """``experimenter`` when the experimenter's dashboard ended the episode early (it then
+    counts as truncated); NULL when it ended on success or at the step limit."""
     started_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=now)
     finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
 

@@ -51,6 +51,10 @@ ADDED_STEP_COLUMNS = ("shown_wall", "shown_s", "decision_s", "plan_decision_s")
 """Columns of ``step`` that databases written before them lack: the prompts' times (empty for
 the steps recorded before)."""
 
+ADDED_EPISODE_MARKS = ("ended_by",)
+"""Nullable columns of ``episode`` that databases written before them lack, left empty (no
+earlier episode was ended by an experimenter)."""
+
 
 def upgrade(engine: Engine) -> None:
     """Bring the tables of an earlier version to today's: renamed columns first, then the
@@ -58,17 +62,23 @@ def upgrade(engine: Engine) -> None:
     rename_columns(engine)
     add_rates_per_shown(engine)
     add_prompt_times(engine)
+    add_empty_columns(engine, schema.Episode, ADDED_EPISODE_MARKS)
 
 
 def add_prompt_times(engine: Engine) -> None:
     """Add the prompt-time columns to an older ``step`` table (nullable, left empty: the times
     of steps recorded before were not measured)."""
-    if schema.Step.__tablename__ not in inspect(engine).get_table_names():
+    add_empty_columns(engine, schema.Step, ADDED_STEP_COLUMNS)
+
+
+def add_empty_columns(engine: Engine, model: Any, names: Collection[str]) -> None:
+    """Add those of ``names`` that ``model``'s stored table lacks, nullable and empty."""
+    if model.__tablename__ not in inspect(engine).get_table_names():
         return
-    missing = _missing(engine, schema.Step, ADDED_STEP_COLUMNS)
+    missing = _missing(engine, model, names)
     if missing:
         with engine.begin() as connection:
-            _add_columns(connection, engine, schema.Step, missing)
+            _add_columns(connection, engine, model, missing)
 
 
 def _missing(engine: Engine, model: Any, names: Collection[str]) -> list[str]:

@@ -5,6 +5,8 @@ section of a study file.
     order = "latin"     # each participant's experiment order: "fixed" (the paper's) or a
                         # row of Williams' balanced Latin square, by enrolment
     gate = "participant"  # between episodes, wait until the participant presses Continue
+                          # ("experimenter": until the experimenter's dashboard does)
+    bars = false        # the participant's page shows the policy's probability bars
     practice = 3        # episodes of practice before the first experiment (real participants),
     practice_experiment = "EXP-5"   # with this experiment's channels; recorded, not analysed
     tlx = true          # the raw NASA-TLX after each experiment (real participants)
@@ -37,7 +39,8 @@ class ProcedureConfig:
     gate: str = "none"
     """Between two episodes of an experiment: ``none`` (the next begins at once) or
     ``participant`` (the console waits until Continue is pressed, on the page or the
-    controller: time for the arm to home and the scene to be reset)."""
+    controller: time for the arm to home and the scene to be reset) or ``experimenter``
+    (until the experimenter's dashboard presses Continue: the participant waits)."""
     practice: int = 0
     """Episodes of a practice block a real participant runs before the first experiment:
     recorded (as the run ``practice``), left out of the analysis; no questionnaire."""
@@ -48,9 +51,13 @@ class ProcedureConfig:
     """Ask the raw NASA-TLX (six subscales 0..100) after each experiment."""
     comment: bool = False
     """Ask for a free-text comment (optional to fill) after each experiment."""
+    bars: bool = False
+    """Show the participant the policy's probability bars (the prior and, with SHFT, the
+    posterior). Off by default: they tell which condition runs. The experimenter's dashboard
+    always shows them."""
 
     def __post_init__(self) -> None:
-        for name in ("tlx", "comment"):
+        for name in ("tlx", "comment", "bars"):
             value = getattr(self, name)
             if not isinstance(value, bool):
                 raise ConfigError(f"[procedure] field {name!r} = {value!r} must be true or false")
@@ -73,7 +80,7 @@ class ProcedureConfig:
             )
 
 
-GATES = ("none", "participant")
+GATES = ("none", "participant", "experimenter")
 """Who lets the next episode begin (:attr:`ProcedureConfig.gate`)."""
 
 ORDERS = ("fixed", "latin")

@@ -15,7 +15,7 @@ from shared_autonomy.channels import ExperimentConfig, get_experiment
 from shared_autonomy.env.feller_buncher import FellerBuncherEnv
 from shared_autonomy.env.layout import load_layout
 from shared_autonomy.errors import ConfigError
-from shared_autonomy.operators.base import Operator
+from shared_autonomy.operators.base import EpisodeInterrupted, Operator
 from shared_autonomy.operators.population import Participant
 from shared_autonomy.policy.shipped import resolve_policy
 from shared_autonomy.robot import RobotBackend, make_backend
@@ -209,20 +209,34 @@ def _run_episode(
     checkpoint go in together, in one transaction at its end (``begin_episode(deferred=True)``):
     a crash mid-episode leaves nothing of it, and the resumed run replays it. Without
     ``record_steps`` a simulated episode's steps are not stored at all. With ``timed`` (a real
-    participant) each step's prompt times are stored with it."""
+    participant) each step's prompt times are stored with it. When the operator interrupts
+    the episode (:class:`~shared_autonomy.operators.base.EpisodeInterrupted`, the
+    experimenter's dashboard), a replay discards what was recorded of it and plays it again
+    with the same seed; an end keeps it up to its last executed step, marked ``ended_by``."""
     policy, sppo, buffer = state.policy, state.sppo, state.buffer
-    episode_id = store.begin_episode(run_id, lh_step, seed, deferred=not per_step)
-    session.reset(seed=seed, lh_step=lh_step)
-    while not session.done:
-        records = session.step()
-        if per_step:
-            store.add_steps(episode_id, records, session.last_timings if timed else None)
+    while True:
+        episode_id = store.begin_episode(run_id, lh_step, seed, deferred=not per_step)
+        session.reset(seed=seed, lh_step=lh_step)
+        ended_by = None
+        try:
+            while not session.done:
+                records = session.step()
+                if per_step:
+                    store.add_steps(episode_id, records, session.last_timings if timed else None)
+        except EpisodeInterrupted as interrupted:
+            if interrupted.kind == "replay":  # nothing of it is kept: play it again
+                store.discard_episode(episode_id)
+                continue
+            session.stop()
+            ended_by = "experimenter"
+        break
     result = session.result()
     session.operator.end_episode(result.success)
     stats = sppo.update(policy, buffer, result.transitions).as_dict() if learns else None
     checkpoint = state.checkpoint()
     steps = () if per_step or not record_steps else result.transitions
-    store.finish_episode(episode_id, metrics_of(result), stats, checkpoint, steps)
+    metrics = replace(metrics_of(result), ended_by=ended_by)
+    store.finish_episode(episode_id, metrics, stats, checkpoint, steps)
 
 
 def _start_state(store: StudyStore, spec: RunSpec) -> tuple[int | None, RunState]:

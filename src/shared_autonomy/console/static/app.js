@@ -194,7 +194,7 @@
     if (!q) { questionnaireFor = null; return; }
     if (questionnaireFor === q.run) return;
     questionnaireFor = q.run;
-    $("questionnaire-title").textContent = `About ${q.experiment}`;
+    $("questionnaire-title").textContent = "About this part";
     const holder = $("questionnaire-items");
     holder.replaceChildren();
     for (const { item, text } of q.items) {
@@ -429,26 +429,21 @@
     document.body.dataset.prompt = prompt ? String(prompt.id) : "";
     document.body.dataset.moment = prompt ? prompt.moment : "";
     $("participant").textContent = state.participant ? `Participant ${state.participant}` : "";
+    $("briefing-text").textContent = state.briefing;
     const p = state.progress;
     const parts = [];
-    if (p) parts.push(`Experiment ${p.index + 1} of ${p.total}: ${p.experiment}`);
-    else if (state.experiment) parts.push(state.experiment);
-    if (state.lh_step !== null && p) parts.push(`Episode ${state.lh_step + 1} of ${p.episodes}`);
-    if (state.lh_step !== null) parts.push(`LH step ${state.lh_step}${state.lh_step === 0 ? " (warm-up)" : ""}`);
+    if (p) parts.push(p.practice ? "Practice" : `Part ${p.part} of ${p.parts}`);
+    if (state.episode !== null && p) parts.push(`Episode ${state.episode} of ${p.episodes}`);
     if (prompt) parts.push(`step ${prompt.step + 1}`);
     $("progress").textContent = parts.join(" · ") || "Waiting for the study to start…";
-    $("experiment-desc").textContent = state.experiment_info
-      ? `${state.experiment_info.description} Direct actions: ${state.experiment_info.direct_windows}.`
-      : "";
+    $("paused").hidden = !state.paused;
+    $("legend-goal").hidden = !state.bars;
     $("role").textContent = closedForGood
       ? "This page no longer operates the console."
       : (you.control ? "You hold control." : you.why);
     $("notice").textContent = state.notice || "";
     $("notice").hidden = !state.notice;
     $("take-control").hidden = you.control || !you.greeted || (api.control && api.control.held) || closedForGood;
-    const link = $("report-link");
-    link.hidden = !state.report;
-    if (state.report) link.setAttribute("href", state.report);
 
     drawWorld(state);
     const w = state.world;
@@ -457,8 +452,9 @@
 
     const proposal = $("proposal");
     if (prompt && prompt.moment === "proposal") {
-      const by = { autonomy: "policy π0", shft: "SHFT posterior", next_best: "next best after your override" }[prompt.proposed_by] || prompt.proposed_by;
-      proposal.textContent = `${prompt.proposal_name} (${by})`;
+      proposal.textContent = prompt.overridden.length
+        ? `${prompt.proposal_name} (its next choice after your override)`
+        : prompt.proposal_name;
     } else if (prompt && prompt.moment === "after_override") {
       proposal.textContent = `Overridden: ${prompt.overridden.map((c) => DIRECTIONS[c]).join(", ")}`;
     } else if (prompt) {
@@ -471,7 +467,7 @@
       bars.hidden = false;
       const shft = prompt.shft && prompt.prior;
       drawBars($("prior-bars"), shft ? prompt.prior : prompt.probs, shft ? null : prompt.proposal);
-      $("prior-title").textContent = shft ? "Prior π0" : "Policy π0";
+      $("prior-title").textContent = shft ? "Before your input" : "The robot's estimate";
       $("posterior-group").hidden = !shft;
       if (shft) drawBars($("posterior-bars"), prompt.probs, prompt.proposal);
     } else {
@@ -479,6 +475,7 @@
     }
 
     $("instruction").textContent = prompt || state.phase === "gate" ? state.message : "";
+    if (state.paused) $("instruction").textContent = "Paused: please wait.";
     const hints = new Map();
     const live = you.control && !closedForGood && document.body.dataset.connection === "open";
     for (const name of ORDER) {
