@@ -92,7 +92,8 @@ def test_each_role_opens_its_own_paths_only() -> None:
         refused = authorize(SETTINGS, connection(path=path, x_console_token=TOKEN))
         assert refused is not None and refused.status == 401, path
         assert refused.reason.startswith("the experimenter's token is missing or wrong")
-        assert authorize(SETTINGS, connection(path=path, x_console_token=EXPERIMENTER_TOKEN)) is None
+        dashboard = connection(path=path, x_console_token=EXPERIMENTER_TOKEN)
+        assert authorize(SETTINGS, dashboard) is None
     cookie = f"{SETTINGS.cookie_of(EXPERIMENTER)}={EXPERIMENTER_TOKEN}"
     assert authorize(SETTINGS, connection(path="/experimenter", cookie=cookie)) is None
     assert authorize(SETTINGS, connection(path="/", cookie=cookie)) is not None

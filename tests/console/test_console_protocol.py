@@ -119,10 +119,12 @@ def test_proposal_buttons_per_experiment_follow_table_2() -> None:
         # Feedback is collected in every experiment (§6.3); direct actions never at a proposal.
         assert enabled(states) == {"Override", "Good", "Bad", "Continue"}, name
         hints[name] = states["Left"].hint
-    assert hints["EXP-1"] == "no direct actions in this part: rate the robot's action, or override it"
-    assert hints["EXP-2"] == hints["EXP-1"].replace("EXP-1", "EXP-2")
+    assert hints["EXP-1"] == (
+        "no direct actions in this part: rate the robot's action, or override it"
+    )
+    assert hints["EXP-2"] == hints["EXP-1"]  # the hint never names the experiment
     assert hints["EXP-3"] == "direct actions come only right after an override"
-    assert hints["EXP-4"] == hints["EXP-5"].replace("EXP-5", "EXP-4")
+    assert hints["EXP-4"] == hints["EXP-5"]
     assert "at the start of each plan" in hints["EXP-5"]
 
 
