@@ -223,7 +223,7 @@ class WebOperator:
             if answer is _INTERRUPT:
                 with self._lock:
                     self._raise_interrupt()
-                continue  # pragma: no cover - an interrupt is always pending with its token
+                continue
             return answer
 
     def _raise_interrupt(self) -> None:
@@ -244,6 +244,8 @@ class WebOperator:
         with self._lock:
             self._prompt = None
             self._in_episode = False
+            if self._interrupt == "replay" and self._lh_step is not None:
+                self._restarted.discard(self._lh_step)  # it ended before the replay began
             self._interrupt = None
             self._notice = ""
             if success:  # every object is in storage and the end-effector unloaded there
