@@ -37,11 +37,6 @@ def enabled(page: Any) -> set[str]:
     return {n for n in ALL if page.get_by_role("button", name=n, exact=True).is_enabled()}
 
 
-def arm_bad(page: Any) -> None:
-    page.get_by_role("button", name="Bad", exact=True).click()
-    page.wait_for_selector('button[aria-label="Bad"][aria-pressed="true"]')
-
-
 def db_of(console: Any) -> str:
     return str(console.specs[0].db)
 
@@ -87,8 +82,7 @@ def test_a_full_exp5_episode_clicked_through_is_stored_like_a_simulated_one(
             if approaches(world, prompt["proposal"], goal):
                 state = press(page, "Good", key="g")
             else:
-                arm_bad(page)
-                state = press(page, "Continue")
+                state = press(page, "Bad", key="b")  # one press: rated −1, the action runs
         elif not reloaded and prompt["step"] >= 3:
             before = page_state(page)
             page.reload()
@@ -100,7 +94,6 @@ def test_a_full_exp5_episode_clicked_through_is_stored_like_a_simulated_one(
             reloaded = True
             state = after
         elif not overridden_then_direct or not approaches(world, prompt["proposal"], goal):
-            arm_bad(page)
             state = press(page, "Override")
         else:
             state = press(page, "Good")
@@ -212,19 +205,10 @@ def test_keyboard_shortcuts_drive_every_channel(make_console: Any, new_page: Any
     state = press(page, "Forward", key="w")  # plan start: a direction as a hint
     assert state["last_answer"] == "Forward" and state["counters"]["n_direct"] == 1
     assert state["prompt"]["moment"] == "proposal"
-    page.keyboard.press("b")
-    assert (
-        page.get_by_role("button", name="Bad", exact=True).get_attribute("aria-pressed") == "true"
-    )
-    page.keyboard.press("b")  # Bad again unmarks
-    assert (
-        page.get_by_role("button", name="Bad", exact=True).get_attribute("aria-pressed") == "false"
-    )
-    page.keyboard.press("b")
     proposal = state["prompt"]["proposal"]
-    state = press(page, "Override", key="o")
+    state = press(page, "Override", key="o")  # one press: rejected and rated −1
     assert state["prompt"]["moment"] == "after_override"
-    assert state["last_answer"] == f"Bad + Override {NAMES[proposal]}"
+    assert state["last_answer"] == f"Override {NAMES[proposal]}"
     action = next(a for a in range(4) if state["world"]["mask"][a] and a != proposal)
     state = press(page, NAMES[action], key=ARROWS[action])
     assert state["prompt"]["moment"] == "proposal"

@@ -61,11 +61,9 @@ def op() -> WebOperator:
     ("presses", "expected"),
     [
         (["Good"], Signals(rating=1)),
-        (["Override"], Signals(override=True)),
+        (["Bad"], Signals(rating=-1)),  # one press, as Good: the action runs
+        (["Override"], Signals(override=True, rating=-1)),  # an override says "not this"
         (["Continue"], Signals()),
-        (["Bad", "Override"], Signals(override=True, rating=-1)),
-        (["Bad", "Continue"], Signals(rating=-1)),
-        (["Bad", "Bad", "Continue"], Signals()),  # Bad again unmarks
     ],
 )
 def test_presses_at_a_proposal_compose_as_the_page_does(
@@ -77,18 +75,14 @@ def test_presses_at_a_proposal_compose_as_the_page_does(
     assert asked.result() == expected
 
 
-def test_bad_marks_the_proposal_and_says_what_comes_next(op: WebOperator) -> None:
+def test_one_press_of_bad_answers_and_the_next_press_meets_the_next_prompt(
+    op: WebOperator,
+) -> None:
     asked = Asked(op, prompt(Moment.PROPOSAL, proposal=2, proposed_by="autonomy")).opened()
     assert op.press("Bad") is None
-    snapshot = op.snapshot()
-    assert snapshot["bad_armed"] is True and snapshot["prompt"] is not None
-    assert snapshot["message"] == (
-        "Rated Bad: press Override to reject Forward, or Continue to let it run (Bad again to "
-        "unmark)."
-    )
-    assert op.press("Override") is None
-    assert asked.result() == Signals(override=True, rating=-1)
-    assert op.snapshot()["bad_armed"] is False
+    assert asked.result() == Signals(rating=-1)
+    assert op.snapshot()["last_answer"] == "Bad"
+    assert op.press("Override").startswith("no prompt is open")  # type: ignore[union-attr]
 
 
 def test_a_button_that_is_off_is_refused_with_the_pages_hint_and_nothing_changes(

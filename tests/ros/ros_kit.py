@@ -14,7 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, ClassVar
 
-from shared_autonomy.channels import Moment, Prompt, Signals
+from shared_autonomy.channels import Prompt, Signals
 from shared_autonomy.console.page_state import prompt_state, prompt_world
 from shared_autonomy.console.protocol import DIRECTIONS, compose
 from shared_autonomy.operators.base import EpisodeStart
@@ -158,14 +158,14 @@ def closer(world: dict[str, Any], action: int) -> bool:
 
 
 def decide(view: dict[str, Any]) -> list[str]:
-    """The scripted person: Good for a step towards its object, else Bad and Override (Bad
-    and Continue where nothing is left to override); its own step towards the object where
-    a direct action is open, else Continue."""
+    """The scripted person: Good for a step towards its object, else Override (Bad where
+    nothing is left to override); its own step towards the object where a direct action is
+    open, else Continue."""
     prompt, world = view["prompt"], view["world"]
     if prompt["moment"] == "proposal":
         if closer(world, prompt["proposal"]):
             return ["Good"]
-        return ["Bad", "Override"] if prompt["allowed"]["override"] else ["Bad", "Continue"]
+        return ["Override"] if prompt["allowed"]["override"] else ["Bad"]
     if prompt["allowed"]["direct"]:
         for action in range(4):
             open_ = world["mask"][action] and action not in prompt["overridden"]
@@ -189,13 +189,8 @@ class PressOperator:
 
     def respond(self, prompt: Prompt) -> Signals:
         view = {"prompt": prompt_state(prompt, 0), "world": prompt_world(prompt)}
-        armed = False
-        for name in self.choose(view):
-            if name == "Bad" and prompt.moment is Moment.PROPOSAL:
-                armed = not armed
-                continue
-            return compose(name, prompt.moment, armed)
-        raise AssertionError(f"no answer in {self.choose(view)}")
+        (name,) = self.choose(view)  # one press answers
+        return compose(name, prompt.moment, prompt.allowed.rating)
 
 
 class JoyParticipant:

@@ -135,19 +135,14 @@ def test_a_press_outside_its_window_is_refused_on_the_feedback_topic(
         person.press("Left")  # EXP-2 has no direct actions
         person.wait(lambda _: len(person.feedback) >= 1)
         assert person.feedback[0] == (
-            "Left refused: Left is off now: EXP-2 has no direct actions: rate the robot's "
+            "Left refused: Left is off now: no direct actions in this part: rate the robot's "
             "action, or override it"
         )
         assert console.controller.refusals == [person.feedback[0].split(" refused: ")[1]]
-        person.press("Bad")
-        marked = person.wait(lambda s: s["bad_armed"])
-        assert marked["prompt"]["id"] == prompt  # nothing was answered
-        assert person.wait(lambda _: len(person.feedback) >= 2) is not None
-        assert person.feedback[1].startswith("Rated Bad: press Override to reject")
-        person.press("Continue")  # Bad, then Continue: a −1 rating, the action runs
-        after = person.next_prompt(prompt)
-        assert console.console.operator.snapshot()["counters"]["n_negative"] == 1
-        assert after["bad_armed"] is False
+        person.press("Bad")  # one press: a −1 rating, the action runs
+        person.next_prompt(prompt)
+        counters = console.console.operator.snapshot()["counters"]
+        assert counters["n_negative"] == 1 and counters["n_overrides"] == 0
 
 
 def test_a_lost_arm_stops_the_episode_and_serving_again_resumes_it(

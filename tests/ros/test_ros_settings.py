@@ -93,8 +93,8 @@ def test_a_press_is_a_button_going_down_and_a_held_one_counts_once() -> None:
         buttons[index] = 1
         assert decoder.presses(buttons, rest_axes) == [name]
         assert decoder.presses(rest_buttons, rest_axes) == []
-    # B and X in one reading: Bad first, then the Override it qualifies.
-    assert decoder.presses([0, 1, 1, 0], []) == ["Bad", "Override"]
+    # B and X in one reading: one Override (it rates −1 itself), not a Bad that lets it run.
+    assert decoder.presses([0, 1, 1, 0], []) == ["Override"]
 
 
 def test_a_short_reading_and_another_mapping() -> None:

@@ -221,21 +221,20 @@ def instruction(prompt: Prompt) -> str:
             "takes it), or Continue for the robot's next best action"
         )
     return (
-        f"The robot proposes {action_name(prompt.proposal)}: Good accepts it; Bad marks it, "
-        "then Override rejects it or Continue lets it run"
+        f"The robot proposes {action_name(prompt.proposal)}: Good or Bad rates it and lets it "
+        "run; Override rejects it"
     )
 
 
 def describe(prompt: Prompt, signals: Signals) -> str:
-    """The answer ``signals`` in the buttons' words ("Bad + Override Left", "Continue")."""
-    parts = []
+    """The answer ``signals`` in the buttons' words ("Override Left", "Bad", "Continue")."""
+    if signals.override:  # its −1 goes with it: one press
+        return f"Override {action_name(prompt.proposal)}"
     if signals.rating:
-        parts.append("Good" if signals.rating > 0 else "Bad")
-    if signals.override:
-        parts.append(f"Override {action_name(prompt.proposal)}")
+        return "Good" if signals.rating > 0 else "Bad"
     if signals.direct_action is not None:
-        parts.append(action_name(signals.direct_action) or "")
-    return " + ".join(parts) or "Continue"
+        return action_name(signals.direct_action) or ""
+    return "Continue"
 
 
 BRIEFING = (
@@ -302,7 +301,6 @@ def blinded(snapshot: Snapshot) -> Snapshot:
         "prompt": prompt,
         "buttons": snapshot["buttons"],
         "counters": snapshot["counters"],
-        "bad_armed": snapshot["bad_armed"],
         "last_answer": snapshot["last_answer"],
         "questionnaire": questionnaire,
         "layout": snapshot["layout"],

@@ -305,25 +305,29 @@ def action_name(code: int | None) -> str | None:
     return None if code is None else DIRECTIONS[int(code)]
 
 
-def compose(name: str, moment: Moment, bad_armed: bool) -> Signals:
-    """The answer a press of the enabled button ``name`` sends at a prompt of ``moment``, as
-    the page composes it: Good rates +1; Override rejects (rated −1 if Bad was pressed
-    first); Continue sends no input (a −1 rating if Bad was pressed first); a direction is
-    the person's direct action. Bad itself sends nothing: it marks the proposal, and the
-    Override or Continue that follows carries the −1.
+def compose(name: str, moment: Moment, rated: bool = True) -> Signals:
+    """The answer one press of the enabled button ``name`` sends at a prompt of ``moment``,
+    as the page composes it. At a proposal, Good rates it +1 and Bad −1, and it runs (one
+    press each); Override rejects it, rated −1 where the prompt takes a rating (``rated``: an
+    override says "not this", as the simulated participant's does); Continue lets it run
+    unrated. A direction is the person's direct action; Continue elsewhere gives none.
 
-    >>> compose("Override", Moment.PROPOSAL, bad_armed=True)
+    >>> compose("Bad", Moment.PROPOSAL)
+    Signals(override=False, rating=-1, direct_action=None)
+    >>> compose("Override", Moment.PROPOSAL)
     Signals(override=True, rating=-1, direct_action=None)
-    >>> compose("Forward", Moment.AFTER_OVERRIDE, bad_armed=False)
+    >>> compose("Forward", Moment.AFTER_OVERRIDE)
     Signals(override=False, rating=0, direct_action=2)
     """
-    rated = -1 if bad_armed and moment is Moment.PROPOSAL else 0
+    rating = -1 if rated and moment is Moment.PROPOSAL else 0
     if name == "Good":
         return Signals(rating=1)
+    if name == "Bad":
+        return Signals(rating=-1)
     if name == "Override":
-        return Signals(override=True, rating=rated)
+        return Signals(override=True, rating=rating)
     if name == "Continue":
-        return Signals(rating=rated)
+        return Signals()
     if name in DIRECTIONS:
         return Signals(direct_action=DIRECTIONS.index(name))
-    raise ValueError(f"button {name!r} sends no answer of its own (buttons: {', '.join(BUTTONS)})")
+    raise ValueError(f"no button {name!r} (buttons: {', '.join(BUTTONS)})")

@@ -35,7 +35,6 @@ from typing import Any
 
 from shared_autonomy.channels import (
     ExperimentConfig,
-    Moment,
     Prompt,
     SignalRefused,
     Signals,
@@ -64,7 +63,7 @@ from .page_state import (
     proposal_state,
     questionnaire_state,
 )
-from .protocol import BUTTONS, ButtonState, action_name, button_states, compose
+from .protocol import BUTTONS, ButtonState, button_states, compose
 
 __all__ = ["PHASES", "ConsoleClosed", "Counters", "Listener", "RunInfo", "Snapshot", "WebOperator"]
 
@@ -140,9 +139,6 @@ class WebOperator:
         self._questionnaire: RunInfo | None = None
         self._report: str | None = None
         self._last: str = ""
-        self._armed: int | None = None
-        """Id of the prompt at which Bad was pressed (by :meth:`press`), waiting for Override
-        or Continue."""
         self._in_episode = False
         self._interrupt: str | None = None
         """``replay`` or ``end``: what the experimenter asked of the episode under way."""
@@ -297,11 +293,11 @@ class WebOperator:
 
     def press(self, name: str) -> str | None:
         """A press of the controller's button ``name`` at the open prompt, composed into an
-        answer exactly as the page composes its buttons (:func:`~.protocol.compose`; Bad marks
-        the proposal and the next Override or Continue carries the −1) and submitted. Return
-        the reason if refused (a button that is off now says why, as the page's hint does);
-        then nothing changed. At the gate between episodes Continue lets the next one begin
-        (:meth:`proceed`). A controller on ROS answers through this."""
+        answer exactly as the page composes its buttons (:func:`~.protocol.compose`: one press
+        each for Good, Bad and Override) and submitted. Return the reason if refused (a button
+        that is off now says why, as the page's hint does); then nothing changed. At the gate
+        between episodes Continue lets the next one begin (:meth:`proceed`). A controller on
+        ROS answers through this."""
         with self._lock:
             if self._closed:
                 return "the console is shutting down"
@@ -317,19 +313,7 @@ class WebOperator:
             state = button_states(prompt, self._experiment, self._message)[name]
             if not state.enabled:
                 return f"{name} is off now: {state.hint}"
-            armed = self._armed == prompt_id
-            if name == "Bad" and prompt.moment is Moment.PROPOSAL:
-                self._armed = None if armed else prompt_id
-                action = action_name(prompt.proposal)
-                self._message = (
-                    f"Rated Bad: press Override to reject {action}, or Continue to let it run "
-                    "(Bad again to unmark)."
-                    if not armed
-                    else instruction(prompt)
-                )
-                self._changed()
-                return None
-            signals = compose(name, prompt.moment, armed)
+            signals = compose(name, prompt.moment, prompt.allowed.rating)
         return self.submit(prompt_id, signals)
 
     def wait_at_gate(self, done: int, episodes: int) -> None:
@@ -617,7 +601,6 @@ class WebOperator:
             "prompt": None if prompt is None else prompt_state(prompt, self._prompt_id),
             "buttons": {name: state.as_dict() for name, state in buttons.items()},
             "counters": asdict(self._counters),
-            "bad_armed": prompt is not None and self._armed == self._prompt_id,
             "last_answer": self._last,
             "questionnaire": questionnaire_state(self._questionnaire, self.procedure),
             "report": self._report,

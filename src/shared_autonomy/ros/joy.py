@@ -10,7 +10,7 @@ one press, however many messages repeat it.
 >>> decoder.presses(buttons=[1, 0, 0, 0], axes=[0.0] * 8)         # still held: nothing new
 []
 >>> decoder.presses(buttons=[0, 1, 1, 0], axes=[0.0] * 8)         # B and X together
-['Bad', 'Override']
+['Override']
 >>> decoder.presses(buttons=[0] * 4, axes=[0, 0, 0, 0, 0, 0, 1.0, 0])   # D-pad left
 ['Left']
 >>> decoder.presses(buttons=[0] * 15, axes=[0] * 6 + [0.0, -1.0])  # D-pad down; pad buttons too
@@ -23,8 +23,8 @@ from collections.abc import Sequence
 
 from .config import RosConfig
 
-#: The order presses that arrive in one message are taken in: a rating before the override
-#: it qualifies (B + X together is "Bad, then Override"), Continue last.
+#: The order presses that arrive in one message are taken in, Continue last. B + X together
+#: is one Override (which rates the proposal −1 itself), not a Bad that would let it run.
 PRESS_ORDER = ("Bad", "Good", "Override", "Left", "Right", "Forward", "Back", "Continue")
 
 
@@ -66,6 +66,8 @@ class JoyDecoder:
         down = self.held(buttons, axes)
         new = down - self._down
         self._down = down
+        if "Override" in new:
+            new -= {"Bad"}
         return [name for name in PRESS_ORDER if name in new]
 
     def reset(self) -> None:

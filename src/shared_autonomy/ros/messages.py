@@ -178,6 +178,5 @@ def proposal_text(snapshot: dict[str, Any]) -> str:
         "prior": None if prompt is None else prompt.get("prior"),
         "posterior": None if prompt is None or not prompt.get("shft") else prompt.get("probs"),
         "world": snapshot.get("world"),
-        "bad_armed": snapshot.get("bad_armed", False),
     }
     return json.dumps(data, separators=(",", ":"))

@@ -78,8 +78,6 @@ class RosOperator:
         if reason is not None:
             self.refusals.append(reason)
             self.say(f"{name} refused: {reason}")
-        elif name == "Bad":
-            self.say(str(self.operator.snapshot()["message"]))
         return reason
 
     def say(self, text: str) -> None:

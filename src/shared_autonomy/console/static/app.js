@@ -42,8 +42,6 @@
   let socket = null;
   let retry = 500;
   let sentFor = null; // prompt id whose answer is in flight
-  let badArmed = false; // "Bad" pressed at this proposal, waiting for Override or Continue
-  let armedFor = null;
   let closedForGood = false;
 
   // ------------------------------------------------------------------ connection
@@ -92,7 +90,6 @@
       if (!previous || previous.phase !== message.state.phase) api.phases.push(message.state.phase);
       const open = message.state.prompt ? message.state.prompt.id : null;
       if (sentFor !== null && sentFor !== open) sentFor = null;
-      if (armedFor !== open) { badArmed = false; armedFor = open; }
       render();
     } else if (message.type === "refused") {
       api.refusals.push(message.reason);
@@ -121,17 +118,15 @@
     }
     if (!state || !state.prompt || el.disabled) return;
     const prompt = state.prompt;
+    // One press each, as the server composes them (protocol.compose): Good +1, Bad -1 (the
+    // action runs), Override rejects it (rated -1 where the prompt takes a rating).
     const answer = { type: "signals", prompt: prompt.id, override: false, rating: 0, direct_action: null };
-    if (name === "Bad" && prompt.moment === "proposal") {
-      badArmed = !badArmed;
-      armedFor = prompt.id;
-      render();
-      return;
-    }
     if (name === "Good") answer.rating = 1;
-    else if (name === "Override") { answer.override = true; answer.rating = badArmed ? -1 : 0; }
-    else if (name === "Continue") answer.rating = prompt.moment === "proposal" && badArmed ? -1 : 0;
-    else answer.direct_action = DIRECTIONS.indexOf(name);
+    else if (name === "Bad") answer.rating = -1;
+    else if (name === "Override") {
+      answer.override = true;
+      answer.rating = prompt.moment === "proposal" && prompt.allowed.rating ? -1 : 0;
+    } else if (name !== "Continue") answer.direct_action = DIRECTIONS.indexOf(name);
     if (send(answer)) { sentFor = prompt.id; render(); }
   }
 
@@ -492,8 +487,6 @@
         hints.get(hint).push(name);
       }
     }
-    const bad = buttons.Bad;
-    bad.setAttribute("aria-pressed", String(badArmed));
     const list = $("hints");
     list.replaceChildren();
     let index = 0;
@@ -508,9 +501,6 @@
     for (const [name, el] of Object.entries(buttons)) {
       if (!el.disabled) el.removeAttribute("aria-describedby");
       void name;
-    }
-    if (badArmed && prompt && prompt.moment === "proposal") {
-      $("instruction").textContent = `Rated Bad: press Override to reject ${prompt.proposal_name}, or Continue to let it run (Bad again to unmark).`;
     }
     $("last-answer").textContent = state.last_answer ? `Your last answer: ${state.last_answer}` : "";
 
