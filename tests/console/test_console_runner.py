@@ -149,5 +149,8 @@ def test_keep_token_reuses_one_token_per_database(
     assert path == tmp_path / "lab" / "study.token"
     assert stat.S_IMODE(path.stat().st_mode) == 0o600
     assert stored_token(tmp_path / "other.sqlite") != first
+    dashboard = stored_token(db, "experimenter")
+    assert dashboard != first and stored_token(db, "experimenter") == dashboard
+    assert token_file(db, "experimenter") == tmp_path / "lab" / "study.experimenter.token"
     console = make_console("EXP-5", db=db, token=first)
     assert console.settings.token == first and api_state(console)["participant"] == "H01"

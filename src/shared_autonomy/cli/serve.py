@@ -50,8 +50,8 @@ def add_parser(commands: Any) -> None:
     token.add_argument(
         "--keep-token",
         action="store_true",
-        help="keep one token for this database across restarts (stored beside it, mode 600), "
-        "so that an open page reconnects after a restart",
+        help="keep the participant's and the dashboard's tokens for this database across "
+        "restarts (stored beside it, mode 600), so that open pages reconnect after a restart",
     )
     parser.add_argument("--layout", help="shipped layout name or TOML file (default paper)")
     parser.add_argument(
@@ -82,23 +82,26 @@ def run(args: argparse.Namespace) -> int:
     config = config.with_overrides(experiments=experiments, layout=args.layout, policy=args.policy)
     from shared_autonomy.console.launch import stored_token, token_file
 
-    token = args.token
+    token, experimenter = args.token, None
     if args.keep_token:
         token = stored_token(args.db)
-        print(f"token kept in {token_file(args.db)}")
+        experimenter = stored_token(args.db, "experimenter")
+        print(f"tokens kept in {token_file(args.db)} and {token_file(args.db, 'experimenter')}")
     ros = None
     if args.transport == "ros":
         from shared_autonomy.ros.node import master_uri
         from shared_autonomy.ros.transport import build_ros_console
 
         ros = build_ros_console(
-            config, args.db, args.participant, host=args.host, port=args.port, token=token
-        )
+            config, args.db, args.participant, host=args.host, port=args.port, token=token,
+            experimenter_token=experimenter,
+        )  # fmt: skip
         console = ros.console
     else:
         console = build_console(
-            config, args.db, args.participant, host=args.host, port=args.port, token=token
-        )
+            config, args.db, args.participant, host=args.host, port=args.port, token=token,
+            experimenter_token=experimenter,
+        )  # fmt: skip
     name = args.participant.strip()
     print(
         f"participant {name!r}: {', '.join(config.experiments)} × {config.episodes} episodes, "

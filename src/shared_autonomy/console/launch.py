@@ -7,6 +7,8 @@
 'report-replication'
 >>> token_file("runs/console/study.sqlite").as_posix(), token_file("postgresql://lab/s1").name
 ('runs/console/study.token', 'console-s1.token')
+>>> token_file("runs/console/study.sqlite", "experimenter").name
+'study.experimenter.token'
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from shared_autonomy.study.config import StudyConfig
 from shared_autonomy.study.runner import RunSpec, prepare_human
 
 from .app import create_app
-from .security import ConsoleConfig
+from .security import PARTICIPANT, ConsoleConfig
 from .server import ConsoleServer, bind
 from .web_operator import WebOperator
 from .worker import ParticipantWorker
@@ -42,20 +44,22 @@ def default_report_dir(db: str | Path) -> Path:
     return path.parent / f"{path.stem}-report"
 
 
-def token_file(db: str | Path) -> Path:
-    """Where ``serve --keep-token`` keeps a database's console token: ``<name>.token`` beside
-    a database file, ``console-<database name>.token`` in the working folder for a URL."""
+def token_file(db: str | Path, role: str = PARTICIPANT) -> Path:
+    """Where ``serve --keep-token`` keeps a database's console token of ``role``:
+    ``<name>.token`` (the experimenter's ``<name>.experimenter.token``) beside a database
+    file, ``console-<database name>.token`` in the working folder for a URL."""
+    suffix = ".token" if role == PARTICIPANT else f".{role}.token"
     text = str(db)
     if "://" in text and not text.startswith("sqlite:///"):
-        return Path(f"console-{default_report_dir(db).name.removeprefix('report-')}.token")
+        return Path(f"console-{default_report_dir(db).name.removeprefix('report-')}{suffix}")
     path = Path(text.removeprefix("sqlite:///"))
-    return path.with_name(f"{path.stem}.token")
+    return path.with_name(f"{path.stem}{suffix}")
 
 
-def stored_token(db: str | Path) -> str:
-    """The console token kept for ``db`` (made, readable by its owner only, on first use), so
-    that a restarted console accepts the pages opened before the restart."""
-    path = token_file(db)
+def stored_token(db: str | Path, role: str = PARTICIPANT) -> str:
+    """The console token of ``role`` kept for ``db`` (made, readable by its owner only, on
+    first use), so that a restarted console accepts the pages opened before the restart."""
+    path = token_file(db, role)
     try:
         text = path.read_text(encoding="utf-8").strip()
     except FileNotFoundError:
@@ -116,8 +120,12 @@ def build_console(
     report_dir: Path | None = None,
     token: str | None = None,
     backend: RobotBackend | None = None,
+    experimenter_token: str | None = None,
 ) -> Console:
     """Open the study for ``participant`` (kind ``human``) and build the console serving it.
+
+    ``token`` and ``experimenter_token`` set the participant's and the dashboard's tokens
+    (default: fresh ones).
 
     ``backend`` executes the decisions instead of the study's ``robot`` (``serve --transport
     ros`` passes its :class:`~shared_autonomy.ros.backend.RosBackend`).
@@ -127,6 +135,10 @@ def build_console(
     """
     if token is not None and len(token) < 16:  # checked before anything is created
         raise ConfigError(f"--token is {len(token)} characters: give at least 16")
+    if experimenter_token is not None and len(experimenter_token) < 16:
+        raise ConfigError(
+            f"the experimenter's token is {len(experimenter_token)} characters: give at least 16"
+        )
     store, _, specs = prepare_human(config, db, participant)
     try:
         done = {s.experiment: len(store.completed_lh_steps(s.run_id)) for s in specs}
@@ -139,6 +151,8 @@ def build_console(
     settings = ConsoleConfig(host=host, port=int(sock.getsockname()[1]), report_dir=report)
     if token is not None:
         settings = replace(settings, token=token)
+    if experimenter_token is not None:
+        settings = replace(settings, experimenter_token=experimenter_token)
     # The link appears when this console writes the report: one left by an earlier session
     # (another participant's) is not offered.
     worker = ParticipantWorker(specs, operator, report, backend)

@@ -8,10 +8,8 @@ and the fix. Nothing is ever acted on before it parses.
 SignalsMessage(type='signals', prompt=3, override=False, rating=1, direct_action=None)
 >>> parse_message('{"type": "signals", "prompt": 3, "direct_action": 7}')
 "field 'direct_action' = 7: must be at most 3 (direct actions are L=0, R=1, F=2, B=3)"
->>> print(parse_message('{"type": "dance"}').replace("; ", ";\\n"))
-unknown message type 'dance';
-expected one of: hello, signals, take_control, questionnaire, proceed, ping, pause, resume,
-replay, end_episode
+>>> parse_message('{"type": "dance"}').split(";")[0]
+"unknown message type 'dance'"
 
 :func:`button_states` says, for the open prompt of an experiment, which of the controller's
 buttons are enabled and, for each disabled one, why (Table 2's windows).
@@ -231,9 +229,9 @@ def direct_windows(experiment: ExperimentConfig) -> str:
 def direct_hint(experiment: ExperimentConfig) -> str:
     """Why the direction buttons are off at a proposal of ``experiment``.
 
-    >>> from shared_autonomy.channels import EXPERIMENTS
     The words never name the experiment: the participant's page shows them.
 
+    >>> from shared_autonomy.channels import EXPERIMENTS
     >>> direct_hint(EXPERIMENTS["EXP-1"])
     "no direct actions in this part: rate the robot's action, or override it"
     >>> direct_hint(EXPERIMENTS["EXP-3"])

@@ -103,6 +103,7 @@ def build_ros_console(
     port: int = 8765,
     report_dir: Path | None = None,
     token: str | None = None,
+    experimenter_token: str | None = None,
 ) -> RosConsole:
     """Open the study for ``participant`` with the ROS operator and backend (the master from
     ``ROS_MASTER_URI``; the mapping, topics and time limits from ``config.ros``).
@@ -115,7 +116,7 @@ def build_ros_console(
     backend = RosBackend(config.layout, config.ros, node=NODE)
     console = build_console(
         config, db, participant, host=host, port=port, report_dir=report_dir, token=token,
-        backend=backend,
+        backend=backend, experimenter_token=experimenter_token,
     )  # fmt: skip
     controller = RosOperator(console.operator, config.ros, node=NODE)
     return RosConsole(console, backend, controller)
