@@ -6,7 +6,7 @@ grid`` (the stand-in arm); ``shared-autonomy serve --transport ros`` on the defa
 ``paper`` layout and shipped π0, EXP-5 (SHFT live: the most work per decision) and EXP-2, in
 its own process with a fresh database (every step committed as a person's is). This process
 is the participant: it watches ``/shared_autonomy/proposal`` and answers each prompt by
-publishing ``sensor_msgs/Joy`` (Good, or Bad then Override; Continue at a direct window). A
+publishing ``sensor_msgs/Joy`` (Good, or Override; Continue at a direct window). A
 round trip is the time from publishing the press that answers a prompt to receiving the next
 prompt, which includes the robot's move over ``/shared_autonomy/command`` → ``arrived``, the
 step's commit, the next decision and its publication. Answers that end an episode (the
@@ -55,12 +55,12 @@ ENDED = ("learning", "questionnaire", "report", "done", "error", "closed")
 
 
 def buttons_for(prompt: dict[str, Any], rng: random.Random) -> list[str]:
-    """The participant's answer: Good or (one in four) Bad then Override at a proposal,
-    Continue at a direct window."""
+    """The participant's answer: Good or (one in four) Override at a proposal (one press: it
+    rates −1 itself), Continue at a direct window."""
     if prompt["moment"] != "proposal":
         return ["Continue"]
     if prompt["allowed"]["override"] and rng.random() < 0.25:
-        return ["Bad", "Override"]
+        return ["Override"]
     return ["Good"]
 
 

@@ -106,3 +106,21 @@ def test_each_role_opens_its_own_paths_only() -> None:
 def test_the_two_tokens_must_differ() -> None:
     with pytest.raises(ValueError, match="tokens are equal"):
         ConsoleConfig(token=TOKEN, experimenter_token=TOKEN)
+
+
+def test_the_listening_socket_names_tcp_so_accepted_connections_get_nodelay() -> None:
+    """asyncio sets TCP_NODELAY only on sockets whose protocol is IPPROTO_TCP; without it an
+    answer's acknowledgement and the next prompt were held ~40 ms by Nagle's algorithm."""
+    import socket
+
+    from shared_autonomy.console.server import bind
+
+    listening = bind("127.0.0.1", 0)
+    try:
+        assert listening.proto == socket.IPPROTO_TCP
+        client = socket.create_connection(listening.getsockname()[:2])
+        accepted, _ = listening.accept()
+        with client, accepted:
+            assert accepted.proto == socket.IPPROTO_TCP
+    finally:
+        listening.close()

@@ -16,9 +16,15 @@ from shared_autonomy.errors import ConfigError
 
 
 def bind(host: str, port: int) -> socket.socket:
-    """A listening TCP socket on ``host:port`` (port 0: a free one)."""
+    """A listening TCP socket on ``host:port`` (port 0: a free one).
+
+    It is made with ``IPPROTO_TCP`` named: the connections it accepts inherit the protocol,
+    and asyncio turns Nagle's algorithm off (``TCP_NODELAY``) only on sockets that name it.
+    With Nagle on, the prompt that follows an answer's acknowledgement waited for the page's
+    delayed ACK, ~40 ms (``bench/console_clicks.py``).
+    """
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
-    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock = socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
         sock.bind((host, port))

@@ -318,13 +318,33 @@
     return { width, phi, point, radius, centre };
   }
 
+  // The cells, the base and the arrow heads depend on the layout only: drawn once per layout.
+  // What moves (objects, goal, arrows, end-effector) is redrawn only when it changed.
+  let drawnLayout = null;
+  let drawnScene = null;
+
   function drawWorld(state) {
     const svg = $("world");
     const layout = state.layout;
-    const world = state.world;
+    const layoutKey = JSON.stringify(layout);
+    if (layoutKey !== drawnLayout) {
+      svg.querySelectorAll(":scope > :not(desc)").forEach((el) => el.remove());
+      drawLayout(svg, layout);
+      drawnLayout = layoutKey;
+      drawnScene = null;
+    }
     const prompt = state.prompt;
+    const scene = { world: state.world, prompt: prompt && { moment: prompt.moment, proposal: prompt.proposal, overridden: prompt.overridden, goal: prompt.goal } };
+    const sceneKey = JSON.stringify(scene);
+    if (sceneKey === drawnScene) return;
+    drawnScene = sceneKey;
+    const old = svg.querySelector(":scope > g.scene");
+    if (old) old.remove();
+    drawScene(node("g", { class: "scene" }, svg), layout, state.world, prompt);
+  }
+
+  function drawLayout(svg, layout) {
     const g = geometry(layout);
-    svg.querySelectorAll(":scope > :not(desc)").forEach((el) => el.remove());
     const xs = [0], ys = [0];
     for (let t = layout.sectors[0] - 0.5; t <= layout.sectors[1] + 0.5; t += 0.25) {
       for (const rho of [layout.inner_radius, g.radius(layout.rings)]) {
@@ -355,8 +375,18 @@
     }
     const base = node("rect", { x: -unit * 0.3, y: -unit * 0.3, width: unit * 0.6, height: unit * 0.6, class: "base" }, svg);
     node("title", {}, base).textContent = "machine base";
-    const [sx, sy] = g.centre(world.storage);
+    const [sx, sy] = g.centre(layout.storage);
     node("text", { x: sx, y: sy + unit * 0.38, class: "storage-label", "font-size": unit * 0.22, "text-anchor": "middle" }, svg).textContent = "storage";
+    const defs = node("defs", {}, svg);
+    for (const cls of ["proposal", "overridden"]) {
+      const marker = node("marker", { id: `head-${cls}`, viewBox: "0 0 10 10", refX: 5, refY: 5, markerWidth: 4, markerHeight: 4, orient: "auto-start-reverse" }, defs);
+      node("path", { d: "M0 0 L10 5 L0 10 z", class: `arrow-head ${cls}` }, marker);
+    }
+  }
+
+  function drawScene(svg, layout, world, prompt) {
+    const g = geometry(layout);
+    const unit = layout.ring_width;
     for (const cell of world.remaining) {
       const [x, y] = g.centre(cell);
       const obj = node("circle", { cx: x, cy: y, r: unit * 0.22, class: "object", "data-cell": `${cell[0]},${cell[1]}` }, svg);
@@ -373,11 +403,6 @@
       const k = 0.72;
       return node("line", { x1: ex, y1: ey, x2: ex + (tx - ex) * k, y2: ey + (ty - ey) * k, class: cls, "stroke-width": unit * 0.08, "marker-end": `url(#head-${cls})` }, svg);
     };
-    const defs = node("defs", {}, svg);
-    for (const cls of ["proposal", "overridden"]) {
-      const marker = node("marker", { id: `head-${cls}`, viewBox: "0 0 10 10", refX: 5, refY: 5, markerWidth: 4, markerHeight: 4, orient: "auto-start-reverse" }, defs);
-      node("path", { d: "M0 0 L10 5 L0 10 z", class: `arrow-head ${cls}` }, marker);
-    }
     if (prompt) {
       for (const code of prompt.overridden) arrow(code, "overridden").setAttribute("stroke-dasharray", `${unit * 0.08} ${unit * 0.06}`);
       if (prompt.moment === "proposal" && prompt.proposal !== null) arrow(prompt.proposal, "proposal");
