@@ -174,3 +174,43 @@ def test_serve_over_ros_without_ros_or_its_master_exits_2_saying_what_to_do(
         assert f"the ROS master at http://127.0.0.1:{port}/ does not answer" in done.stderr
         assert "start it (`roscore`, or `rosmaster --core`)" in done.stderr
     assert not (tmp_path / "study.sqlite").exists()  # nothing was created
+
+
+def test_the_display_topic_carries_the_participants_blinded_view() -> None:
+    """What ``/shared_autonomy/proposal`` carries never names the condition, and the bars
+    only where the study shows them to the participant."""
+    import contextlib
+    import threading
+    import time
+
+    from shared_autonomy.channels import Allowed, Moment, Prompt, WorldView
+    from shared_autonomy.console import ConsoleClosed, WebOperator
+    from shared_autonomy.operators.base import EpisodeStart
+    from shared_autonomy.ros.messages import proposal_text
+    from shared_autonomy.study.procedure import ProcedureConfig
+
+    world = WorldView((0, 0), 0, 1, ((2, 2),), (0, 3), ((2, 2),), (True, True, True, False))
+    shown = Prompt(
+        Moment.PROPOSAL, Allowed(rating=True, override=True), world, "EXP-5", 3, 0,
+        proposal=1, probs=(0.1, 0.7, 0.1, 0.1), prior=(0.4, 0.3, 0.2, 0.1), proposed_by="shft",
+    )  # fmt: skip
+    for bars in (False, True):
+        op = WebOperator(load_layout("lab"), poll_s=0.01, procedure=ProcedureConfig(bars=bars))
+        op.begin_episode(EpisodeStart("EXP-5", 3, 0, ((2, 2),), (0, 3)))
+
+        def respond(op: WebOperator = op) -> None:
+            with contextlib.suppress(ConsoleClosed):  # closed below, while it waits
+                op.respond(shown)
+
+        waiting = threading.Thread(target=respond, daemon=True)
+        waiting.start()
+        while op.snapshot()["prompt"] is None:
+            time.sleep(0.002)
+        text = proposal_text(op.snapshot())
+        data = json.loads(text)
+        assert "EXP" not in text and "SHFT" not in text and "shft" not in data["message"]
+        assert "lh_step" not in data and "experiment" not in data
+        assert "proposed_by" not in data["prompt"]
+        assert data["episode"] == 4 and data["proposal"] == {"action": 1, "name": "Right"}
+        assert (data["prior"] is not None) is bars and (data["posterior"] is not None) is bars
+        op.close()

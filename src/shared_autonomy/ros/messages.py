@@ -163,20 +163,26 @@ def quaternion(rotation: NDArray[np.float64]) -> tuple[float, float, float, floa
 
 
 def proposal_text(snapshot: dict[str, Any]) -> str:
-    """The JSON of ``/shared_autonomy/proposal``: what a display beside the person shows —
-    the console's phase and message, the open prompt (its moment, the proposed action, the
-    prior and, when SHFT is live, the posterior, what it allows) and the world."""
-    prompt = snapshot.get("prompt")
+    """The JSON of ``/shared_autonomy/proposal``: what a display beside the person shows, the
+    participant's blinded view of the console's full ``snapshot``
+    (:func:`~shared_autonomy.console.page_state.blinded`, as the participant's page): the
+    phase and message, the episode, the open prompt (its moment, the proposed action, what it
+    allows) and the world; the prior and, when SHFT is live, the posterior only where the
+    study's ``[procedure] bars`` shows them; never the experiment's name or its LH step."""
+    from shared_autonomy.console.page_state import blinded
+
+    view = blinded(snapshot)
+    prompt = view["prompt"]
     data = {
-        "version": snapshot.get("version"),
-        "phase": snapshot.get("phase"),
-        "message": snapshot.get("message"),
-        "experiment": snapshot.get("experiment"),
-        "lh_step": snapshot.get("lh_step"),
+        "version": view["version"],
+        "phase": view["phase"],
+        "message": view["message"],
+        "episode": view["episode"],
+        "paused": view["paused"],
         "prompt": prompt,
-        "proposal": snapshot.get("proposal"),
+        "proposal": view["proposal"],
         "prior": None if prompt is None else prompt.get("prior"),
         "posterior": None if prompt is None or not prompt.get("shft") else prompt.get("probs"),
-        "world": snapshot.get("world"),
+        "world": view["world"],
     }
     return json.dumps(data, separators=(",", ":"))
