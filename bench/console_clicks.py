@@ -54,10 +54,12 @@ CLICK = """async ([name, old]) => {
   const ended = ["learning", "gate", "questionnaire", "report", "done", "error", "closed"];
   const moved = () => (body.dataset.prompt !== "" && body.dataset.prompt !== String(old))
     || ended.includes(body.dataset.phase);
-  const drawn = new Promise((resolve) => {
+  const drawn = new Promise((resolve, reject) => {
     const observer = new MutationObserver(() => {
       if (moved()) { observer.disconnect(); resolve(performance.now()); }
     });
+    const fail = () => { observer.disconnect(); reject(new Error(`no next state after ${name}`)); };
+    setTimeout(fail, 10000);
     observer.observe(body, { attributes: true, attributeFilter: ["data-prompt", "data-phase"] });
   });
   const start = performance.now();

@@ -166,8 +166,8 @@ def check_signals(signals: Signals, allowed: Allowed) -> str | None:
         if not allowed.direct:
             return "a direct action is not allowed now: " + (
                 allowed.hint
-                or "direct actions are allowed only right after an override (EXP-3 onward) "
-                "or at the start of a plan (EXP-4 onward)"
+                or "direct actions are allowed only right after an override or at the start "
+                "of a plan, where the experiment opens those windows"
             )
     if signals.override and not allowed.override:
         return "an override is not allowed now: " + (

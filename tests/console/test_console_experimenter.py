@@ -104,7 +104,7 @@ def test_a_replayed_episode_is_played_again_from_its_first_step_and_nothing_of_i
 
 def test_an_interrupt_needs_an_episode_under_way_and_is_asked_once() -> None:
     from shared_autonomy.env import load_layout
-    from shared_autonomy.operators import EpisodeStart
+    from shared_autonomy.operators import EpisodeInterrupted, EpisodeStart
 
     layout = load_layout("lab")
     op = WebOperator(layout, poll_s=0.01)
@@ -113,7 +113,8 @@ def test_an_interrupt_needs_an_episode_under_way_and_is_asked_once() -> None:
     assert op.replay_episode() is None
     assert op.end_episode_now() == "the episode is being stopped already (replay)"
     assert op.snapshot()["stopping"] == "replay"
-    op.end_episode(False)
+    with pytest.raises(EpisodeInterrupted):  # the episode ended first: the replay happens now
+        op.end_episode(False)
     assert op.snapshot()["stopping"] is None and not op.snapshot()["in_episode"]
 
 
@@ -227,3 +228,49 @@ def test_each_socket_may_send_only_its_roles_messages(make_console: Any) -> None
         socket.recv(timeout=10)
     assert closed.value.rcvd is not None and closed.value.rcvd.code == 1008
     assert closed.value.rcvd.reason == "experimenter token missing or wrong"
+
+
+def test_a_replay_asked_during_the_last_move_is_carried_out_and_racing_answers_are_refused() -> (
+    None
+):
+    from shared_autonomy.channels import Signals
+    from shared_autonomy.env import load_layout
+    from shared_autonomy.operators import EpisodeInterrupted, EpisodeStart
+
+    layout = load_layout("lab")
+    op = WebOperator(layout, poll_s=0.01, procedure=ProcedureConfig(gate="participant"))
+    start = EpisodeStart("EXP-1", 0, 7, layout.objects, layout.storage)
+    op.begin_episode(start)
+    assert op.replay_episode() is None  # asked while the robot makes the episode's last move
+    assert op.submit(1, Signals(rating=1)).startswith("no prompt is open")  # type: ignore[union-attr]
+    with pytest.raises(EpisodeInterrupted) as raised:
+        op.end_episode(True)
+    assert raised.value.kind == "replay"
+    begun = threading.Thread(target=op.begin_episode, args=(start,), daemon=True)
+    begun.start()  # with a gate, the replay waits until the scene is reset
+    gate = wait_for(op, lambda s: s["phase"] == "gate")
+    assert gate["message"] == (
+        "Episode 1 starts again from its first step. Press Continue when the scene is reset."
+    )
+    assert not gate["in_episode"] and op.replay_episode().startswith("no episode is under way")  # type: ignore[union-attr]
+    assert op.press("Continue") is None
+    begun.join(10)
+    state = op.snapshot()
+    assert state["in_episode"] and state["notice"].startswith("Episode 1 starts again")
+    assert op.end_episode_now() is None
+    op.end_episode(False)  # an End asked at the last move is moot: the episode ended anyway
+    assert not op.snapshot()["in_episode"]
+
+
+def test_the_participant_never_reads_the_experimenters_message_in_hints_or_refusals() -> None:
+    from shared_autonomy.console.page_state import blinded
+    from shared_autonomy.env import load_layout
+
+    op = WebOperator(load_layout("lab"), poll_s=0.01)
+    secret = "the study stopped: KeyError: 'EXP-4 SHFT posterior' in /srv/study-report"
+    op.set_phase("error", secret)
+    view = blinded(op.snapshot())
+    hints = {b["hint"] for b in view["buttons"].values()}
+    assert hints == {"The session has stopped: please call the experimenter."}
+    assert secret not in (op.press("Good") or "") and secret not in (op.proceed() or "")
+    assert op.snapshot()["message"] == secret  # the dashboard reads it whole

@@ -7,6 +7,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
+import pandas as pd
+
 from shared_autonomy.analysis.config import AnalysisConfig
 from shared_autonomy.analysis.data import StudyData
 from shared_autonomy.analysis.figures import write_figures
@@ -64,6 +66,9 @@ def analyze(
     except OSError as error:
         raise ConfigError(f"output directory {str(out)!r} cannot be created ({error})") from None
     stats = compute_stats(data, settings)
+    ended = ended_note(data.episodes)
+    if ended:
+        stats = replace(stats, messages=(*stats.messages, ended))
     hypotheses = assess(stats)
     reproduction = reproduce(stats)
     written = write_tables(data, stats, out, [reproduction_markdown(reproduction)])
@@ -75,3 +80,24 @@ def analyze(
     analysis = Analysis(stats, hypotheses, reproduction, tuple(sorted([*files, "stats.json"])))
     write_stats_json(analysis, out / "stats.json")
     return analysis
+
+
+def ended_note(episodes: pd.DataFrame) -> str:
+    """The note that some episodes were ended early by the experimenter (``ended_by``), or "".
+
+    They are analysed as the truncated episodes they are stored as; a study that should leave
+    them out filters the exported ``episodes.csv`` and analyses that.
+
+    >>> ended_note(pd.DataFrame({"ended_by": [None, "experimenter"], "participant": ["H1"] * 2,
+    ...                          "experiment": ["EXP-1", "EXP-2"], "lh_step": [0, 3]}))
+    '1 episode was ended early by the experimenter (H1 EXP-2 LH 3): analysed as truncated.'
+    """
+    if "ended_by" not in episodes.columns:
+        return ""
+    ended = episodes[episodes["ended_by"].notna()]
+    if not len(ended):
+        return ""
+    rows = zip(ended["participant"], ended["experiment"], ended["lh_step"], strict=True)
+    which = ", ".join(f"{who} {experiment} LH {step}" for who, experiment, step in rows)
+    count = f"{len(ended)} episode{'s were' if len(ended) > 1 else ' was'}"
+    return f"{count} ended early by the experimenter ({which}): analysed as truncated."

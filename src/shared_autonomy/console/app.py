@@ -48,7 +48,7 @@ def create_app(
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:
         hub.loop = asyncio.get_running_loop()
         operator.subscribe(hub.listener)
-        hub.latest = operator.snapshot()
+        hub.publish(operator.snapshot())
         if worker is not None and not worker.is_alive():
             worker.start()
         try:

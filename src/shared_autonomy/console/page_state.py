@@ -253,6 +253,17 @@ _BLIND_MESSAGES = {
 """What the participant reads in the phases whose message is the experimenter's."""
 
 
+def public_message(phase: str, message: str) -> str:
+    """``message`` as the participant may read it: in the report, done and error phases the
+    message is the experimenter's (a path, an error), replaced by a plain one. Button hints
+    and refusal reasons quote this, never the experimenter's message.
+
+    >>> public_message("error", "the study stopped: KeyError: 'EXP-4'")
+    'The session has stopped: please call the experimenter.'
+    """
+    return _BLIND_MESSAGES.get(phase, message)
+
+
 def blinded(snapshot: Snapshot) -> Snapshot:
     """The participant's view of the console's full ``snapshot``: the task, the world, the
     robot's proposal in plain words, the controller and the questionnaire, with no experiment
@@ -283,7 +294,7 @@ def blinded(snapshot: Snapshot) -> Snapshot:
     return {
         "version": snapshot["version"],
         "phase": phase,
-        "message": _BLIND_MESSAGES.get(phase, snapshot["message"]),
+        "message": public_message(phase, snapshot["message"]),
         "notice": snapshot["notice"],
         "participant": snapshot["participant"],
         "briefing": BRIEFING,

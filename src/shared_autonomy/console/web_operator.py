@@ -61,6 +61,7 @@ from .page_state import (
     prompt_state,
     prompt_world,
     proposal_state,
+    public_message,
     questionnaire_state,
 )
 from .protocol import BUTTONS, ButtonState, button_states, compose
@@ -169,6 +170,18 @@ class WebOperator:
 
     def begin_episode(self, start: EpisodeStart) -> None:
         with self._lock:
+            restarted = start.lh_step in self._restarted
+            self._restarted.discard(start.lh_step)
+        if restarted and self.procedure.gate != "none":  # the scene is reset before the replay
+            self._await_gate(
+                f"Episode {start.lh_step + 1} starts again from its first step. "
+                + (
+                    "Press Continue when the scene is reset."
+                    if self.procedure.gate == "participant"
+                    else "The experimenter starts it when the scene is reset."
+                )
+            )
+        with self._lock:
             self._experiment = get_experiment(start.experiment)
             self._lh_step = start.lh_step
             self._counters = Counters()
@@ -179,8 +192,7 @@ class WebOperator:
             self._notice = ""
             self._in_episode = True
             self._interrupt = None
-            if start.lh_step in self._restarted:
-                self._restarted.discard(start.lh_step)
+            if restarted:
                 self._notice = (
                     f"Episode {start.lh_step + 1} starts again from its first step "
                     "(the experimenter restarted it)."
@@ -228,21 +240,26 @@ class WebOperator:
         if kind is None:
             return
         self._interrupt = None
-        while not self._answers.empty():  # an answer racing the interrupt does not count
+        self._in_episode = False  # no second interrupt while this one is carried out
+        while not self._answers.empty():
             self._answers.get_nowait()
         self._prompt = None
+        self._changed()
         if kind == "replay":
-            self._in_episode = False
             raise EpisodeInterrupted("replay", "the experimenter replays the episode")
         raise EpisodeInterrupted("end", "the experimenter ended the episode")
 
     def end_episode(self, success: bool) -> None:
+        """The episode is over; a replay the experimenter asked during its last move is
+        carried out now (:class:`~shared_autonomy.operators.base.EpisodeInterrupted`), an
+        End is moot (the episode ended on its own)."""
         with self._lock:
             self._prompt = None
             self._in_episode = False
-            if self._interrupt == "replay" and self._lh_step is not None:
-                self._restarted.discard(self._lh_step)  # it ended before the replay began
-            self._interrupt = None
+            pending, self._interrupt = self._interrupt, None
+            if pending == "replay":
+                self._changed()
+                raise EpisodeInterrupted("replay", "the experimenter replays the episode")
             self._notice = ""
             if success:  # every object is in storage and the end-effector unloaded there
                 storage = cell(self.layout.storage)
@@ -270,7 +287,7 @@ class WebOperator:
                 return "the console is shutting down"
             prompt = self._prompt
             if prompt is None:
-                return f"no prompt is open ({self._message})"
+                return f"no prompt is open ({self._public_message()})"
             if self._paused_since is not None:
                 return PAUSED
             if prompt_id != self._prompt_id:
@@ -307,10 +324,10 @@ class WebOperator:
             if prompt is None and self._phase == "gate" and name == "Continue":
                 return self._proceed("participant")
             if prompt is None:
-                return f"no prompt is open ({self._message})"
+                return f"no prompt is open ({self._public_message()})"
             if name not in BUTTONS:
                 return f"unknown button {name!r}; buttons: {', '.join(BUTTONS)}"
-            state = button_states(prompt, self._experiment, self._message)[name]
+            state = button_states(prompt, self._experiment, self._public_message())[name]
             if not state.enabled:
                 return f"{name} is off now: {state.hint}"
             signals = compose(name, prompt.moment, prompt.allowed.rating)
@@ -323,6 +340,15 @@ class WebOperator:
         Raises:
             ConsoleClosed: the console was shut down while waiting.
         """
+        self._await_gate(
+            f"Episode {done} of {episodes} is done. Press Continue when the scene is reset "
+            "and you are ready for the next one."
+            if self.procedure.gate != "experimenter"
+            else f"Episode {done} of {episodes} is done. The experimenter starts the next "
+            "one when the scene is reset."
+        )
+
+    def _await_gate(self, message: str) -> None:
         with self._lock:
             if self._closed:
                 raise ConsoleClosed("the console was shut down")
@@ -330,13 +356,7 @@ class WebOperator:
                 self._gates.get_nowait()
             self._prompt = None
             self._phase = "gate"
-            self._message = (
-                f"Episode {done} of {episodes} is done. Press Continue when the scene is reset "
-                "and you are ready for the next one."
-                if self.procedure.gate != "experimenter"
-                else f"Episode {done} of {episodes} is done. The experimenter starts the next "
-                "one when the scene is reset."
-            )
+            self._message = message
             self._changed()
         while True:
             try:
@@ -360,7 +380,7 @@ class WebOperator:
 
     def _proceed(self, by: str) -> str | None:
         if self._phase != "gate":
-            return f"nothing waits for Continue now ({self._message})"
+            return f"nothing waits for Continue now ({self._public_message()})"
         if by != "experimenter" and self.procedure.gate == "experimenter":
             return "the experimenter starts the next episode: please wait"
         self._phase, self._message = "running", "the next episode begins"
@@ -419,6 +439,8 @@ class WebOperator:
             if self._interrupt is not None:
                 return f"the episode is being stopped already ({self._interrupt})"
             self._interrupt = kind
+            self._prompt = None  # the open prompt is closed: an answer racing this is refused
+            self._phase = "running"
             if kind == "replay" and self._lh_step is not None:
                 self._restarted.add(self._lh_step)
             self._message = (
@@ -574,10 +596,14 @@ class WebOperator:
         with self._lock:
             return self._snapshot()
 
+    def _public_message(self) -> str:
+        """The message as the participant may read it (:func:`.page_state.public_message`)."""
+        return public_message(self._phase, self._message)
+
     def _snapshot(self) -> Snapshot:
         prompt, experiment, run = self._prompt, self._experiment, self._run
         paused = self._paused_since is not None
-        buttons = button_states(prompt, experiment, self._message)
+        buttons = button_states(prompt, experiment, self._public_message())
         if self._phase == "gate":
             by_experimenter = self.procedure.gate == "experimenter"
             buttons["Continue"] = ButtonState(

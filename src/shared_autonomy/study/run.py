@@ -223,15 +223,17 @@ def _run_episode(
                 records = session.step()
                 if per_step:
                     store.add_steps(episode_id, records, session.last_timings if timed else None)
+            result = session.result()
+            session.operator.end_episode(result.success)  # a replay asked at the last move
         except EpisodeInterrupted as interrupted:
             if interrupted.kind == "replay":  # nothing of it is kept: play it again
                 store.discard_episode(episode_id)
                 continue
             session.stop()
             ended_by = "experimenter"
+            result = session.result()
+            session.operator.end_episode(result.success)
         break
-    result = session.result()
-    session.operator.end_episode(result.success)
     stats = sppo.update(policy, buffer, result.transitions).as_dict() if learns else None
     checkpoint = state.checkpoint()
     steps = () if per_step or not record_steps else result.transitions

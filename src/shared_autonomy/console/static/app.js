@@ -531,7 +531,7 @@
 
     const learning = $("learning");
     learning.hidden = state.phase !== "learning" && state.phase !== "report";
-    $("learning-text").textContent = state.phase === "report" ? "Writing the analysis report…" : state.message;
+    $("learning-text").textContent = state.message;
 
     renderQuestionnaire(state.questionnaire);
     checkQuestionnaire();
