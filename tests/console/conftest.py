@@ -40,13 +40,16 @@ def make_console(policy_file: str, tmp_path: Path) -> Iterator[ConsoleFactory]:
         db: Path | None = None,
         token: str | None = None,
         procedure: ProcedureConfig | None = None,
+        report: bool = True,
     ) -> Console:
         target = db or tmp_path / f"study-{len(started)}" / "study.sqlite"
         target.parent.mkdir(parents=True, exist_ok=True)
         config = lab_study(policy_file, experiments or ("EXP-5",), episodes)
         if procedure is not None:
             config = replace(config, procedure=procedure)
-        console = build_console(config, target, participant, port=0, token=token).start()
+        console = build_console(
+            config, target, participant, port=0, token=token, write_report=report
+        ).start()
         started.append(console)
         return console
 

@@ -129,6 +129,24 @@ def approaches(world: dict[str, Any], action: int, goal: tuple[int, int]) -> boo
     return abs(r + dr - goal[0]) + abs(t + dt - goal[1]) < before
 
 
+def choose_press(state: dict[str, Any]) -> str:
+    """A participant heading for the nearest object (then storage): Good for a step towards
+    it, else Override (Bad where nothing is left to override); their own step where a
+    direction is open (not the one just overridden), else Continue."""
+    prompt, world = state["prompt"], state["world"]
+    goal = goal_of(world)
+    if prompt["moment"] == "proposal":
+        if approaches(world, prompt["proposal"], goal):
+            return "Good"
+        return "Override" if prompt["allowed"]["override"] else "Bad"
+    if prompt["allowed"]["direct"]:
+        for action in range(4):
+            open_ = world["mask"][action] and action not in prompt["overridden"]
+            if open_ and approaches(world, action, goal):
+                return ("Left", "Right", "Forward", "Back")[action]
+    return "Continue"
+
+
 def step_rows(db: str) -> list[dict[str, Any]]:
     """Every stored protocol record, finished episodes or not, in step order."""
     from sqlalchemy import select

@@ -11,14 +11,13 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from console_kit import approaches, goal_of, lab_study, page_state
+from console_kit import choose_press, lab_study
 
 from shared_autonomy.console import Console, build_console
 from shared_autonomy.store import read_study_frames
 from shared_autonomy.study.procedure import ProcedureConfig, experiment_order
 
-EXPERIMENTS = ("EXP-3", "EXP-5")
-DIRECTIONS = ("Left", "Right", "Forward", "Back")
+EXPERIMENTS = ("EXP-4", "EXP-5")
 PROCEDURE = ProcedureConfig(order="latin", gate="participant", practice=1)
 FORBIDDEN = re.compile(
     r"EXP-?\d|\bexperiment\b|SHFT|LHFT|π|\bLH\b|LH step|posterior|\bprior\b|\bpolicy\b|"
@@ -28,14 +27,32 @@ FORBIDDEN = re.compile(
 """What a participant must never read: the condition, the method's words, the report."""
 
 
-def blind_check(page: Any) -> dict[str, Any]:
+NEXT = """async ([name, old]) => {
+  if (name !== null) {
+    const button = document.querySelector(`button[data-button="${name}"]`);
+    if (button.disabled) throw new Error(`${name} is off: ${button.title}`);
+    button.click();  // its own handler, without Playwright's actionability waits
+  }
+  const c = window.saConsole;
+  const settled = () => {
+    const s = c.state;
+    if (!s || !c.you || !c.you.greeted) return false;
+    if (s.prompt) return s.prompt.id !== old;
+    return ["gate", "questionnaire", "done", "error"].includes(s.phase) && s.version !== old;
+  };
+  for (let i = 0; i < 4000 && !settled(); i += 1) await new Promise((r) => setTimeout(r, 5));
+  return { text: document.body.innerText, state: c.state,
+           links: document.querySelectorAll("a[href*='report']").length };
+}"""
+"""Press ``name`` (``None``: nothing) and wait until the page shows a prompt other than
+``old``, a gate, the questionnaire or the end; return what the page shows."""
+
+
+def blind_check(seen: dict[str, Any]) -> dict[str, Any]:
     """The page's visible text and the state it was sent name no condition and no method;
     returns the state."""
-    seen: dict[str, Any] = page.evaluate(
-        """() => ({text: document.body.innerText, state: window.saConsole.state,
-                   links: document.querySelectorAll("a[href*='report']").length})"""
-    )
     state = seen["state"]
+    assert state["phase"] != "error", state["message"]
     assert not FORBIDDEN.search(seen["text"]), FORBIDDEN.search(seen["text"])
     values = " | ".join(strings({k: v for k, v in state.items() if k != "layout"}))
     assert not FORBIDDEN.search(values), FORBIDDEN.search(values)
@@ -68,9 +85,11 @@ def run_participant(
     assert "collects the objects one at a time" in page.inner_text("#briefing")
     shown: list[str] = []
     part = None
+    press: str | None = None
+    old: int | None = None
     for _ in range(2000):
-        wait_settled_or_gate(page)
-        state = blind_check(page)
+        state = blind_check(page.evaluate(NEXT, [press, old]))
+        press, old = None, None
         if state["progress"] != part:  # a new run: what does the dashboard say it is?
             part = state["progress"]
             dashboard.wait_for_function(
@@ -84,7 +103,6 @@ def run_participant(
             return shown
         if phase == "gate":
             button = page.get_by_role("button", name="Continue", exact=True)
-            button.wait_for(state="visible")
             page.wait_for_function("() => !document.querySelector('#btn-continue').disabled")
             button.click()
             page.wait_for_function("() => window.saConsole.state.phase !== 'gate'")
@@ -98,47 +116,8 @@ def run_participant(
             if not paused_once:  # the dashboard pauses the participant once, then resumes
                 pause_and_resume(page, dashboard)
                 paused_once.append(True)
-            name = choose(state)
-            old = state["prompt"]["id"]
-            page.get_by_role("button", name=name, exact=True).click()
-            page.wait_for_function(
-                "old => { const s = window.saConsole.state; "
-                "return s.prompt ? s.prompt.id !== old : s.phase !== 'prompt'; }",
-                arg=old,
-            )
+            press, old = choose_press(state), state["prompt"]["id"]
     raise AssertionError("the participant did not finish")
-
-
-def choose(state: dict[str, Any]) -> str:
-    """A participant heading for the nearest object: Good for a step towards it, else
-    Override (Bad where nothing is left to override); their own step where a direction is
-    open (not the one just overridden), else Continue."""
-    prompt, world = state["prompt"], state["world"]
-    goal = goal_of(world)
-    if prompt["moment"] == "proposal":
-        if approaches(world, prompt["proposal"], goal):
-            return "Good"
-        return "Override" if prompt["allowed"]["override"] else "Bad"
-    if prompt["allowed"]["direct"]:
-        open_ = [a for a in range(4) if world["mask"][a] and a not in prompt["overridden"]]
-        towards = [a for a in open_ if approaches(world, a, goal)]
-        if towards:
-            return DIRECTIONS[towards[0]]
-    return "Continue"
-
-
-def wait_settled_or_gate(page: Any) -> dict[str, Any]:
-    page.wait_for_function(
-        """() => {
-            const s = window.saConsole.state;
-            if (!s || !window.saConsole.you || !window.saConsole.you.greeted) return false;
-            return s.prompt !== null
-                || ["gate", "questionnaire", "done", "error"].includes(s.phase);
-        }"""
-    )
-    state = page_state(page)
-    assert state["phase"] != "error", state["message"]
-    return state
 
 
 def pause_and_resume(page: Any, dashboard: Any) -> None:

@@ -12,6 +12,7 @@ from typing import Any
 
 import pandas as pd
 import pytest
+from console_kit import choose_press
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
@@ -37,8 +38,8 @@ def wait_for(op: WebOperator, done: Callable[[dict[str, Any]], bool], timeout: f
 
 
 class Participant(threading.Thread):
-    """Presses Good at every proposal and Continue elsewhere, answers the questionnaire with
-    5s, and calls ``at_prompt(n, state)`` before answering its n-th prompt (1-based); a
+    """Presses as :func:`console_kit.choose_press` says, answers the questionnaire with 5s,
+    and calls ``at_prompt(n, state)`` before answering its n-th prompt (1-based); a
     ``True`` from it means "do not answer this one now" (the experimenter acted)."""
 
     def __init__(
@@ -63,8 +64,7 @@ class Participant(threading.Thread):
                 self.seen.add(prompt["id"])
                 if self.at_prompt is not None and self.at_prompt(len(self.seen), state):
                     continue
-                name = "Good" if prompt["moment"] == "proposal" else "Continue"
-                if op.press(name) is None:
+                if op.press(choose_press(state)) is None:
                     self.answered += 1
             time.sleep(0.001)
 
@@ -87,8 +87,8 @@ def stored(frames: dict[str, pd.DataFrame]) -> tuple[list[Any], list[Any]]:
 def test_a_replayed_episode_is_played_again_from_its_first_step_and_nothing_of_it_is_kept(
     make_console: Any,
 ) -> None:
-    reference = stored(run_through(make_console("EXP-2", episodes=2)))
-    console = make_console("EXP-2", episodes=2)
+    reference = stored(run_through(make_console("EXP-5", episodes=2, report=False)))
+    console = make_console("EXP-5", episodes=2, report=False)
     op = console.operator
 
     def replay_once(n: int, state: dict[str, Any]) -> bool:
@@ -121,7 +121,7 @@ def test_an_interrupt_needs_an_episode_under_way_and_is_asked_once() -> None:
 def test_an_ended_episode_is_kept_up_to_its_last_step_marked_and_learned_from(
     make_console: Any,
 ) -> None:
-    console = make_console("EXP-2", episodes=2)
+    console = make_console("EXP-2", episodes=2, report=False)
     op = console.operator
 
     def end_at_fourth(n: int, state: dict[str, Any]) -> bool:
@@ -144,7 +144,7 @@ def test_an_ended_episode_is_kept_up_to_its_last_step_marked_and_learned_from(
 def test_a_pause_refuses_every_answer_and_is_not_part_of_the_decision_time(
     make_console: Any,
 ) -> None:
-    console = make_console("EXP-1", episodes=1)
+    console = make_console("EXP-1", episodes=1, report=False)
     op = console.operator
     state = wait_for(op, lambda s: s["prompt"] is not None)
     assert op.pause() is None and op.pause() == "the study is paused already"
@@ -157,6 +157,7 @@ def test_a_pause_refuses_every_answer_and_is_not_part_of_the_decision_time(
     assert op.resume() is None and op.resume() == "the study is not paused"
     assert op.paused_s() >= 0.6
     frames = run_through(console)
+    assert console.worker.report_dir is None and console.operator.snapshot()["report"] is None
     first = frames["steps"].sort_values("step").iloc[0]
     assert first.decision_s < 0.5  # answered right after the resume: the pause is left out
     assert first.shown_s >= 0
@@ -171,7 +172,9 @@ def op_signals_good() -> Any:
 def test_with_the_experimenters_gate_only_the_dashboard_starts_the_next_episode(
     make_console: Any,
 ) -> None:
-    console = make_console("EXP-1", episodes=2, procedure=ProcedureConfig(gate="experimenter"))
+    console = make_console(
+        "EXP-1", episodes=2, procedure=ProcedureConfig(gate="experimenter"), report=False
+    )
     op = console.operator
     participant = Participant(op)
     participant.start()
@@ -189,7 +192,7 @@ def test_with_the_experimenters_gate_only_the_dashboard_starts_the_next_episode(
 
 
 def test_each_socket_may_send_only_its_roles_messages(make_console: Any) -> None:
-    console = make_console("EXP-1", episodes=1)
+    console = make_console("EXP-1", episodes=1, report=False)
     settings = console.settings
     own = f"http://127.0.0.1:{settings.port}"
     base = f"ws://127.0.0.1:{settings.port}"

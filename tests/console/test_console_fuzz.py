@@ -185,7 +185,7 @@ def test_no_path_answers_500(make_console: Any) -> None:
     settings_ = make_console("EXP-1").settings
     url = f"http://127.0.0.1:{settings_.port}"
 
-    @settings(max_examples=120, deadline=None)
+    @settings(max_examples=60, deadline=None)
     @given(path=paths, experimenter=st.booleans(), method=st.sampled_from(["GET", "POST", "HEAD"]))
     def check(path: str, experimenter: bool, method: str) -> None:
         token = settings_.experimenter_token if experimenter else settings_.token

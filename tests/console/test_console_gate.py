@@ -8,7 +8,7 @@ import time
 from typing import Any
 
 import pytest
-from console_kit import api_state, open_console, page_state, press
+from console_kit import api_state, choose_press, open_console, page_state, press
 
 from shared_autonomy.console import ConsoleClosed, WebOperator
 from shared_autonomy.env import load_layout
@@ -70,11 +70,11 @@ def test_a_bad_gate_names_the_field() -> None:
 def test_a_gated_console_holds_the_next_episode_until_continue(
     make_console: Any, new_page: Any
 ) -> None:
-    console = make_console("EXP-1", episodes=2, procedure=GATED)
+    console = make_console("EXP-1", episodes=2, procedure=GATED, report=False)
     page = new_page()
     state = open_console(page, console)
     while state["phase"] == "prompt":
-        state = press(page, "Continue")
+        state = press(page, choose_press(state))
     page.wait_for_function("() => window.saConsole.state.phase === 'gate'")
     instruction = page.locator("#instruction")
     assert instruction.is_visible() and instruction.inner_text().startswith("Episode 1 of 2 is")
@@ -89,5 +89,5 @@ def test_a_gated_console_holds_the_next_episode_until_continue(
     assert page_state(page)["episode"] == 2
     state = page_state(page)
     while state["phase"] == "prompt":
-        state = press(page, "Continue")
+        state = press(page, choose_press(state))
     page.wait_for_function("() => window.saConsole.state.phase === 'questionnaire'")  # no gate

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from console_kit import api_state, lab_study
+from console_kit import api_state, choose_press, lab_study
 
 from shared_autonomy.analysis import analyze, load_study
 from shared_autonomy.errors import ConfigError
@@ -77,14 +77,14 @@ def test_the_practice_block_is_recorded_first_and_left_out_of_the_analysis(
 def test_the_console_runs_the_practice_block_before_the_first_experiment(
     make_console: Any,
 ) -> None:
-    console = make_console("EXP-2", episodes=1, procedure=ProcedureConfig(practice=1))
+    console = make_console("EXP-2", episodes=1, procedure=ProcedureConfig(practice=1), report=False)
     deadline = time.monotonic() + 60
     seen: list[tuple[str, str]] = []
     while True:
         state = api_state(console)
         if state["prompt"] is not None:
             seen.append((state["progress"]["experiment"], state["experiment"]))
-            console.operator.press("Continue")  # refused only if the prompt moved on meanwhile
+            console.operator.press(choose_press(state))  # refused if the prompt moved on
         elif state["phase"] == "questionnaire":
             run = state["questionnaire"]["run"]
             assert console.operator.submit_questionnaire(run, list(ANSWERS.values())) is None

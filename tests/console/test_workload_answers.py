@@ -139,7 +139,7 @@ def test_answers_are_stored_exported_and_analysed_with_the_comments_escaped(
 def test_a_participant_rates_the_workload_and_comments_on_the_page(
     make_console: Any, new_page: Any
 ) -> None:
-    console = make_console("EXP-1", procedure=ProcedureConfig(tlx=True, comment=True))
+    console = make_console("EXP-1", procedure=ProcedureConfig(tlx=True, comment=True), report=False)
     page = new_page()
     state = open_console(page, console)
     while state["phase"] == "prompt":

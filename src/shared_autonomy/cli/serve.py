@@ -53,6 +53,11 @@ def add_parser(commands: Any) -> None:
         help="keep the participant's and the dashboard's tokens for this database across "
         "restarts (stored beside it, mode 600), so that open pages reconnect after a restart",
     )
+    parser.add_argument(
+        "--no-report",
+        action="store_true",
+        help="write no analysis report when the participant has finished (analyze writes it)",
+    )
     parser.add_argument("--layout", help="shipped layout name or TOML file (default paper)")
     parser.add_argument(
         "--transport",
@@ -94,13 +99,13 @@ def run(args: argparse.Namespace) -> int:
 
         ros = build_ros_console(
             config, args.db, args.participant, host=args.host, port=args.port, token=token,
-            experimenter_token=experimenter,
+            experimenter_token=experimenter, write_report=not args.no_report,
         )  # fmt: skip
         console = ros.console
     else:
         console = build_console(
             config, args.db, args.participant, host=args.host, port=args.port, token=token,
-            experimenter_token=experimenter,
+            experimenter_token=experimenter, write_report=not args.no_report,
         )  # fmt: skip
     name = args.participant.strip()
     print(
@@ -111,7 +116,10 @@ def run(args: argparse.Namespace) -> int:
     if done:
         print("resuming: " + ", ".join(f"{e} {n}/{config.episodes} done" for e, n in done.items()))
     print(f"database: {args.db}")
-    print(f"report: {console.settings.report_dir} (written when the participant has finished)")
+    if args.no_report:
+        print("report: none (--no-report; `shared-autonomy analyze` writes one)")
+    else:
+        print(f"report: {console.settings.report_dir} (written when the participant has finished)")
     if ros is not None:
         c = config.ros
         print(

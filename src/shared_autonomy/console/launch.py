@@ -121,11 +121,13 @@ def build_console(
     token: str | None = None,
     backend: RobotBackend | None = None,
     experimenter_token: str | None = None,
+    write_report: bool = True,
 ) -> Console:
     """Open the study for ``participant`` (kind ``human``) and build the console serving it.
 
     ``token`` and ``experimenter_token`` set the participant's and the dashboard's tokens
-    (default: fresh ones).
+    (default: fresh ones). Without ``write_report`` (``serve --no-report``) no analysis report
+    is written when the participant has finished (``shared-autonomy analyze`` writes it later).
 
     ``backend`` executes the decisions instead of the study's ``robot`` (``serve --transport
     ros`` passes its :class:`~shared_autonomy.ros.backend.RosBackend`).
@@ -155,6 +157,6 @@ def build_console(
         settings = replace(settings, experimenter_token=experimenter_token)
     # The link appears when this console writes the report: one left by an earlier session
     # (another participant's) is not offered.
-    worker = ParticipantWorker(specs, operator, report, backend)
+    worker = ParticipantWorker(specs, operator, report if write_report else None, backend)
     app = create_app(operator, settings, worker)
     return Console(settings, operator, worker, ConsoleServer(app, sock), specs, done)

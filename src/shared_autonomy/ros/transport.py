@@ -104,6 +104,7 @@ def build_ros_console(
     report_dir: Path | None = None,
     token: str | None = None,
     experimenter_token: str | None = None,
+    write_report: bool = True,
 ) -> RosConsole:
     """Open the study for ``participant`` with the ROS operator and backend (the master from
     ``ROS_MASTER_URI``; the mapping, topics and time limits from ``config.ros``).
@@ -116,7 +117,7 @@ def build_ros_console(
     backend = RosBackend(config.layout, config.ros, node=NODE)
     console = build_console(
         config, db, participant, host=host, port=port, report_dir=report_dir, token=token,
-        backend=backend, experimenter_token=experimenter_token,
+        backend=backend, experimenter_token=experimenter_token, write_report=write_report,
     )  # fmt: skip
     controller = RosOperator(console.operator, config.ros, node=NODE)
     return RosConsole(console, backend, controller)
