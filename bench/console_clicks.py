@@ -184,6 +184,15 @@ def in_process(console: Console) -> list[float]:
     return times
 
 
+def timed(drive: Any, config: StudyConfig, db: Path) -> list[float]:
+    """``drive`` a fresh console of ``config`` on ``db`` (no report); its latencies, ms."""
+    console = build_console(config, db, "B01", port=0, write_report=False).start()
+    try:
+        return list(drive(console))
+    finally:
+        console.stop()
+
+
 def percentiles(values: list[float]) -> tuple[float, float, float]:
     p50, p95, p99 = np.percentile(values, [50, 95, 99]) if values else (np.nan,) * 3
     return float(p50), float(p95), float(p99)
@@ -200,18 +209,10 @@ def main() -> int:
         return 2
     episodes = 1 if args.quick else args.episodes
     with tempfile.TemporaryDirectory() as folder:
-        page_console = build_console(study(episodes), Path(folder, "page.sqlite"), "B01", port=0)
-        page_console.start()
-        try:
-            page = in_the_browser(page_console)
-        finally:
-            page_console.stop()
-        inproc_console = build_console(study(episodes), Path(folder, "op.sqlite"), "B01", port=0)
-        inproc_console.start()
-        try:
-            inproc = in_process(inproc_console)
-        finally:
-            inproc_console.stop()
+        page, inproc = (
+            timed(drive, study(episodes), Path(folder, f"{drive.__name__}.sqlite"))
+            for drive in (in_the_browser, in_process)
+        )
     p50, p95, p99 = percentiles(page)
     i50, i95, i99 = percentiles(inproc)
     met = p99 <= TARGET_P99_MS

@@ -14,11 +14,13 @@ from __future__ import annotations
 
 import asyncio
 import threading
-from collections.abc import AsyncIterator, Awaitable, Callable
+from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
-from fastapi import FastAPI, Request
-from fastapi.responses import Response
+from fastapi import FastAPI
+from starlette.datastructures import MutableHeaders
+from starlette.requests import HTTPConnection
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from .hub import Hub
 from .routes import page_routes, refuse, socket_route
@@ -66,17 +68,37 @@ def create_app(
         openapi_url=None,
     )
 
-    @app.middleware("http")
-    async def guard(
-        request: Request, call_next: Callable[[Request], Awaitable[Response]]
-    ) -> Response:
-        refusal = authorize(settings, request)
-        if refusal is not None:
-            return refuse(refusal.status, refusal.reason)
-        response = await call_next(request)
-        harden(response, settings, request)
-        return response
-
+    app.add_middleware(Guard, settings=settings)
     app.include_router(page_routes(settings, hub))
     app.include_router(socket_route(settings, hub))
     return app
+
+
+class Guard:
+    """Every HTTP request is authorized (:func:`~.security.authorize`) before a route sees it,
+    and its answer gets the security headers (:func:`~.security.harden`).
+
+    A plain ASGI middleware: Starlette's ``BaseHTTPMiddleware`` (``@app.middleware``) relays a
+    response body through a stream that could end early on a file, and the page then waited
+    for the rest of ``app.js`` ("Too little data for declared Content-Length").
+    """
+
+    def __init__(self, app: ASGIApp, settings: ConsoleConfig) -> None:
+        self.app, self.settings = app, settings
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":  # the WebSocket authorizes itself (routes.socket_route)
+            await self.app(scope, receive, send)
+            return
+        connection = HTTPConnection(scope)
+        refusal = authorize(self.settings, connection)
+        if refusal is not None:
+            await refuse(refusal.status, refusal.reason)(scope, receive, send)
+            return
+
+        async def hardened(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                harden(MutableHeaders(scope=message), self.settings, connection)
+            await send(message)
+
+        await self.app(scope, receive, hardened)

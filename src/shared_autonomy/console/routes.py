@@ -27,7 +27,12 @@ from .security import (
     authorize,
 )
 
-_STATIC = {"app.js": "text/javascript", "dashboard.js": "text/javascript", "style.css": "text/css"}
+_STATIC = {
+    "app.js": "text/javascript",
+    "bars.js": "text/javascript",
+    "dashboard.js": "text/javascript",
+    "style.css": "text/css",
+}
 
 #: The report is self-contained: inline styles and embedded images, no scripts.
 _REPORT_POLICY = (

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import quote
 
+from starlette.datastructures import MutableHeaders
 from starlette.requests import HTTPConnection
 from starlette.responses import Response
 
@@ -240,13 +241,12 @@ def _token_ok(settings: ConsoleConfig, role: str, token: str | None) -> bool:
     )
 
 
-def harden(response: Response, settings: ConsoleConfig, connection: HTTPConnection) -> None:
-    """Add the security headers to an authorized request's ``response``.
+def harden(headers: MutableHeaders, settings: ConsoleConfig, connection: HTTPConnection) -> None:
+    """Add the security headers to the ``headers`` of an authorized request's response.
 
     The page's own Content-Security-Policy unless the route set one (the report does); the
     token cookie when the page was opened with ``?token=`` (later requests carry the cookie).
     """
-    headers = response.headers
     headers["Cache-Control"] = "no-store"
     headers["X-Content-Type-Options"] = "nosniff"
     headers["Referrer-Policy"] = "no-referrer"
@@ -260,10 +260,12 @@ def harden(response: Response, settings: ConsoleConfig, connection: HTTPConnecti
         )
     role = role_of(connection.scope["path"])
     if role is not None and connection.query_params.get("token"):
-        response.set_cookie(
+        cookie = Response()  # starlette words the Set-Cookie header
+        cookie.set_cookie(
             settings.cookie_of(role),
             settings.token_of(role),
             httponly=True,
             samesite="strict",
             path="/",
         )
+        headers.append("set-cookie", cookie.headers["set-cookie"])

@@ -5,7 +5,6 @@
 (() => {
   const DIRECTIONS = ["Left", "Right", "Forward", "Back"]; // action codes 0..3
   const ORDER = ["Override", "Good", "Bad", ...DIRECTIONS, "Continue"];
-  const SHORT = ["L", "R", "F", "B"];
   const KEYS = {
     ArrowLeft: "Left", a: "Left",
     ArrowRight: "Right", d: "Right",
@@ -414,29 +413,7 @@
     }
   }
 
-  function drawBars(holder, values, highlight) {
-    holder.replaceChildren();
-    values.forEach((value, code) => {
-      const row = document.createElement("div");
-      row.className = `bar-row${code === highlight ? " chosen" : ""}`;
-      row.setAttribute("role", "listitem");
-      row.setAttribute("aria-label", `${DIRECTIONS[code]} ${value.toFixed(2)}`);
-      const label = document.createElement("span");
-      label.className = "bar-label";
-      label.textContent = SHORT[code];
-      const track = document.createElement("span");
-      track.className = "bar-track";
-      const bar = document.createElement("span");
-      bar.className = "bar";
-      bar.style.width = `${Math.round(value * 100)}%`;
-      track.append(bar);
-      const number = document.createElement("span");
-      number.className = "bar-value";
-      number.textContent = value.toFixed(2);
-      row.append(label, track, number);
-      holder.append(row);
-    });
-  }
+  const drawBars = window.saBars;
 
   // ------------------------------------------------------------------ rendering
 

@@ -4,8 +4,6 @@
 "use strict";
 
 (() => {
-  const DIRECTIONS = ["Left", "Right", "Forward", "Back"];
-  const SHORT = ["L", "R", "F", "B"];
   const BY = { autonomy: "policy π0", shft: "SHFT posterior", next_best: "next best after an override" };
 
   const params = new URLSearchParams(location.search);
@@ -73,30 +71,7 @@
     $(id).addEventListener("click", () => send({ type }));
   }
 
-  function bars(holder, values, highlight) {
-    holder.replaceChildren();
-    if (!values) return;
-    values.forEach((value, code) => {
-      const row = document.createElement("div");
-      row.className = `bar-row${code === highlight ? " chosen" : ""}`;
-      row.setAttribute("role", "listitem");
-      row.setAttribute("aria-label", `${DIRECTIONS[code]} ${value.toFixed(2)}`);
-      const label = document.createElement("span");
-      label.className = "bar-label";
-      label.textContent = SHORT[code];
-      const track = document.createElement("span");
-      track.className = "bar-track";
-      const bar = document.createElement("span");
-      bar.className = "bar";
-      bar.style.width = `${Math.round(value * 100)}%`;
-      track.append(bar);
-      const number = document.createElement("span");
-      number.className = "bar-value";
-      number.textContent = value.toFixed(2);
-      row.append(label, track, number);
-      holder.append(row);
-    });
-  }
+  const bars = window.saBars;
 
   const rate = (count, shown) => (shown > 0 ? (count / shown).toFixed(3) : "—");
 
