@@ -51,7 +51,8 @@ _ANY = ("0.0.0.0", "::", "")
 PARTICIPANT, EXPERIMENTER = "participant", "experimenter"
 """The console's two roles, each with its own token (:func:`role_of`)."""
 
-_EXPERIMENTER_PATHS = ("/experimenter", "/ws/experimenter", "/api/experimenter/", "/report/")
+_EXPERIMENTER_PAGES = ("/experimenter", "/ws/experimenter")
+_EXPERIMENTER_PREFIXES = ("/api/experimenter/", "/report/")
 
 
 def role_of(path: str) -> str | None:
@@ -60,7 +61,7 @@ def role_of(path: str) -> str | None:
     page files, which hold nothing of the study)."""
     if path.startswith("/static/"):
         return None
-    if path in ("/experimenter", "/ws/experimenter") or path.startswith(_EXPERIMENTER_PATHS[2:]):
+    if path in _EXPERIMENTER_PAGES or path.startswith(_EXPERIMENTER_PREFIXES):
         return EXPERIMENTER
     return PARTICIPANT
 

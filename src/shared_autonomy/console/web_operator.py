@@ -94,6 +94,13 @@ _INTERRUPT = Signals()
 (compared by identity: a Continue from the page is another object)."""
 
 
+def _interrupted(kind: str) -> EpisodeInterrupted:
+    """The exception that carries out the experimenter's ``replay`` or ``end``."""
+    if kind == "replay":
+        return EpisodeInterrupted("replay", "the experimenter replays the episode")
+    return EpisodeInterrupted("end", "the experimenter ended the episode")
+
+
 class ConsoleClosed(SharedAutonomyError):
     """The console was shut down while the runner waited for the participant."""
 
@@ -245,9 +252,7 @@ class WebOperator:
             self._answers.get_nowait()
         self._prompt = None
         self._changed()
-        if kind == "replay":
-            raise EpisodeInterrupted("replay", "the experimenter replays the episode")
-        raise EpisodeInterrupted("end", "the experimenter ended the episode")
+        raise _interrupted(kind)
 
     def end_episode(self, success: bool) -> None:
         """The episode is over; a replay the experimenter asked during its last move is
@@ -259,7 +264,7 @@ class WebOperator:
             pending, self._interrupt = self._interrupt, None
             if pending == "replay":
                 self._changed()
-                raise EpisodeInterrupted("replay", "the experimenter replays the episode")
+                raise _interrupted(pending)
             self._notice = ""
             if success:  # every object is in storage and the end-effector unloaded there
                 storage = cell(self.layout.storage)

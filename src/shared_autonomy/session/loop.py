@@ -365,8 +365,7 @@ class Session:
             len(self.transitions) + len(self._pending),
             **shown,  # type: ignore[arg-type]
         )
-        operator = self.operator
-        signals, self._asked = self.clock.timed(lambda: operator.respond(prompt), self._paused)
+        signals, self._asked = self.clock.timed(lambda: self.operator.respond(prompt), self._paused)
         return require(signals, allowed, view, prompt.overridden)
 
     def world_view(self) -> WorldView:
