@@ -9,6 +9,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import anyio
 import pytest
 from console_kit import CHROMIUM, CHROMIUM_ARGS, lab_study
 
@@ -16,6 +17,13 @@ from shared_autonomy.console import Console, build_console
 from shared_autonomy.env import WorldTables, get_encoder, load_layout
 from shared_autonomy.policy import Policy
 from shared_autonomy.study.procedure import ProcedureConfig
+
+# anyio imports its file module lazily, on the first FileResponse: inside a console's server
+# thread, while another thread may import too. Under pytest that import goes through the
+# assertion rewriter's ast.parse, which is not safe across threads in CPython 3.11
+# ("SystemError: AST constructor recursion depth mismatch"): the static file was cut short and
+# the page's load hung. Imported here, once, in the main thread.
+anyio.open_file  # noqa: B018
 
 
 @pytest.fixture(scope="session")
