@@ -76,13 +76,17 @@ def open_console(page: Any, console: Console) -> dict[str, Any]:
 
 def wait_settled(page: Any, old_prompt: int | None) -> dict[str, Any]:
     """Wait until a prompt other than ``old_prompt`` is open, or the episode is over, as the
-    console sees this tab after its hello (the state sent on connecting precedes it)."""
+    console sees this tab after its hello (the state sent on connecting precedes it).
+
+    Any phase after an episode counts, the gate included: the page is sent the newest
+    state, so a short "learning" phase may never reach it."""
     page.wait_for_function(
         """old => {
             const s = window.saConsole.state;
             if (!s || !window.saConsole.you.greeted) return false;
             if (s.prompt) return s.prompt.id !== old;
-            return ["learning", "questionnaire", "report", "done", "error"].includes(s.phase);
+            return ["learning", "gate", "questionnaire", "report", "done", "error", "closed"]
+                .includes(s.phase);
         }""",
         arg=old_prompt,
     )
