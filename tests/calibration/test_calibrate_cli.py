@@ -24,6 +24,24 @@ REFUSED = [
         ["--target", "EXP-1:satisfaction=0.4", "--target", "exp1:satisfaction=0.5"],
         "--target EXP-1:satisfaction is given twice",
     ),
+    (["--fit", "satisfaction"], "--fit 'satisfaction' is malformed: give METRIC=PARAMETER"),
+    (["--fit", "happiness=leniency"], "--fit happiness=leniency: metric 'happiness' is unknown"),
+    (
+        ["--fit", "satisfaction=rationality"],
+        "'rationality' cannot be fitted to satisfaction; choose one of: arc_first_share, leniency",
+    ),
+    (
+        ["--fit", "satisfaction=leniency", "--fit", "satisfaction=arc_first_share"],
+        "--fit satisfaction is given twice",
+    ),
+    (
+        ["--fit", "satisfaction=leniency", "--target", "EXP-1:override_rate=0.07"],
+        "--fit satisfaction=leniency: no --target names satisfaction",
+    ),
+    (
+        ["--from-db", "{tmp}/none.sqlite", "--fit", "satisfaction=leniency"],
+        "--fit belongs to the search on target figures",
+    ),
     (["--seeds", "0,x"], "--seeds '0,x' must be distinct integers >= 0"),
     (["--seeds", "1,1"], "--seeds '1,1' must be distinct integers >= 0"),
     (["--lh-step", "-1"], "--lh-step -1 must be an integer >= 0"),
@@ -92,7 +110,18 @@ def test_targets_parse_into_experiment_metric_and_value() -> None:
 
 
 def test_the_targets_decide_which_centres_are_searched() -> None:
-    assert SearchConfig().searched == ("leniency", "override_propensity")
+    assert SearchConfig().searched == ("arc_first_share", "override_propensity")
+    # A share moves itself, clipped to [0, 1] and rounded; the other parameters stay.
+    default = SearchConfig()
+    shared = default.population([0.31234, 0.2])
+    assert shared.arc_first_share == 0.312 and shared.leniency == default.base.population.leniency
+    assert default.population([1.7, 0.2]).arc_first_share == 1.0
+    assert default.start()[0] == default.base.population.arc_first_share
+    # --fit picks another lever; the command spells out only what differs from the defaults.
+    lenient = SearchConfig(fit=(("satisfaction", "leniency"),))
+    assert lenient.searched == ("leniency", "override_propensity")
+    assert lenient.levers_given == (("satisfaction", "leniency"),)
+    assert SearchConfig(fit=(("satisfaction", "arc_first_share"),)).levers_given == ()
     only_overrides = SearchConfig(targets=(parse_target("EXP-5:override_rate=0.007"),))
     assert only_overrides.searched == ("override_propensity",)
     assert only_overrides.study(only_overrides.base.population, 3).experiments == ("EXP-5",)
@@ -100,7 +129,7 @@ def test_the_targets_decide_which_centres_are_searched() -> None:
     # A centre moves the range, keeping its half-width, clipped to [0, 1] and rounded.
     base = SearchConfig().base.population
     half = [(high - low) / 2 for low, high in (base.leniency, base.override_propensity)]
-    moved = SearchConfig().population([0.9, 0.04])
+    moved = lenient.population([0.9, 0.04])
     assert moved.leniency == (round(0.9 - half[0], 3), 1.0)
     assert moved.override_propensity == (0.0, round(0.04 + half[1], 3))
     with pytest.raises(ConfigError, match="targets is empty"):

@@ -16,9 +16,16 @@ BUDGET = 7
 
 
 def tiny(value: float) -> SearchConfig:
-    """A search on EXP-1's satisfaction with 2 people, one seed and a few evaluations."""
+    """A search of ``leniency`` on EXP-1's satisfaction with 2 people, one seed and a few
+    evaluations (leniency is continuous in 2 people; a share of route styles is not)."""
     target = Target("EXP-1", "satisfaction", value)
-    return SearchConfig(targets=(target,), participants=2, seeds=(0,), max_evaluations=BUDGET)
+    return SearchConfig(
+        targets=(target,),
+        participants=2,
+        seeds=(0,),
+        max_evaluations=BUDGET,
+        fit=(("satisfaction", "leniency"),),
+    )
 
 
 def test_the_search_recovers_the_leniency_behind_a_satisfaction() -> None:
@@ -57,7 +64,19 @@ def test_the_command_writes_a_loadable_section_with_its_provenance(
     assert f"# command: {command}" in header
     assert any("EXP-1 satisfaction: target 0.423, simulated" in line for line in header)
     assert any("EXP-1 override_rate: target 0.073, simulated" in line for line in header)
-    assert "#     leniency: Range = (" in text and "override_propensity: Range = (" in text
+    assert "#     arc_first_share: float = " in text and "override_propensity: Range = (" in text
+    assert "(satisfaction -> arc_first_share, override_rate -> override_propensity)" in text
     population = load_study_config(out).population
-    assert tomllib.loads(text)["population"]["leniency"] == list(population.leniency)
+    written = tomllib.loads(text)["population"]
+    assert written["arc_first_share"] == population.arc_first_share
+    assert written["override_propensity"] == list(population.override_propensity)
     assert "residual" in printed and f"(remake it: {command})" in printed
+
+
+def test_a_chosen_lever_is_spelled_out_in_the_command(tmp_path: Path) -> None:
+    out = tmp_path / "population.toml"
+    argv = ["calibrate", "--out", str(out), "--participants", "2", "--seeds", "0", "--maxfev"]
+    assert main([*argv, "1", "--fit", "satisfaction=leniency", "--quiet"]) == 0
+    text = out.read_text(encoding="utf-8")
+    assert "EXP-1:override_rate=0.073 --fit satisfaction=leniency --lh-step 1" in text
+    assert "#     leniency: Range = (" in text and "arc_first_share: float" not in text

@@ -20,7 +20,7 @@ from shared_autonomy.study.config import load_study_config
 
 from .likelihood import RATIONALITY_BOUNDS, FittedPerson
 from .people import MARGIN, WIDEN, PeopleFit
-from .targets import SearchResult
+from .targets import SearchResult, searched_text
 
 
 def _toml(value: object) -> str:
@@ -41,7 +41,12 @@ def population_section(population: PopulationConfig) -> str:
 def python_defaults(population: PopulationConfig, names: Sequence[str]) -> list[str]:
     """The fields ``names`` as :class:`PopulationConfig` default lines (to paste in its source)."""
     ranges = population.ranges()
-    return [f"{name}: Range = ({ranges[name][0]!r}, {ranges[name][1]!r})" for name in names]
+    return [
+        f"{name}: Range = ({ranges[name][0]!r}, {ranges[name][1]!r})"
+        if name in ranges
+        else f"{name}: float = {getattr(population, name)!r}"
+        for name in names
+    ]
 
 
 def check_out(path: str | Path) -> Path:
@@ -87,8 +92,12 @@ def targets_header(result: SearchResult, command: str) -> list[str]:
     """Provenance of a search on target figures."""
     settings = result.settings
     base = settings.base.population.ranges()
-    fitted = result.population.ranges()
-    halves = ", ".join(f"{(base[p][1] - base[p][0]) / 2:.3g}" for p in settings.searched)
+    moved = [p for p in settings.searched if p in base]
+    shares = [p for p in settings.searched if p not in base]
+    halves = ", ".join(f"{(base[p][1] - base[p][0]) / 2:.3g}" for p in moved)
+    what = [f"the centres of {', '.join(moved)} (half-widths {halves} kept)"] if moved else []
+    what += [", ".join(shares)] if shares else []
+    levers = ", ".join(f"{t.metric} -> {settings.lever(t.metric)}" for t in settings.targets)
     residuals = [
         f"{t.experiment} {t.metric}: target {t.value!r}, simulated {s:.4f}, residual {r:+.4f}"
         for t, s, r in zip(settings.targets, result.best.simulated, result.residuals, strict=True)
@@ -97,13 +106,14 @@ def targets_header(result: SearchResult, command: str) -> list[str]:
         f"Simulated participants calibrated on target figures by shared-autonomy {__version__}.",
         f"command: {command}",
         f"targets at LH step {settings.lh_step}: " + ", ".join(map(str, settings.targets)),
-        f"searched: the centres of {', '.join(settings.searched)} (half-widths {halves} kept), "
+        f"searched: {' and '.join(what)} ({levers}), "
         f"Nelder-Mead, {len(result.evaluations)} evaluations of at most "
         f"{settings.max_evaluations} ({result.message})",
         f"each evaluation: {settings.participants} participants x seeds "
         f"{','.join(map(str, settings.seeds))}, {settings.lh_step + 1} episodes of "
         f"{', '.join(settings.experiments)}",
-        "fitted: " + ", ".join(f"{p} = {list(fitted[p])}" for p in settings.searched),
+        "fitted: "
+        + ", ".join(f"{p} = {searched_text(result.population, p)}" for p in settings.searched),
         "residuals (simulated - target, mean of the seeds):",
         *[f"    {line}" for line in residuals],
         "as PopulationConfig defaults (src/shared_autonomy/operators/population.py):",

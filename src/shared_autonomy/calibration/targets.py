@@ -1,28 +1,35 @@
-"""Calibration on target figures: search the population's ranges until simulated studies match.
+"""Calibration on target figures: search the population's parameters until simulated studies match.
 
 A target is one figure of the study's per-episode metrics, ``EXP-1:satisfaction=0.423``: the
-mean over participants of an experiment's metric at one LH step. The search moves the
-*centres* of the ranges of the parameters the targets identify, keeping their half-widths
-(those of the base population, by default :class:`~shared_autonomy.operators.PopulationConfig`'s):
+mean over participants of an experiment's metric at one LH step. Each target's metric moves one
+population parameter, its **lever** (:data:`LEVERS` lists the choices, :data:`METRICS` the
+defaults; ``--fit METRIC=PARAMETER`` picks another):
 
-- ``satisfaction`` (and ``satisfaction_per_length``) moves ``leniency``: the chance of a +1
-  for an action that approaches the person's goal without being their own is what sets the
-  share of positive ratings;
+- ``satisfaction`` (and ``satisfaction_per_length``) moves ``arc_first_share`` by default, the
+  share of people whose route slews along the ring before reaching in or out, as π0's does.
+  Measured on the shipped π0 with every other behaviour fixed (leniency, overrides, slips and
+  goal changes off), route style is what decides a person's EXP-1 satisfaction: 0.70–0.75 for
+  each of the six object orders of a slew-first person, 0.25–0.30 for each of a reach-first
+  person's (``leniency`` moves it far less, and at ``leniency`` 0 a population half of each
+  style still rates 0.50). Alternatively ``leniency``: the chance of a +1 for an action that
+  approaches the person's goal without being their own.
 - ``override_rate`` (and ``override_rate_per_length``) moves ``override_propensity``: the
   chance of overriding an action judged −1.
 
-The paper's EXP-1 gives one figure of each, so exactly these two centres are identified;
-widths and the other parameters are not (they stay documented choices). The optimiser is
+The paper's EXP-1 gives one figure of each, so exactly two parameters are identified; the
+other parameters (and the ranges' widths) are not, and stay documented choices. A range's
+*centre* moves, its half-width kept (the base population's, by default
+:class:`~shared_autonomy.operators.PopulationConfig`'s); a share moves itself. The optimiser is
 Nelder–Mead (:func:`scipy.optimize.minimize`, bounded to [0, 1]) on the sum of squared
-residuals, from the base population's centres (a first simplex :data:`INITIAL_STEP` wide),
+residuals, from the base population's values (a first simplex :data:`INITIAL_STEP` wide),
 with at most ``max_evaluations`` evaluations.
 Each evaluation runs, for every seed, a study of only what the targets need — their
 experiments, ``lh_step + 1`` episodes (so the long-horizon update after each earlier episode
 runs as in the full study), ``participants`` people — through
 :func:`~shared_autonomy.study.runner.run_study`, into a temporary database. The seeds are the
 same at every evaluation (common random numbers: the same people, the same episode draws), so
-the objective is a deterministic function of the centres, which are rounded to 3 decimals:
-the ranges written are exactly those simulated.
+the objective is a deterministic function of the searched values, which are rounded to 3
+decimals: the population written is exactly the one simulated.
 """
 
 from __future__ import annotations
@@ -47,14 +54,17 @@ from shared_autonomy.store import schema
 from shared_autonomy.store.database import StudyStore
 from shared_autonomy.study.config import StudyConfig
 
-METRICS: dict[str, str] = {
-    "satisfaction": "leniency",
-    "override_rate": "override_propensity",
-    "satisfaction_per_length": "leniency",
-    "override_rate_per_length": "override_propensity",
+LEVERS: dict[str, tuple[str, ...]] = {
+    "satisfaction": ("arc_first_share", "leniency"),
+    "override_rate": ("override_propensity",),
+    "satisfaction_per_length": ("arc_first_share", "leniency"),
+    "override_rate_per_length": ("override_propensity",),
 }
 """The metrics a target may name (columns of the ``episode`` table, rates in [0, 1]), each with
-the population parameter whose range centre it identifies."""
+the population parameters that may be fitted to it, the default first (see the module)."""
+
+METRICS: dict[str, str] = {metric: levers[0] for metric, levers in LEVERS.items()}
+"""Each metric's default lever."""
 
 RENAMED_METRICS: dict[str, str] = {
     "overrides": "override_rate",
@@ -150,6 +160,9 @@ class SearchConfig:
     seeds: tuple[int, ...] = (0, 1, 2)
     """Study seeds, the same at every evaluation (common random numbers)."""
     max_evaluations: int = 40
+    fit: tuple[tuple[str, str], ...] = ()
+    """``(metric, parameter)`` pairs choosing a lever other than the metric's default
+    (:data:`LEVERS`), e.g. ``(("satisfaction", "leniency"),)``."""
     workers: int = 1
     """Seeds simulated at once (separate processes); the result does not depend on it."""
     base: StudyConfig = field(default_factory=StudyConfig)
@@ -169,32 +182,66 @@ class SearchConfig:
                 raise ConfigError(f"{flag} {value!r} must be an integer >= {low}")
         if self.workers < 1:
             raise ConfigError(f"--workers {self.workers} must be at least 1")
+        chosen = [metric for metric, _ in self.fit]
+        for metric, parameter in self.fit:
+            if metric not in LEVERS:
+                raise ConfigError(f"--fit {metric}={parameter}: {_unknown_metric(metric)}")
+            if parameter not in LEVERS[metric]:
+                raise ConfigError(
+                    f"--fit {metric}={parameter}: {parameter!r} cannot be fitted to {metric}; "
+                    "choose one of: " + ", ".join(LEVERS[metric])
+                )
+            if chosen.count(metric) > 1:
+                raise ConfigError(f"--fit {metric} is given twice: give each metric once")
+            if metric not in {t.metric for t in self.targets}:
+                raise ConfigError(
+                    f"--fit {metric}={parameter}: no --target names {metric}; give one, or "
+                    "drop this --fit"
+                )
         if not self.seeds or len(set(self.seeds)) != len(self.seeds) or min(self.seeds) < 0:
             raise ConfigError(
                 f"--seeds {','.join(map(str, self.seeds))!r} must be distinct integers >= 0, "
                 "e.g. 0,1,2"
             )
 
+    def lever(self, metric: str) -> str:
+        """The population parameter fitted to ``metric``: the ``fit`` choice, else the default."""
+        return dict(self.fit).get(metric, METRICS[metric])
+
     @property
     def searched(self) -> tuple[str, ...]:
-        """The population parameters whose centres the targets identify, in a fixed order."""
-        wanted = {METRICS[t.metric] for t in self.targets}
-        return tuple(p for p in dict.fromkeys(METRICS.values()) if p in wanted)
+        """The population parameters the targets identify, in a fixed order."""
+        wanted = {self.lever(t.metric) for t in self.targets}
+        order = dict.fromkeys(p for levers in LEVERS.values() for p in levers)
+        return tuple(p for p in order if p in wanted)
+
+    @property
+    def levers_given(self) -> tuple[tuple[str, str], ...]:
+        """The ``fit`` choices that differ from the defaults (what a command must spell out)."""
+        return tuple((m, p) for m, p in self.fit if METRICS[m] != p)
 
     @property
     def experiments(self) -> tuple[str, ...]:
         return tuple(dict.fromkeys(t.experiment for t in self.targets))
 
     def population(self, centres: Sequence[float]) -> PopulationConfig:
-        """The base population with the searched ranges moved to ``centres`` (3 decimals)."""
+        """The base population with the searched ranges' centres, and shares, moved to
+        ``centres`` (3 decimals, in [0, 1])."""
         ranges = self.base.population.ranges()
         moved: dict[str, Any] = {}
         for name, centre in zip(self.searched, centres, strict=True):
+            c = min(1.0, max(0.0, round(float(centre), 3)))
+            if name not in ranges:  # a share
+                moved[name] = c
+                continue
             low, high = ranges[name]
             half = (high - low) / 2
-            c = round(float(centre), 3)
             moved[name] = (round(max(0.0, c - half), 3), round(min(1.0, c + half), 3))
         return replace(self.base.population, **moved)
+
+    def start(self) -> list[float]:
+        """The searched values of the base population: the ranges' centres, the shares."""
+        return [searched_value(self.base.population, p) for p in self.searched]
 
     def study(self, population: PopulationConfig, seed: int) -> StudyConfig:
         """The study one evaluation runs for ``seed``."""
@@ -207,6 +254,20 @@ class SearchConfig:
             ),
             population=population,
         )
+
+
+def searched_value(population: PopulationConfig, name: str) -> float:
+    """What the search moves of parameter ``name``: a range's centre, or a share itself."""
+    ranges = population.ranges()
+    if name in ranges:
+        return sum(ranges[name]) / 2
+    return float(getattr(population, name))
+
+
+def searched_text(population: PopulationConfig, name: str) -> str:
+    """Parameter ``name`` of ``population`` as it is written: ``[low, high]`` or the share."""
+    ranges = population.ranges()
+    return str(list(ranges[name])) if name in ranges else repr(getattr(population, name))
 
 
 @dataclass(frozen=True)
@@ -308,8 +369,7 @@ def calibrate_to_targets(
             on_evaluation(point)
         return float(value)
 
-    ranges = settings.base.population.ranges()
-    start = np.array([sum(ranges[p]) / 2 for p in settings.searched])
+    start = np.array(settings.start())
     simplex = [start]
     for i in range(len(start)):
         vertex = start.copy()

@@ -15,7 +15,7 @@ from shared_autonomy.errors import ConfigError
 if TYPE_CHECKING:
     from shared_autonomy.calibration import Evaluation, SearchConfig
 
-_SEARCH_FLAGS = ("target", "lh_step", "participants", "seeds", "maxfev", "study")
+_SEARCH_FLAGS = ("target", "fit", "lh_step", "participants", "seeds", "maxfev", "study")
 
 
 def add_parser(commands: Any) -> None:
@@ -25,8 +25,9 @@ def add_parser(commands: Any) -> None:
         description=(
             "Write a [population] section for a study file. From target figures (default: the "
             "paper's EXP-1 at LH step 1, satisfaction 0.423 and override_rate 0.073), Nelder-Mead "
-            "moves the centres of the leniency and override_propensity ranges until simulated "
-            "studies match. With --from-db, every human participant recorded by `serve` is "
+            "moves the share of slew-first people (arc_first_share) and the centre of the "
+            "override_propensity range until simulated studies match (--fit picks another "
+            "lever). With --from-db, every human participant recorded by `serve` is "
             "fitted by maximum likelihood and the population is drawn around them."
         ),
     )
@@ -38,6 +39,13 @@ def add_parser(commands: Any) -> None:
         help="a figure to match, e.g. EXP-1:satisfaction=0.423 (repeat it; metrics: "
         "satisfaction, override_rate, satisfaction_per_length, override_rate_per_length; "
         "default the paper's EXP-1 satisfaction and override_rate)",
+    )
+    parser.add_argument(
+        "--fit",
+        action="append",
+        metavar="METRIC=PARAMETER",
+        help="fit this population parameter to a target's metric (repeat it): satisfaction="
+        "arc_first_share (default) or satisfaction=leniency; override_rate=override_propensity",
     )
     parser.add_argument(
         "--lh-step", type=int, metavar="N", help="LH step of the targets (default 1)"
@@ -78,6 +86,15 @@ def _seeds(text: str) -> tuple[int, ...]:
         ) from None
 
 
+def _fit(text: str) -> tuple[str, str]:
+    metric, equals, parameter = text.partition("=")
+    if not equals or not metric.strip() or not parameter.strip():
+        raise ConfigError(
+            f"--fit {text!r} is malformed: give METRIC=PARAMETER, e.g. satisfaction=leniency"
+        )
+    return metric.strip(), parameter.strip()
+
+
 def settings_from_args(args: argparse.Namespace) -> SearchConfig:
     from shared_autonomy.calibration import PAPER_EXP1, SearchConfig, parse_target
     from shared_autonomy.study.config import StudyConfig, load_study_config
@@ -88,6 +105,7 @@ def settings_from_args(args: argparse.Namespace) -> SearchConfig:
         "participants": args.participants,
         "seeds": None if args.seeds is None else _seeds(args.seeds),
         "max_evaluations": args.maxfev,
+        "fit": tuple(_fit(f) for f in args.fit) if args.fit else None,
     }
     base = load_study_config(args.study) if args.study else StudyConfig()
     given = {k: v for k, v in values.items() if v is not None}
@@ -99,6 +117,8 @@ def search_command(args: argparse.Namespace, settings: SearchConfig) -> str:
     words = ["shared-autonomy", "calibrate", "--out", args.out]
     for target in settings.targets:
         words += ["--target", str(target)]
+    for metric, parameter in settings.levers_given:
+        words += ["--fit", f"{metric}={parameter}"]
     words += ["--lh-step", str(settings.lh_step), "--participants", str(settings.participants)]
     words += ["--seeds", ",".join(map(str, settings.seeds))]
     words += ["--maxfev", str(settings.max_evaluations)]
@@ -166,8 +186,9 @@ def _search(args: argparse.Namespace, settings: SearchConfig) -> int:
 
 
 def _describe(settings: SearchConfig, point: Evaluation) -> str:
-    ranges = point.population.ranges()
-    moved = " ".join(f"{p} {list(ranges[p])}" for p in settings.searched)
+    from shared_autonomy.calibration.targets import searched_text
+
+    moved = " ".join(f"{p} {searched_text(point.population, p)}" for p in settings.searched)
     figures = " ".join(
         f"{t.metric} {s:.3f}" for t, s in zip(settings.targets, point.simulated, strict=True)
     )

@@ -4,8 +4,8 @@ Each participant gets a preferred object order drawn uniformly from all orders (
 policy's habit matches it only by chance), a route style, and behaviour parameters drawn
 from the ranges of :class:`PopulationConfig`. The same seed gives the same people.
 
-The two parameters that decide the paper's EXP-1 figures — ``leniency`` (satisfaction) and
-``override_propensity`` (overrides) — have default ranges from
+The two parameters that decide the paper's EXP-1 figures — ``arc_first_share``
+(satisfaction) and ``override_propensity`` (overrides) — have defaults from
 ``shared-autonomy calibrate`` on the paper's EXP-1 at LH step 1 alone
 (:mod:`shared_autonomy.calibration`); the other ranges are documented choices, and every
 other cell of the paper's Tables 4–5 is a held-out check of the model.
@@ -35,14 +35,20 @@ class PopulationConfig:
     """Ranges the participants' parameters are drawn from, uniformly."""
 
     leniency: Range = (0.0, 0.2)
-    """Chance of a +1 for an approaching action that is not the person's own (calibrated:
-    ``shared-autonomy calibrate --out population.toml --workers 2``, the paper's EXP-1 at LH
-    step 1; the search ends at the lower bound, satisfaction residual +0.10)."""
-    override_propensity: Range = (0.0, 0.1)
-    """Chance of overriding an action judged −1 (calibrated with ``leniency``; residual
-    +0.0001)."""
-    arc_first_share: float = 0.5
-    """Share of people who slew along the ring before reaching in or out."""
+    """Chance of a +1 for an approaching action that is not the person's own: mostly strict
+    people, up to one such +1 in five (a documented choice; it was the lever of an earlier
+    calibration, which ended on its lower bound 0 with EXP-1's satisfaction still 0.10 too
+    high — see :data:`arc_first_share`)."""
+    override_propensity: Range = (0.0, 0.05)
+    """Chance of overriding an action judged −1 (calibrated with ``arc_first_share``: ``shared-
+    autonomy calibrate --out population.toml --workers 2``, the paper's EXP-1 at LH step 1;
+    override-rate residual −0.005). Most of EXP-1's overrides are the sure ones that break a
+    repeated proposal, so the propensity is lower than the paper's one in eight."""
+    arc_first_share: float = 0.315
+    """Share of people who slew along the ring before reaching in or out (calibrated on the
+    paper's EXP-1 satisfaction at LH step 1, residual +0.002): route style decides how much a
+    person likes the shipped π0's moves, which slew first (EXP-1 satisfaction 0.70–0.75 for a
+    slew-first person, 0.25–0.30 for a reach-first one, whatever their object order)."""
     rationality: Range = (2.0, 6.0)
     """Boltzmann coefficient of direct actions."""
     feedback_noise: Range = (0.0, 0.06)
