@@ -129,9 +129,13 @@ def test_the_targets_decide_which_centres_are_searched() -> None:
     # A centre moves the range, keeping its half-width, clipped to [0, 1] and rounded.
     base = SearchConfig().base.population
     half = [(high - low) / 2 for low, high in (base.leniency, base.override_propensity)]
-    moved = lenient.population([0.9, 0.04])
+    moved = lenient.population([0.9, 0.01])
     assert moved.leniency == (round(0.9 - half[0], 3), 1.0)
-    assert moved.override_propensity == (0.0, round(0.04 + half[1], 3))
+    assert moved.override_propensity == (0.0, round(0.01 + half[1], 3))
+    assert lenient.population([0.9, 0.5]).override_propensity == (
+        round(0.5 - half[1], 3),
+        round(0.5 + half[1], 3),
+    )
     with pytest.raises(ConfigError, match="targets is empty"):
         SearchConfig(targets=())
 

@@ -154,7 +154,8 @@ def test_same_seed_same_people_and_orders_cover_all_permutations() -> None:
     assert a != draw_population(10, n_objects=3, seed=5)
     people = draw_population(200, n_objects=3, seed=0)
     assert len({p.params.order for p in people}) == 6  # uniform over all 3! orders
-    assert 0.35 < np.mean([p.params.arc_first for p in people]) < 0.65
+    share = PopulationConfig().arc_first_share
+    assert abs(np.mean([p.params.arc_first for p in people]) - share) < 0.1
     low, high = PopulationConfig().leniency
     assert all(low <= p.params.leniency <= high for p in people)
 
@@ -196,3 +197,25 @@ def test_a_strict_overrider_never_lets_a_disliked_move_run() -> None:
     executed = [t for t in result.transitions if t.source is not Source.OVERRIDDEN]
     assert all(t.rating == 1 for t in executed)
     assert all(t.rating == -1 for t in result.transitions if t.override)
+
+
+def test_route_style_decides_satisfaction_with_the_shipped_pi0() -> None:
+    """The known answer behind the calibration's default lever (calibration.targets): on the
+    shipped π0's EXP-1 episode, a strict person (no leniency, overrides, slips or goal changes)
+    who slews first rates 0.70–0.75 of its actions +1 and one who reaches first 0.25–0.30,
+    whatever their object order."""
+    from shared_autonomy.policy.shipped import load_base_policy
+
+    policy = load_base_policy("paper")
+    env = FellerBuncherEnv(layout="paper", encoder=policy.encoder_name)
+    strict = replace(EXACT, leniency=0.0, override_propensity=0.0)
+    shares: dict[bool, list[float]] = {True: [], False: []}
+    for order, arc_first in itertools.product(itertools.permutations(range(3)), (True, False)):
+        person = replace(strict, order=order, arc_first=arc_first)
+        session = Session(env, policy, SimulatedOperator(person, seed=1), EXPERIMENTS["EXP-1"])
+        session.run_episode(seed=3, lh_step=0)
+        ratings = [t.rating for t in session.transitions]
+        assert not any(t.override for t in session.transitions) and 0 not in ratings
+        shares[arc_first].append(ratings.count(1) / len(ratings))
+    assert all(0.70 <= s <= 0.75 for s in shares[True]), shares
+    assert all(0.25 <= s <= 0.30 for s in shares[False]), shares

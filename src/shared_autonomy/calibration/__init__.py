@@ -3,17 +3,18 @@
 Two ways to a ``[population]`` section for a study file
 (:class:`~shared_autonomy.operators.PopulationConfig`):
 
-- **From target figures** (:mod:`.targets`): search the ranges' centres with Nelder–Mead on
-  simulated studies until their figures match, e.g. the paper's EXP-1 at LH step 1 —
-  satisfaction 0.423, override rate 0.073 — which identify the centres of ``leniency`` and
-  ``override_propensity``. The file's header holds the targets, the fitted ranges, the
-  residuals (simulated − target) and the command that made it.
+- **From target figures** (:mod:`.targets`): search one population parameter per target
+  metric (its lever) with Nelder–Mead on simulated studies until their figures match, e.g. the
+  paper's EXP-1 at LH step 1 — satisfaction 0.423, override rate 0.073 — which identify the
+  share of slew-first people ``arc_first_share`` and the centre of ``override_propensity``.
+  The file's header holds the targets, the fitted values, the residuals (simulated − target)
+  and the command that made it.
 - **From a study database of real people** (:mod:`.records`, :mod:`.likelihood`,
   :mod:`.people`): fit every ``human`` participant recorded by ``shared-autonomy serve`` by
   maximum likelihood under the simulated operator's model, then write the population drawn
   around them, with a comment per person — so a lab can simulate its own people after a pilot.
 
-**The shipped default population** (the ``leniency`` and ``override_propensity`` ranges of
+**The shipped default population** (``arc_first_share`` and the ``override_propensity`` range of
 :class:`~shared_autonomy.operators.PopulationConfig`) is the output of calibrating on the
 paper's EXP-1 at LH step 1 alone, with the shipped base policy and learning settings::
 
@@ -50,6 +51,7 @@ from shared_autonomy.calibration.records import (
     records_of,
 )
 from shared_autonomy.calibration.targets import (
+    LEVERS,
     METRICS,
     PAPER_EXP1,
     Evaluation,
@@ -61,6 +63,7 @@ from shared_autonomy.calibration.targets import (
 )
 
 __all__ = [
+    "LEVERS",
     "METRICS",
     "PAPER_EXP1",
     "DirectWindow",
