@@ -6,9 +6,10 @@ once on main *before* the restructure (commit 83c8116); the test
 metric, every long-horizon update's statistics, every step's action, rewards and
 probabilities and every questionnaire answer with what was recorded here. Renamed columns
 are mapped by the test, never by re-recording: rerun this only when a change is *meant* to
-move the figures, and say so in the CHANGELOG. ``golden_study/population.toml`` holds the
-simulated population of the recording (the defaults of that time); the test passes it with
-``--study``, so recalibrating the shipped population does not call for a new recording.
+move the figures, and say so in the CHANGELOG. ``golden_study/study.toml`` holds the
+settings of the recording whose defaults have changed since (the simulated population and the
+shared PPO's KL stop); the test passes it with ``--study``, so a new default does not call for a
+new recording.
 
     python tests/data/make_golden_study.py            # writes tests/data/golden_study/*.csv
 """
@@ -36,7 +37,7 @@ def record(out: Path) -> dict[str, int]:
     with tempfile.TemporaryDirectory() as tmp:
         cli = [sys.executable, "-m", "shared_autonomy"]
         db, export = str(Path(tmp) / "study.sqlite"), Path(tmp) / "export"
-        population = ["--study", str(out / "population.toml")]
+        population = ["--study", str(out / "study.toml")]
         run = [*cli, "study", *STUDY, *population, "--db", db, "--no-analysis", "--quiet"]
         subprocess.run(run, check=True)
         subprocess.run([*cli, "export", db, "--out", str(export)], check=True)

@@ -3,9 +3,9 @@
 ``tests/data/golden_study/`` was written by ``tests/data/make_golden_study.py`` on main before
 the restructure of issue 16 (one room per idea). This test reruns the same study through the
 command line, exports it, and compares every episode metric, every update's statistics, every
-step and every questionnaire answer, with the simulated population it was recorded with
-(``population.toml``: the defaults of that time, so a recalibration of the shipped population
-does not move it). A renamed column is mapped in :data:`RENAMED` (recorded
+step and every questionnaire answer, with the settings it was recorded with
+(``study.toml``: the population and the KL stop of that time, so a change of the shipped
+defaults does not move it). A renamed column is mapped in :data:`RENAMED` (recorded
 name → current name); the recorded values are never edited to make the test pass.
 """
 
@@ -59,7 +59,7 @@ def _same(recorded: str, now: str) -> bool:
 @pytest.fixture(scope="module")
 def export(tmp_path_factory: pytest.TempPathFactory) -> Path:
     arguments = json.loads((GOLDEN / "study.json").read_text())["arguments"]
-    arguments += ["--study", str(GOLDEN / "population.toml")]  # the population it was run with
+    arguments += ["--study", str(GOLDEN / "study.toml")]  # the settings it was run with
     tmp = tmp_path_factory.mktemp("golden")
     db = str(tmp / "study.sqlite")
     assert main(["study", *arguments, "--db", db, "--no-analysis", "--quiet"]) == 0

@@ -37,8 +37,15 @@ class SPPOConfig(PPOConfig):
     the one signal per step it is."""
     max_epochs: int = 10
     """Cap on passes over the samples per update (SB3's ``n_epochs``)."""
-    target_kl: float = 0.02
-    """Stop after the pass whose KL(π_old ‖ π_θ), averaged over the samples, exceeds this."""
+    target_kl: float = math.inf
+    """Stop after the pass whose KL(π_old ‖ π_θ), averaged over the samples, exceeds this;
+    ``math.inf`` (the default) never stops on it. Why no bound by default: paper §3.2 takes
+    the "commonly used settings" of Stable-Baselines3 (Raffin et al. 2021), whose PPO has no KL
+    stop (``target_kl=None``), so its update is bounded by the clip range and the epochs
+    alone. A bound of 0.02 (this setting's default until issue 13 part 6) held each update to a
+    fraction of what one episode's feedback asks: the policy left π0's habits slowly, and
+    EXP-2..4 spent the whole study half-way, in loops the person overrode (measured in the
+    README, "The long-horizon update")."""
     human_choice_anchor: str = "policy"
     """The ratio's denominator for an action the person chose (their direct action, or the
     next best they left after overriding): ``policy`` takes π_old(a|s) with weight 1, as for
@@ -48,10 +55,11 @@ class SPPOConfig(PPOConfig):
     itself: an action π0 found unlikely then moves in proportion to that small probability,
     and ten episodes of corrections barely move it."""
     kl_backtrack: bool = True
-    """After the pass that overshoots ``target_kl``, scale that pass's step back by halves until
-    the KL is within it (TRPO's backtracking line search; Schulman et al., ICML 2015). One
-    pass is N/5 Adam steps, and on the ~40 samples of one episode the first pass alone
-    overshoots 0.02 two- to four-fold, so without it ``target_kl`` would bound nothing."""
+    """With a finite ``target_kl``: after the pass that overshoots it, scale that pass's step
+    back by halves until the KL is within it (TRPO's backtracking line search; Schulman et
+    al., ICML 2015). One pass is N/5 Adam steps, and on the ~40 samples of one episode the
+    first pass alone overshoots 0.02 two- to four-fold, so without it a ``target_kl`` would
+    bound nothing."""
     plateau_tol: float = 0.001
     """Stop when a pass lowers the full-batch loss by less than this fraction of it
     (0 disables)."""
