@@ -39,8 +39,9 @@ the policy on the shared rollout buffer and returns :class:`UpdateStats`:
    computed under an older policy and ``V_φ``, and ageing lowers its pull on ``V_φ`` as it
    lowers its pull on π. (The truncated weight ``w`` stays off the value loss, as before.)
 5. **Epochs until converged**: after each pass over the samples in minibatches of 5, stop
-   when the exact KL(π_old ‖ π_θ) over the samples exceeds ``target_kl`` or the full-batch
-   loss improved by less than ``plateau_tol`` (relative), at most ``max_epochs`` passes.
+   when the exact KL(π_old ‖ π_θ) over the samples exceeds ``target_kl`` (by default
+   never: SB3's PPO, whose settings the paper takes, has no KL stop) or the full-batch loss
+   improved by less than ``plateau_tol`` (relative), at most ``max_epochs`` passes.
 6. **Safety**: a non-finite loss, gradient or parameter rejects the whole update (with an
    :class:`UpdateRejectedWarning`); the policy stays bit-identical to before.
 
