@@ -37,6 +37,8 @@ def test_the_search_recovers_the_leniency_behind_a_satisfaction() -> None:
     seen: list[float] = []
     result = calibrate_to_targets(settings, lambda e: seen.append(e.objective))
     assert len(seen) == len(result.evaluations) <= BUDGET
+    distinct = {e.population for e in result.evaluations}
+    assert len(distinct) == len(result.evaluations)  # a point come back to is not re-simulated
     start = result.evaluations[0]
     assert start.population.leniency == settings.base.population.leniency
     assert result.best.objective < start.objective
@@ -66,6 +68,9 @@ def test_the_command_writes_a_loadable_section_with_its_provenance(
     assert any("EXP-1 override_rate: target 0.073, simulated" in line for line in header)
     assert "#     arc_first_share: float = " in text and "override_propensity: Range = (" in text
     assert "(satisfaction -> arc_first_share, override_rate -> override_propensity)" in text
+    # The budget is of distinct simulations, and a spent one is said so (not as scipy's
+    # "maximum number of function evaluations", which also counts points it came back to).
+    assert "2 evaluations of at most 2 (the budget of 2 distinct evaluations is spent)" in text
     population = load_study_config(out).population
     written = tomllib.loads(text)["population"]
     assert written["arc_first_share"] == population.arc_first_share

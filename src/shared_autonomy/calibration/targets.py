@@ -160,6 +160,8 @@ class SearchConfig:
     seeds: tuple[int, ...] = (0, 1, 2)
     """Study seeds, the same at every evaluation (common random numbers)."""
     max_evaluations: int = 40
+    """Distinct simulated points at most (a point Nelder–Mead comes back to is answered from
+    the ones already simulated and not counted)."""
     fit: tuple[tuple[str, str], ...] = ()
     """``(metric, parameter)`` pairs choosing a lever other than the metric's default
     (:data:`LEVERS`), e.g. ``(("satisfaction", "leniency"),)``."""
@@ -355,6 +357,8 @@ def calibrate_to_targets(
         population = settings.population(x.tolist())
         if population in seen:  # Nelder–Mead may come back to a point: the answer is the same
             return seen[population].objective
+        if len(evaluations) >= settings.max_evaluations:
+            raise _BudgetSpent
         if pool is None:
             runs = [simulate_seed(settings, population, s) for s in settings.seeds]
         else:
@@ -382,14 +386,28 @@ def calibrate_to_targets(
             method="Nelder-Mead",
             bounds=[(0.0, 1.0)] * len(start),
             options={
-                "maxfev": settings.max_evaluations,
+                # The budget is of distinct points (``_BudgetSpent``); scipy's own count
+                # includes the points answered from ``seen`` and only guards against cycling.
+                "maxfev": REVISIT_ALLOWANCE * settings.max_evaluations,
                 "initial_simplex": np.array(simplex),
                 "xatol": 5e-4,
                 "fatol": 1e-7,
             },
         )
+        message = str(outcome.message)
+    except _BudgetSpent:
+        message = f"the budget of {settings.max_evaluations} distinct evaluations is spent"
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)
     best = min(evaluations, key=lambda e: (e.objective, e.index))
-    return SearchResult(settings, best, tuple(evaluations), str(outcome.message))
+    return SearchResult(settings, best, tuple(evaluations), message)
+
+
+REVISIT_ALLOWANCE = 10
+"""scipy's ``maxfev`` as a multiple of the distinct-evaluation budget: Nelder–Mead's calls,
+including the points it comes back to (answered without a simulation)."""
+
+
+class _BudgetSpent(Exception):
+    """The search asked for a new point after ``max_evaluations`` distinct ones."""
