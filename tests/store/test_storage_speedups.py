@@ -9,6 +9,7 @@ insert and the step-by-step path store, value for value and type for type.
 from __future__ import annotations
 
 import json
+import math
 import sqlite3
 from contextlib import closing
 from pathlib import Path
@@ -20,7 +21,7 @@ from sqlalchemy import insert
 from shared_autonomy.buffer import SharedRolloutBuffer
 from shared_autonomy.policy import Policy
 from shared_autonomy.sppo import SharedPPO
-from shared_autonomy.store import EpisodeMetrics, StudyRecord, StudyStore, schema
+from shared_autonomy.store import EpisodeMetrics, StudyRecord, StudyStore, json_values, schema
 from shared_autonomy.store.checkpoint import RunState
 from shared_autonomy.store.rows import json_text, step_row
 from shared_autonomy.transitions import Source, Transition
@@ -132,8 +133,30 @@ def test_the_sqlite_step_rows_equal_sqlalchemys(tmp_path: Path) -> None:
         {"a": [1.0]},
     ],
 )
-def test_json_text_is_json_dumps(value: object) -> None:
-    assert json_text(value) == json.dumps(value)
+def test_json_text_is_what_sqlalchemy_stores(value: object) -> None:
+    assert json_text(value) == json_values.dumps(value)
+    bare = json.dumps(value)
+    finite = "NaN" not in bare and "Infinity" not in bare
+    assert (json_text(value) == bare) is finite  # standard JSON: no bare NaN or Infinity
+
+
+@pytest.mark.parametrize(
+    "value",
+    [
+        {"target_kl": math.inf, "nested": [{"loss": math.nan}, -math.inf, 1.0]},
+        [math.inf, (1.0, -math.inf)],
+        {"__float__": "not a float", "other": 1},  # a user's key that merely looks like the tag
+        "Infinity",
+    ],
+)
+def test_json_values_round_trip_non_finite_floats_as_standard_json(value: object) -> None:
+    text = json_values.dumps(value)
+    json.loads(text, parse_constant=_refuse)  # standard JSON: no NaN / Infinity tokens
+    assert json_values.dumps(json_values.loads(text)) == text  # reads back to the same value
+
+
+def _refuse(token: str) -> None:
+    raise AssertionError(f"non-standard JSON token {token}")
 
 
 def test_a_deferred_episode_writes_the_rows_a_begun_one_does(tmp_path: Path) -> None:

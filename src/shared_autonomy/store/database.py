@@ -41,7 +41,7 @@ from sqlalchemy.orm import Session
 
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.session.timing import PromptTime
-from shared_autonomy.store import schema
+from shared_autonomy.store import json_values, schema
 from shared_autonomy.store.rows import FINISH_EPISODE, insert_steps, update_row
 from shared_autonomy.store.upgrade import ADDED_EPISODE_COLUMNS as ADDED_EPISODE_COLUMNS
 from shared_autonomy.store.upgrade import upgrade
@@ -103,7 +103,10 @@ class StudyStore:
     def __init__(self, target: str | Path, create: bool = True) -> None:
         """Open the database at ``target``; ``create=False`` opens an existing study only."""
         self.url = database_url(target, create=create)
-        self.engine: Engine = create_engine(self.url, future=True)
+        self.engine: Engine = create_engine(
+            self.url, future=True, json_serializer=json_values.dumps,
+            json_deserializer=json_values.loads,
+        )  # fmt: skip
         if self.url.drivername.startswith("sqlite"):
             event.listen(self.engine, "connect", sqlite_pragmas)
         shown = self.url.render_as_string(hide_password=True)

@@ -20,7 +20,7 @@ import pandas as pd
 from sqlalchemy import inspect, select
 
 from shared_autonomy.errors import ConfigError
-from shared_autonomy.store import schema
+from shared_autonomy.store import json_values, schema
 from shared_autonomy.store.database import StudyStore
 from shared_autonomy.store.upgrade import readable_columns, stored_columns
 from shared_autonomy.transitions import Source
@@ -224,7 +224,7 @@ def export_study(url: str | Path, out_dir: str | Path) -> list[Path]:
         frame: pd.DataFrame = frames[key]
         for column in frame.columns:
             if frame[column].map(lambda v: isinstance(v, dict | list)).any():
-                frame = frame.assign(**{column: frame[column].map(json.dumps)})
+                frame = frame.assign(**{column: frame[column].map(json_values.dumps)})
         path = out / f"{stem}.csv"
         frame.to_csv(path, index=False)
         written.append(path)
@@ -241,7 +241,7 @@ def _as_list(value: Any) -> list[Any] | None:
     if value is None or (isinstance(value, float) and pd.isna(value)):
         return None
     if isinstance(value, str):
-        loaded = json.loads(value)
+        loaded = json_values.loads(value)
         return None if loaded is None else list(loaded)
     return list(value)
 
@@ -250,6 +250,6 @@ def _as_dict(value: Any) -> dict[str, Any] | None:
     if value is None:
         return None
     if isinstance(value, str):
-        loaded = json.loads(value)
+        loaded = json_values.loads(value)
         return dict(loaded) if isinstance(loaded, dict) else None
     return dict(value)

@@ -8,13 +8,15 @@ bytes). On SQLite, the default, the rows go to the driver directly (:func:`inser
 ...     "value_loss": 0.25, "approx_kl": 0.01, "clip_fraction": 0.0, "duration_s": 0.1,
 ...     "stop_reason": None, "entropy": float("nan")})["stats"].items())[:3]
 [('accepted', True), ('approx_kl', 0.01), ('clip_fraction', 0.0)]
+>>> import json
 >>> json_text([0.25, 0.5]) == json.dumps([0.25, 0.5])
 True
+>>> json_text([0.25, float("nan")])   # standard JSON, which PostgreSQL accepts
+'[0.25, {"__float__": "nan"}]'
 """
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable, Sequence
 from operator import itemgetter
@@ -24,7 +26,7 @@ import numpy as np
 from sqlalchemy import Connection, bindparam, insert, update
 
 from shared_autonomy.session.timing import PromptTime
-from shared_autonomy.store import schema
+from shared_autonomy.store import json_values, schema
 from shared_autonomy.transitions import Transition
 
 FINISH_EPISODE = update(schema.Episode).where(schema.Episode.id == bindparam("episode_key"))
@@ -66,13 +68,13 @@ def insert_steps(
 
 
 def json_text(value: Any) -> str:
-    """``json.dumps(value)`` (what SQLAlchemy stores in a JSON column), sooner for ``None``
-    and for a list of finite floats: JSON writes each as its ``repr``."""
+    """What SQLAlchemy stores in a JSON column (:func:`.json_values.dumps`), sooner for
+    ``None`` and for a list of finite floats: JSON writes each as its ``repr``."""
     if value is None:
         return "null"
     if type(value) is list and all(type(v) is float and math.isfinite(v) for v in value):
         return f"[{', '.join(map(float.__repr__, value))}]"
-    return json.dumps(value)
+    return json_values.dumps(value)
 
 
 def _as_is(value: Any) -> Any:
