@@ -7,6 +7,9 @@ run:
 
 - **baseline**: the code as it was when issue 17 was filed (commit ``BASELINE``, extracted
   with ``git archive`` into a temporary folder; every protocol step its own transaction);
+  both paths run the same protocol: a study file spells out today's defaults where the
+  baseline's differ (the population, and the shared PPO's KL stop, whose absence since issue
+  13 part 6 makes the updates take more epochs);
 - **now**, ``--steps all`` (every step's records, in one transaction per episode) and
   ``--steps none`` (only what the tests read, what ``power --steps none`` stores), each in one
   process and with ``--workers 2``.
@@ -33,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
@@ -40,6 +44,10 @@ import tarfile
 import tempfile
 from io import BytesIO
 from pathlib import Path
+
+from shared_autonomy.calibration.fragment import population_section
+from shared_autonomy.operators import PopulationConfig
+from shared_autonomy.sppo import SPPOConfig
 
 BASELINE = "ea2ba95^"
 """The last commit before the fast path (ea2ba95 put a simulated episode in one transaction)."""
@@ -61,10 +69,11 @@ with tempfile.TemporaryDirectory() as tmp:
 MEASURE = r"""
 import json, sys, tempfile, time, inspect
 from pathlib import Path
-from shared_autonomy.study import StudyConfig, run_study
+from shared_autonomy.study import run_study
+from shared_autonomy.study.config import load_study_config
 participants, workers, steps = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
 extra = {} if steps == "-" else {"steps": steps}
-config = StudyConfig(participants=participants)
+config = load_study_config(sys.argv[4]).with_overrides(participants=participants)
 with tempfile.TemporaryDirectory() as tmp:
     warm = config.with_overrides(participants=1, episodes=2, experiments=("EXP-1", "EXP-5"))
     run_study(warm, Path(tmp) / "warm.sqlite", **extra)
@@ -91,10 +100,23 @@ def baseline_source(folder: Path) -> Path | None:
     return folder / "src"
 
 
-def measure(source: Path, participants: int, workers: int, steps: str) -> dict[str, float]:
+def protocol_file(folder: Path) -> Path:
+    """A study file spelling out today's defaults where the baseline's differ (its
+    population, and the shared PPO's KL stop), so that both paths run the same protocol: the
+    same people and the same update, whose epochs are much of an episode's cost."""
+    path = folder / "protocol.toml"
+    kl = SPPOConfig().target_kl
+    sppo = f"[sppo]\ntarget_kl = {'inf' if math.isinf(kl) else repr(kl)}\n"
+    path.write_text(sppo + population_section(PopulationConfig()), encoding="utf-8")
+    return path
+
+
+def measure(
+    source: Path, participants: int, workers: int, steps: str, protocol: Path
+) -> dict[str, float]:
     env = {**os.environ, "PYTHONPATH": str(source)}
     done = subprocess.run(
-        [sys.executable, "-c", MEASURE, str(participants), str(workers), steps],
+        [sys.executable, "-c", MEASURE, str(participants), str(workers), steps, str(protocol)],
         capture_output=True,
         text=True,
         env=env,
@@ -130,16 +152,17 @@ def main() -> None:
     now = ROOT / "src"
     rows: list[tuple[str, int, dict[str, float]]] = []
     with tempfile.TemporaryDirectory() as tmp:
+        protocol = protocol_file(Path(tmp))
         old = baseline_source(Path(tmp))
         if old is None:
             print(f"(no git history: the baseline {BASELINE} is not measured)")
         else:
-            rows.append(("baseline (per-step commits)", 1, measure(old, participants, 1, "-")))
-    for workers in (1, 2):
-        for steps in ("all", "none"):
-            rows.append(
-                (f"now, --steps {steps}", workers, measure(now, participants, workers, steps))
-            )
+            baseline = measure(old, participants, 1, "-", protocol)
+            rows.append(("baseline (per-step commits)", 1, baseline))
+        for workers in (1, 2):
+            for steps in ("all", "none"):
+                measured = measure(now, participants, workers, steps, protocol)
+                rows.append((f"now, --steps {steps}", workers, measured))
     base = rows[0][2]["episodes_per_s"] if old is not None else None
     print(f"simulated study throughput: default protocol, {participants} participants")
     print(f"{'path':<30}{'workers':>8}{'episodes':>10}{'wall s':>9}{'eps/s':>9}{'× base':>8}")
