@@ -31,7 +31,10 @@ slowest seed, at ``--workers``; the target is for 2 cores).
 - ``wall_s``: ``{"study_per_seed", "analysis_per_seed", "max_total"}``;
 - ``targets``: ``{name: {"target", "value", "met"}}``.
 
-    python bench/reproduction.py [--quick] [--json] [--workers N]
+``--study FILE`` runs the same figures with a study file's settings instead of the defaults
+(what the README's table of ``target_kl`` settings was measured with).
+
+    python bench/reproduction.py [--quick] [--json] [--workers N] [--study FILE]
 """
 
 from __future__ import annotations
@@ -54,7 +57,9 @@ from shared_autonomy.analysis.reference import (
     PAPER_MEANS,
 )
 from shared_autonomy.analysis.reproduction import Reproduction
+from shared_autonomy.errors import ConfigError
 from shared_autonomy.study import StudyConfig, run_study
+from shared_autonomy.study.config import load_study_config
 
 SEEDS = (0, 1, 2)
 SHOWN = ("EXP-1", "EXP-5")
@@ -112,10 +117,12 @@ def figures_of(seed: int, analysis: Analysis, study_s: float, analysis_s: float)
     )
 
 
-def one_seed(seed: int, workers: int, folder: Path) -> SeedFigures:
+def one_seed(seed: int, workers: int, folder: Path, base: StudyConfig | None = None) -> SeedFigures:
+    """The figures of the study ``base`` (default: the default study) on study seed ``seed``."""
     db = folder / f"study-seed{seed}.sqlite"
     start = time.perf_counter()
-    run_study(StudyConfig(seed=seed), db, workers=workers)
+    config = StudyConfig() if base is None else base
+    run_study(config.with_overrides(seed=seed), db, workers=workers)
     studied = time.perf_counter()
     analysis = analyze(load_study(str(db)), folder / f"analysis-seed{seed}")
     return figures_of(seed, analysis, studied - start, time.perf_counter() - studied)
@@ -357,12 +364,24 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="study seed 0 only")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON last")
     parser.add_argument("--workers", type=int, default=2, help="runs at once (default 2)")
+    parser.add_argument(
+        "--study",
+        metavar="FILE",
+        help="a study file whose settings replace the defaults (e.g. [sppo] target_kl = 0.02), "
+        "to see what a setting does to the figures; its seed is replaced by each study seed",
+    )
     args = parser.parse_args()
     if args.workers < 1:
         parser.error(f"--workers {args.workers} must be at least 1")
+    try:
+        base = None if args.study is None else load_study_config(args.study)
+    except ConfigError as error:
+        parser.error(str(error))
     seeds = SEEDS[:1] if args.quick else SEEDS
+    if args.study is not None:
+        print(f"settings: {args.study} (the targets are judged all the same)")
     with tempfile.TemporaryDirectory() as tmp:
-        runs = [one_seed(seed, args.workers, Path(tmp)) for seed in seeds]
+        runs = [one_seed(seed, args.workers, Path(tmp), base) for seed in seeds]
     figures = summary(runs, args.workers)
     targets = judge(figures)
     print_table(figures, targets)
