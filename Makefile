@@ -21,7 +21,7 @@ $(VENV)/.installed-dev: $(VENV)/.installed
 	touch $@
 
 demo: $(VENV)/.installed
-	$(VENV)/bin/shared-autonomy study
+	$(VENV)/bin/shared-autonomy study --workers 2
 
 lint: $(VENV)/.installed-dev
 	$(VENV)/bin/ruff check src tests bench
