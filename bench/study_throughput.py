@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import subprocess
 import sys
@@ -105,8 +104,7 @@ def protocol_file(folder: Path) -> Path:
     population, and the shared PPO's KL stop), so that both paths run the same protocol: the
     same people and the same update, whose epochs are much of an episode's cost."""
     path = folder / "protocol.toml"
-    kl = SPPOConfig().target_kl
-    sppo = f"[sppo]\ntarget_kl = {'inf' if math.isinf(kl) else repr(kl)}\n"
+    sppo = f"[sppo]\ntarget_kl = {SPPOConfig().target_kl!r}\n"  # repr(inf) is TOML's inf
     path.write_text(sppo + population_section(PopulationConfig()), encoding="utf-8")
     return path
 

@@ -21,15 +21,8 @@ from shared_autonomy.operators import OperatorParams, SimulatedOperator
 from shared_autonomy.policy.shipped import load_base_policy
 from shared_autonomy.session import Session
 from shared_autonomy.sppo import SharedPPO, SPPOConfig
-from shared_autonomy.transitions import Source, Transition
 
 EPISODES = 10
-
-
-def _satisfaction(transitions: list[Transition]) -> float:
-    """Positive ratings per autonomous action shown (the §6.3 metric without bias)."""
-    shown = [t for t in transitions if t.source is not Source.HUMAN]
-    return sum(t.rating == 1 for t in shown) / len(shown)
 
 
 def _learn(order: tuple[int, ...], sppo: SPPOConfig) -> list[tuple[float, int]]:
@@ -50,7 +43,7 @@ def _learn(order: tuple[int, ...], sppo: SPPOConfig) -> list[tuple[float, int]]:
     episodes = []
     for lh_step in range(EPISODES):
         result = session.run_episode(seed=100 + lh_step, lh_step=lh_step)
-        episodes.append((_satisfaction(result.transitions), len(result.transitions)))
+        episodes.append((result.satisfaction, result.length))  # the §6.3 rate
         assert learner.update(policy, buffer, result.transitions).accepted
     return episodes
 

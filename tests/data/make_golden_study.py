@@ -37,8 +37,8 @@ def record(out: Path) -> dict[str, int]:
     with tempfile.TemporaryDirectory() as tmp:
         cli = [sys.executable, "-m", "shared_autonomy"]
         db, export = str(Path(tmp) / "study.sqlite"), Path(tmp) / "export"
-        population = ["--study", str(out / "study.toml")]
-        run = [*cli, "study", *STUDY, *population, "--db", db, "--no-analysis", "--quiet"]
+        settings = ["--study", str(out / "study.toml")]
+        run = [*cli, "study", *STUDY, *settings, "--db", db, "--no-analysis", "--quiet"]
         subprocess.run(run, check=True)
         subprocess.run([*cli, "export", db, "--out", str(export)], check=True)
         for name in TABLES:
