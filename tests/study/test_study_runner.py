@@ -343,6 +343,69 @@ def test_step_by_step_commits_equal_the_whole_episode_ones(
     assert_same_study(db, serial_db)
 
 
+def _last_states(db: str) -> dict[int, tuple[int, bytes]]:
+    """Per run: the LH step and bytes of its last stored checkpoint."""
+    store = StudyStore(db)
+    try:
+        states = {run: store.last_state(run) for run in range(1, 5)}
+    finally:
+        store.close()
+    return {run: state for run, state in states.items() if state is not None}
+
+
+def assert_same_without_steps(db: str, full: str) -> None:
+    """``db`` (``--steps none``) holds what ``full`` (every step) does but the steps and
+    the earlier checkpoints: the same metrics, updates, answers and each run's last state."""
+    lean, every = comparable(db), comparable(full)
+    for name in ("episodes", "updates", "questionnaire"):
+        pd.testing.assert_frame_equal(lean[name], every[name], check_dtype=False, obj=name)
+    assert _last_states(db) == _last_states(full)
+
+
+def test_steps_none_stores_each_run_whole_with_its_last_checkpoint(
+    serial_db: str, policy_path: str, tmp_path: Path
+) -> None:
+    db = str(tmp_path / "lean.sqlite")
+    run_study(small(policy_path), db, steps="none")
+    counts = StudyStore(db).counts()
+    assert counts["episode"] == 12 and counts["update"] == 12 and counts["step"] == 0
+    assert counts["checkpoint"] == 4  # one per run: after its last episode
+    assert len(read_study_frames(db)["steps"]) == 0
+    assert {step for step, _ in _last_states(db).values()} == {2}
+    assert_same_without_steps(db, serial_db)
+
+
+class _Crash(Exception):
+    """Stands for a crash (SIGKILL, power cut) in the middle of a run."""
+
+
+@pytest.mark.parametrize("before", ["none", "all"])
+def test_steps_none_interrupted_mid_run_resumes_to_the_uninterrupted_study(
+    serial_db: str, policy_path: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, before: str
+) -> None:
+    """A run stored whole loses, when interrupted, only itself: the rerun replays it, from its
+    start or from the last checkpoint an earlier ``--steps all`` left, to the same figures."""
+    from shared_autonomy.sppo import SharedPPO
+
+    db = str(tmp_path / "crashed.sqlite")
+    update, calls = SharedPPO.update, {"n": 0}
+
+    def crashing(self: SharedPPO, *args: Any, **kwargs: Any) -> Any:
+        calls["n"] += 1
+        if calls["n"] == 5:  # the second episode of the second run
+            raise _Crash
+        return update(self, *args, **kwargs)
+
+    monkeypatch.setattr(SharedPPO, "update", crashing)
+    with pytest.raises(_Crash):
+        run_study(small(policy_path), db, steps=before)
+    monkeypatch.setattr(SharedPPO, "update", update)
+    counts = StudyStore(db).counts()
+    assert counts["episode"] == (3 if before == "none" else 4)  # the first run; with it, one
+    run_study(small(policy_path), db, steps="none")
+    assert_same_without_steps(db, serial_db)
+
+
 def test_two_workers_equal_serial(serial_db: str, policy_path: str, tmp_path: Path) -> None:
     db = str(tmp_path / "workers.sqlite")
     run_study(small(policy_path), db, workers=2)

@@ -9,6 +9,8 @@ that ships none gets one made once by the shipped recipe and cached
 
 from __future__ import annotations
 
+import copy
+import functools
 import hashlib
 import os
 from dataclasses import dataclass, field
@@ -64,7 +66,21 @@ def load_base_policy(layout: str = "paper", variant: str = "suboptimal") -> Poli
             f"{shipped}); train one with `shared-autonomy pretrain --layout {layout}`"
         )
     resource = resources.files("shared_autonomy") / "data" / entry.file
-    return Policy.load(Path(str(resource)))
+    return load_cached(Path(str(resource)))
+
+
+def load_cached(path: Path) -> Policy:
+    """``Policy.load(path)``, read once per process: a copy of the policy first read (every
+    run of a study starts from the same π0, and a copy costs a fifth of a read). A file
+    changed since (another size or modification time) is read again."""
+    stat = path.stat()
+    return copy.deepcopy(_read(str(path.resolve()), stat.st_mtime_ns, stat.st_size))
+
+
+@functools.lru_cache(maxsize=8)
+def _read(path: str, mtime_ns: int, size: int) -> Policy:
+    """The policy at ``path`` as it was at ``(mtime_ns, size)``; never handed out itself."""
+    return Policy.load(Path(path))
 
 
 def ships_base_policy(layout_arg: str) -> bool:
@@ -125,4 +141,4 @@ def resolve_policy(config: StudyConfig) -> tuple[Policy, str]:
             f"--policy {config.policy!r} is not a checkpoint file; give a file written by "
             "`shared-autonomy pretrain`, or 'base' for the layout's shipped policy"
         )
-    return Policy.load(path), str(path.resolve())
+    return load_cached(path), str(path.resolve())

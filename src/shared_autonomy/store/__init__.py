@@ -9,6 +9,7 @@
 
 from shared_autonomy.store.database import (
     EpisodeMetrics,
+    FinishedEpisode,
     StudyRecord,
     StudyStore,
     database_url,
@@ -17,6 +18,7 @@ from shared_autonomy.store.export import export_study, read_study_frames, study_
 
 __all__ = [
     "EpisodeMetrics",
+    "FinishedEpisode",
     "StudyRecord",
     "StudyStore",
     "database_url",

@@ -97,6 +97,18 @@ class EpisodeMetrics:
     """``experimenter`` when the dashboard ended the episode early."""
 
 
+@dataclass(frozen=True)
+class FinishedEpisode:
+    """An episode played, to be stored: its id (:meth:`StudyStore.begin_episode`), metrics,
+    update statistics (``None`` without an update) and, when not committed step by step, its
+    step records."""
+
+    episode_id: int
+    metrics: EpisodeMetrics
+    update_stats: dict[str, Any] | None
+    steps: Sequence[Transition] = ()
+
+
 class StudyStore:
     """Reads and writes one study database."""
 
@@ -311,34 +323,53 @@ class StudyStore:
         episode_id: int,
         metrics: EpisodeMetrics,
         update_stats: dict[str, Any] | None,
-        checkpoint: tuple[str, bytes, bytes],
+        checkpoint: tuple[str, bytes, bytes] | None,
         steps: Sequence[Transition] = (),
     ) -> None:
         """Metrics, update statistics and checkpoint of an episode, in one transaction, with
         ``steps`` (the episode's records, when they were not committed step by step) and, for
         an episode begun ``deferred``, its ``episode`` row. ``checkpoint`` is ``(sha256,
         policy, state)``, as :meth:`RunState.checkpoint
-        <shared_autonomy.store.checkpoint.RunState.checkpoint>` gives it."""
-        sha, policy_bytes, state = checkpoint
-        finished = {"status": "complete", "finished_at": datetime.now(UTC), **vars(metrics)}
-        key, pending = episode_id, self._pending.get(episode_id)
+        <shared_autonomy.store.checkpoint.RunState.checkpoint>` gives it (``None``: none)."""
+        self.finish_episodes(
+            [FinishedEpisode(episode_id, metrics, update_stats, steps)], checkpoint
+        )
+
+    def finish_episodes(
+        self,
+        episodes: Sequence[FinishedEpisode],
+        checkpoint: tuple[str, bytes, bytes] | None,
+    ) -> None:
+        """Several episodes of a run (begun ``deferred``, or running), in one transaction,
+        ``checkpoint`` stored with the last of them: a run written whole at its end (``--steps
+        none``) is then all there or not at all, and resumes from its last checkpoint."""
         # SQLAlchemy Core on one connection, statements compiled once: the ORM's unit of work
         # cost more than the SQL itself (issue 17).
+        ids = []
         with self.engine.begin() as connection:
-            if pending is None:
-                connection.execute(FINISH_EPISODE, {"episode_key": episode_id, **finished})
-            else:
-                episode_id = _insert_episode(connection, pending | finished)
-            if steps:
-                insert_steps(connection, episode_id, steps)
-            if update_stats is not None:
-                connection.execute(insert(schema.Update), update_row(episode_id, update_stats))
-            connection.execute(
-                insert(schema.Checkpoint),
-                {"episode_id": episode_id, "sha256": sha, "policy": policy_bytes, "state": state},
-            )
-        if pending is not None:
-            del self._pending[key]
+            for episode in episodes:
+                ids.append(self._finish(connection, episode))
+            if checkpoint is not None and ids:
+                sha, policy_bytes, state = checkpoint
+                connection.execute(
+                    insert(schema.Checkpoint),
+                    {"episode_id": ids[-1], "sha256": sha, "policy": policy_bytes, "state": state},
+                )
+        for episode in episodes:
+            self._pending.pop(episode.episode_id, None)
+
+    def _finish(self, connection: Connection, episode: FinishedEpisode) -> int:
+        finished = {"status": "complete", "finished_at": datetime.now(UTC), **vars(episode.metrics)}
+        episode_id, pending = episode.episode_id, self._pending.get(episode.episode_id)
+        if pending is None:
+            connection.execute(FINISH_EPISODE, {"episode_key": episode_id, **finished})
+        else:
+            episode_id = _insert_episode(connection, pending | finished)
+        if episode.steps:
+            insert_steps(connection, episode_id, episode.steps)
+        if episode.update_stats is not None:
+            connection.execute(insert(schema.Update), update_row(episode_id, episode.update_stats))
+        return episode_id
 
     def last_state(self, run_id: int) -> tuple[int, bytes] | None:
         """``(lh_step, state)`` of the run's last complete episode, or ``None``; ``state`` is

@@ -56,11 +56,13 @@ def run_serial(
     store: StudyStore,
     progress: Progress | None,
 ) -> list[RunSummary]:
+    # The runs write through the study's open store (opening one per run cost more than a
+    # short run's episodes).
     if progress is None:
-        return [execute_run(spec) for spec in specs]
+        return [execute_run(spec, store=store) for spec in specs]
     # Runs go in a thread so that the progress bars can poll the database meanwhile.
     with ThreadPoolExecutor(max_workers=1) as pool:
-        future = pool.submit(lambda: [execute_run(spec) for spec in specs])
+        future = pool.submit(lambda: [execute_run(spec, store=store) for spec in specs])
         progress(store, specs, future.done)
         return future.result()
 

@@ -22,7 +22,7 @@ from shared_autonomy.robot import RobotBackend, make_backend
 from shared_autonomy.session import EpisodeResult, Session
 from shared_autonomy.sppo import SharedPPO
 from shared_autonomy.store.checkpoint import RunState
-from shared_autonomy.store.database import EpisodeMetrics, StudyStore
+from shared_autonomy.store.database import EpisodeMetrics, FinishedEpisode, StudyStore
 from shared_autonomy.study.config import StudyConfig
 from shared_autonomy.study.questionnaire import (
     ITEMS,
@@ -102,11 +102,18 @@ def execute_run(
     operator: Operator | None = None,
     questionnaire: Callable[[RunSpec], Mapping[int, int] | Answers] | None = None,
     backend: RobotBackend | None = None,
+    store: StudyStore | None = None,
 ) -> RunSummary:
     """Run (or resume) one participant × experiment, writing every step to the database.
 
+    A run without step records (``spec.record_steps`` False, a simulated participant) is
+    stored whole at its end, in one transaction with only its last checkpoint (after the
+    episode, before the questionnaire): interrupted, it replays from its start (or from the
+    last checkpoint an earlier ``--steps all`` left), to the same figures.
+
     Args:
-        on_episode: called with the LH step after each episode is stored.
+        on_episode: called with the LH step after each episode is stored (played, for a
+            run stored whole).
         operator: who answers the prompts; default the simulated participant's operator.
             The console passes its :class:`~shared_autonomy.console.WebOperator`.
         questionnaire: asks the Table-3 items after the last episode and returns scores
@@ -116,12 +123,15 @@ def execute_run(
         backend: the robot that executes every decision; default the study's ``robot``
             (:func:`~shared_autonomy.robot.make_backend`). ``serve --transport ros`` passes
             its :class:`~shared_autonomy.ros.backend.RosBackend`.
+        store: the open database of ``spec.db`` to write to, left open (the serial executor
+            passes its own); default: opened here and closed at the end.
     """
     import torch
 
     torch.set_num_threads(1)
     config = spec.config
-    store = StudyStore(spec.db)
+    owned = store is None
+    store = StudyStore(spec.db) if store is None else store
     try:
         if store.run_status(spec.run_id) == "done":
             return RunSummary(spec.run_id, spec.participant.name, spec.experiment, 0, 0, None)
@@ -136,14 +146,28 @@ def execute_run(
             operator = spec.participant.operator()
         session = _session(config, experiment, start, operator, backend)
         learns = config.lhft and experiment.lhft
+        # A simulated run without step records (``--steps none``, a power replicate) is
+        # written whole at its end, with only its last checkpoint: per-episode checkpoints
+        # were most of such an episode's storage cost, and a crash costs the run's replay.
+        whole_run = not per_step and not spec.record_steps
+        played: list[FinishedEpisode] = []
         for lh_step in range(first, spec.episodes):
             seed = derive_seed(*keys, lh_step, "episode")
-            _run_episode(
+            finished = _run_episode(
                 store, spec.run_id, lh_step, seed, session, start, learns, per_step,
                 spec.record_steps, timed,
             )  # fmt: skip
+            if whole_run:
+                played.append(finished)
+            else:
+                store.finish_episode(
+                    finished.episode_id, finished.metrics, finished.update_stats,
+                    start.checkpoint(), finished.steps,
+                )  # fmt: skip
             if on_episode is not None:
                 on_episode(lh_step)
+        if played:
+            store.finish_episodes(played, start.checkpoint())
         if spec.practice:
             pass  # a practice block asks no questionnaire
         elif questionnaire is None:
@@ -165,7 +189,8 @@ def execute_run(
             resumed,
         )
     finally:
-        store.close()
+        if owned:
+            store.close()
 
 
 def _session(
@@ -201,18 +226,20 @@ def _run_episode(
     per_step: bool,
     record_steps: bool = True,
     timed: bool = False,
-) -> None:
-    """One LH step: the episode, then the long-horizon update (where ``learns``), the metrics
-    and the checkpoint in one transaction. With ``per_step`` (a real person at the console)
-    every protocol step is committed as it happens; a simulated participant's episode is
-    deterministic given its seeds, so the episode's row, its steps, metrics, update and
-    checkpoint go in together, in one transaction at its end (``begin_episode(deferred=True)``):
-    a crash mid-episode leaves nothing of it, and the resumed run replays it. Without
-    ``record_steps`` a simulated episode's steps are not stored at all. With ``timed`` (a real
-    participant) each step's prompt times are stored with it. When the operator interrupts
-    the episode (:class:`~shared_autonomy.operators.base.EpisodeInterrupted`, the
-    experimenter's dashboard), a replay discards what was recorded of it and plays it again
-    with the same seed; an end keeps it up to its last executed step, marked ``ended_by``."""
+) -> FinishedEpisode:
+    """One LH step: the episode, then the long-horizon update (where ``learns``); returns
+    what to store of it, which the caller stores with the checkpoint of ``state`` in one
+    transaction. With ``per_step`` (a real person at the console) every protocol step is
+    committed as it happens; a simulated participant's episode is deterministic given its
+    seeds, so the episode's row, its steps, metrics, update and checkpoint go in together, in
+    one transaction at its end (``begin_episode(deferred=True)``): a crash mid-episode leaves
+    nothing of it, and the resumed run replays it. Without ``record_steps`` a simulated
+    episode's steps are not stored at all (and its run is stored whole, see
+    :func:`execute_run`). With ``timed`` (a real participant) each step's prompt times are
+    stored with it. When the operator interrupts the episode
+    (:class:`~shared_autonomy.operators.base.EpisodeInterrupted`, the experimenter's
+    dashboard), a replay discards what was recorded of it and plays it again with the same
+    seed; an end keeps it up to its last executed step, marked ``ended_by``."""
     policy, sppo, buffer = state.policy, state.sppo, state.buffer
     while True:
         episode_id = store.begin_episode(run_id, lh_step, seed, deferred=not per_step)
@@ -235,10 +262,9 @@ def _run_episode(
             session.operator.end_episode(result.success)
         break
     stats = sppo.update(policy, buffer, result.transitions).as_dict() if learns else None
-    checkpoint = state.checkpoint()
     steps = () if per_step or not record_steps else result.transitions
     metrics = replace(metrics_of(result), ended_by=ended_by)
-    store.finish_episode(episode_id, metrics, stats, checkpoint, steps)
+    return FinishedEpisode(episode_id, metrics, stats, steps)
 
 
 def _start_state(store: StudyStore, spec: RunSpec) -> tuple[int | None, RunState]:

@@ -181,9 +181,11 @@ def run_study(
             joins a cluster, default a local Ray with ``workers`` CPUs).
         progress: called with the store, the runs and a ``done()`` probe; it may poll the
             database to draw progress bars (see :mod:`shared_autonomy.cli.study`).
-        steps: ``all`` stores every protocol step's records; ``none`` only the episodes'
-            metrics, updates and checkpoints (the analysis's tests need nothing more; the
-            SHFT figure and the step export are then empty).
+        steps: ``all`` stores every protocol step's records and every episode's checkpoint;
+            ``none`` only the episodes' metrics and updates, and each run's last checkpoint
+            (the analysis's tests need nothing more; the SHFT figure and the step export are
+            then empty; a run is then stored whole when it ends, and an interrupted one is
+            replayed from its start).
     """
     executors.check_engine(workers, backend)
     if steps not in STEP_RECORDS:
