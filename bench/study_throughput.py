@@ -20,7 +20,8 @@ user waits for it: about 5 s of a 500-episode study here). Then (not with ``--qu
 power analysis the issue names — 4 participant counts (6, 10, 16, 24) × 20 replicates of the
 default study, ``--steps none``, ``--workers 2`` — is timed on its first 2 replicates through
 ``run_power`` itself (each replicate runs the largest count, 24 × 50 = 1,200 episodes, then its
-tests) and extrapolated to 20 (× 10: the pool's start-up counted ten times, so an upper bound).
+tests) and extrapolated to 20: the pool's start-up (2 spawned workers importing and loading the
+compiled kernels, timed beside it) once, the rest × 10.
 
 Targets (issue 17): ≥ 100 episodes/s on 2 cores with the database, ≥ 4× the baseline side by
 side, and that power analysis in ≤ 10 minutes.
@@ -56,13 +57,30 @@ POWER_COUNTS, POWER_REPLICATES, POWER_TIMED = (6, 10, 16, 24), 20, 2
 
 POWER = r"""
 import json, sys, tempfile, time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
 from shared_autonomy.power import PowerConfig, run_power
-counts, timed = tuple(json.loads(sys.argv[1])), int(sys.argv[2])
-config = PowerConfig(participants=counts, replicates=timed, steps="none")
-with tempfile.TemporaryDirectory() as tmp:
-    start = time.perf_counter()
-    run_power(config, tmp, workers=2)
-    print(json.dumps({"wall_s": time.perf_counter() - start}))
+from shared_autonomy.study.config import StudyConfig
+
+def warm_up(folder):
+    # What a pool worker pays before its first replicate: the imports, numba's cache load.
+    from shared_autonomy.study.runner import run_study
+    config = StudyConfig(participants=1, episodes=2, experiments=("EXP-1", "EXP-5"))
+    run_study(config, Path(folder) / f"{time.perf_counter_ns()}.sqlite", steps="none")
+
+if __name__ == "__main__":
+    counts, timed = tuple(json.loads(sys.argv[1])), int(sys.argv[2])
+    config = PowerConfig(participants=counts, replicates=timed, steps="none")
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        with ProcessPoolExecutor(2, mp_context=get_context("spawn")) as pool:
+            list(pool.map(warm_up, [tmp, tmp]))
+        startup = time.perf_counter() - start
+        start = time.perf_counter()
+        run_power(config, Path(tmp) / "power", workers=2)
+        wall = time.perf_counter() - start
+    print(json.dumps({"wall_s": wall, "startup_s": startup}))
 """
 
 MEASURE = r"""
@@ -127,17 +145,28 @@ def measure(
     return figures
 
 
-def power_wall(source: Path) -> float:
-    """Seconds of the target's power analysis, from its first replicates timed."""
+def power_wall(source: Path) -> tuple[float, float]:
+    """Seconds of the target's power analysis, projected from its first replicates timed:
+    the pool's start-up (measured beside them) once, the rest × replicates / timed; and the
+    start-up itself."""
     env = {**os.environ, "PYTHONPATH": str(source)}
     args = [json.dumps(POWER_COUNTS), str(POWER_TIMED)]
-    done = subprocess.run(
-        [sys.executable, "-c", POWER, *args], capture_output=True, text=True, env=env, check=False
-    )
+    with tempfile.TemporaryDirectory() as tmp:  # spawned workers re-import the script
+        script = Path(tmp) / "power_wall.py"
+        script.write_text(POWER, encoding="utf-8")
+        done = subprocess.run(
+            [sys.executable, str(script), *args],
+            capture_output=True,
+            text=True,
+            env=env,
+            check=False,
+        )
     if done.returncode != 0:
         raise SystemExit(f"power measurement failed:\n{done.stderr}")
-    wall = float(json.loads(done.stdout.strip().splitlines()[-1])["wall_s"])
-    return wall * POWER_REPLICATES / POWER_TIMED
+    figures = json.loads(done.stdout.strip().splitlines()[-1])
+    wall, startup = float(figures["wall_s"]), float(figures["startup_s"])
+    rest = max(wall - startup, 0.0)
+    return startup + rest * POWER_REPLICATES / POWER_TIMED, startup
 
 
 def main() -> None:
@@ -178,7 +207,11 @@ def main() -> None:
         "steps_none_episodes_per_s": rate[("now, --steps none", 1)],
         "steps_none_episodes_per_s_workers2": rate[("now, --steps none", 2)],
     }
-    figures["power_projected_s"] = None if args.quick else power_wall(now)
+    startup = None
+    if args.quick:
+        figures["power_projected_s"] = None
+    else:
+        figures["power_projected_s"], startup = power_wall(now)
     best = max(rate[("now, --steps all", 1)], rate[("now, --steps all", 2)])
     print(f"target ≥ 100 episodes/s on 2 cores with the database: {best:.1f}, "
           f"{'met' if best >= 100 else 'NOT met'}")  # fmt: skip
@@ -189,8 +222,9 @@ def main() -> None:
     if projected is not None:
         verdict = "met" if projected <= 600 else "NOT met"
         print(f"power analysis (4 counts × 20 replicates, --steps none, --workers 2), its first "
-              f"{POWER_TIMED} replicates timed × {POWER_REPLICATES // POWER_TIMED}: "
-              f"{projected / 60:.1f} min, target ≤ 10 min: {verdict}")  # fmt: skip
+              f"{POWER_TIMED} replicates timed × {POWER_REPLICATES // POWER_TIMED} (the pool's "
+              f"start-up, {startup:.1f} s, once): {projected / 60:.1f} min, target ≤ 10 min: "
+              f"{verdict}")  # fmt: skip
     if args.json:
         print(json.dumps({k: None if v is None else round(v, 2) for k, v in figures.items()}))
 
