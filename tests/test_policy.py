@@ -247,6 +247,22 @@ def test_copy_is_independent() -> None:
     assert not np.allclose(policy.probabilities(obs, mask), other.probabilities(obs, mask))
 
 
+def test_a_checkpoint_is_read_once_and_handed_out_as_copies(tmp_path: Path) -> None:
+    """Every run of a study starts from the same π0: it is read once per process, each caller
+    gets its own copy, and a file rewritten since is read again."""
+    from shared_autonomy.policy.shipped import load_cached
+
+    path = Policy(47, seed=0).save(tmp_path / "pi0.pt")
+    first, second = load_cached(path), load_cached(path)
+    assert first is not second and first.weights_sha256() == second.weights_sha256()
+    with torch.no_grad():
+        first.net.actor[0].weight.add_(1.0)
+    assert load_cached(path).weights_sha256() == second.weights_sha256()  # the read is intact
+    other = Policy(47, seed=1)
+    other.save(path)
+    assert load_cached(path).weights_sha256() == other.weights_sha256()
+
+
 def test_shipped_base_policies_load() -> None:
     suboptimal = load_base_policy("paper", "suboptimal")
     assert (suboptimal.encoder_name, suboptimal.layout_name, suboptimal.obs_dim) == (

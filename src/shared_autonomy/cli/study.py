@@ -42,7 +42,8 @@ def add_parser(commands: Any) -> None:
         "--steps",
         choices=("all", "none"),
         default="all",
-        help="store every protocol step (all, default) or only episode metrics and updates",
+        help="store every protocol step and checkpoint (all, default) or only episode metrics "
+        "and updates, a run at a time when it ends (none)",
     )
     parser.add_argument("--no-analysis", action="store_true", help="skip the analysis")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")

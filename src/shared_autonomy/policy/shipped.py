@@ -9,7 +9,6 @@ that ships none gets one made once by the shipped recipe and cached
 
 from __future__ import annotations
 
-import copy
 import functools
 import hashlib
 import os
@@ -74,7 +73,7 @@ def load_cached(path: Path) -> Policy:
     run of a study starts from the same π0, and a copy costs a fifth of a read). A file
     changed since (another size or modification time) is read again."""
     stat = path.stat()
-    return copy.deepcopy(_read(str(path.resolve()), stat.st_mtime_ns, stat.st_size))
+    return _read(str(path.resolve()), stat.st_mtime_ns, stat.st_size).copy()
 
 
 @functools.lru_cache(maxsize=8)

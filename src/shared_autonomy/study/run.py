@@ -107,9 +107,9 @@ def execute_run(
     """Run (or resume) one participant × experiment, writing every step to the database.
 
     A run without step records (``spec.record_steps`` False, a simulated participant) is
-    stored whole at its end, in one transaction with only its last checkpoint (after the
-    episode, before the questionnaire): interrupted, it replays from its start (or from the
-    last checkpoint an earlier ``--steps all`` left), to the same figures.
+    stored whole when its last episode ends, in one transaction, with one checkpoint (the
+    state after that episode): interrupted, it replays from its start (or from the last
+    checkpoint an earlier ``--steps all`` left) to the same figures.
 
     Args:
         on_episode: called with the LH step after each episode is stored (played, for a
