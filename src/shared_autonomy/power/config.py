@@ -50,9 +50,10 @@ class PowerConfig:
     """Post-hoc pairs, as ``analyze --pairs``: each experiment vs the reference, or all."""
     alpha: float = 0.05
     keep_databases: bool = False
-    """Keep each replicate's study database once its record is written (about 230 MB for the
-    default protocol, mostly the per-episode checkpoints); by default it is removed: the
-    record holds what the power needs and its seed remakes the study."""
+    """Keep each replicate's study database once its record is written (for the default
+    protocol about 24 MB with ``steps="none"``, 270 MB with every step and checkpoint); by
+    default it is removed: the record holds what the power needs and its seed remakes the
+    study."""
 
     def __post_init__(self) -> None:
         counts = self.participants
