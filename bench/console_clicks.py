@@ -87,13 +87,14 @@ def choose(state: dict[str, Any]) -> str:
 def _goal(world: dict[str, Any]) -> tuple[int, int]:
     r, t = world["cell"]
     if world["carried"] >= world["capacity"] or not world["remaining"]:
-        return tuple(world["storage"])  # type: ignore[return-value]
-    return min((tuple(c) for c in world["remaining"]), key=lambda c: abs(c[0] - r) + abs(c[1] - t))  # type: ignore[return-value]
+        return (int(world["storage"][0]), int(world["storage"][1]))
+    cells = [(int(c[0]), int(c[1])) for c in world["remaining"]]
+    return min(cells, key=lambda c: abs(c[0] - r) + abs(c[1] - t))
 
 
 def _approaches(world: dict[str, Any], action: int, goal: tuple[int, int]) -> bool:
     (r, t), (dr, dt) = world["cell"], DELTAS[action]
-    return abs(r + dr - goal[0]) + abs(t + dt - goal[1]) < abs(r - goal[0]) + abs(t - goal[1])
+    return bool(abs(r + dr - goal[0]) + abs(t + dt - goal[1]) < abs(r - goal[0]) + abs(t - goal[1]))
 
 
 def study(episodes: int) -> StudyConfig:

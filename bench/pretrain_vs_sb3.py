@@ -60,7 +60,7 @@ def run_sb3(algo: str, seed: int, budget: int) -> tuple[float, int, bool]:
 
     threshold = SOLVED * optimal_return("paper")
 
-    class Solved(BaseCallback):  # type: ignore[misc]
+    class Solved(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
             self.eval_s = 0.0
@@ -77,6 +77,7 @@ def run_sb3(algo: str, seed: int, budget: int) -> tuple[float, int, bool]:
             self.eval_s += time.perf_counter() - start
 
     env: Any = FellerBuncherEnv(random_start=True)
+    model: PPO | MaskablePPO
     if algo == "PPO":
         model = PPO("MlpPolicy", NoopOnInvalidAction(env), seed=seed, device="cpu", verbose=0)
     else:

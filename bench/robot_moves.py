@@ -15,6 +15,7 @@ Target: real-time factor ≥ 10 without rendering.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import time
 from collections import defaultdict
@@ -51,11 +52,11 @@ def play(robot: CellBackend, layout: str, undo_every: int) -> list[tuple[str, Mo
         _, _, terminated, truncated, info = env.step(int(greedy_actions(env.tables, env.state)[0]))
         after = info["cell"]
         kind = "move (arc, O1)" if before[0] == after[0] else "move (radial)"
-        timed(kind, lambda a=before, b=after: robot.move(a, b))
+        timed(kind, functools.partial(robot.move, before, after))
         if info["grabbed"]:
-            timed("grab (O2)", lambda b=after: robot.grab(b))
+            timed("grab (O2)", functools.partial(robot.grab, after))
         if info["unloaded"]:
-            timed("release (O2)", lambda b=after: robot.release(b))
+            timed("release (O2)", functools.partial(robot.release, after))
         moves += 1
         if moves % undo_every == 0 and not (terminated or truncated):
             timed("undo", robot.undo)

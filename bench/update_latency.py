@@ -29,12 +29,14 @@ from shared_autonomy.buffer import BufferConfig, SharedRolloutBuffer
 from shared_autonomy.env import FellerBuncherEnv
 from shared_autonomy.env.greedy import greedy_actions
 from shared_autonomy.policy import Policy
-from shared_autonomy.sppo import SharedPPO, SPPOConfig
+from shared_autonomy.sppo import SharedPPO, SPPOConfig, UpdateStats
 from shared_autonomy.sppo.samples import update_samples
 from shared_autonomy.transitions import Source, Transition
 
 
-def make_episode(policy: Policy, n_steps: int, rng: np.random.Generator, lh_step: int) -> list:
+def make_episode(
+    policy: Policy, n_steps: int, rng: np.random.Generator, lh_step: int
+) -> list[Transition]:
     """A protocol-like episode: rated autonomy steps, an override now and then, human
     actions."""
     env = FellerBuncherEnv(random_start=True)
@@ -102,7 +104,7 @@ def make_episode(policy: Policy, n_steps: int, rng: np.random.Generator, lh_step
     return out[:n_steps]
 
 
-def build_case(retained: int, seed: int) -> tuple[Policy, SharedRolloutBuffer, list]:
+def build_case(retained: int, seed: int) -> tuple[Policy, SharedRolloutBuffer, list[Transition]]:
     rng = np.random.default_rng(seed)
     policy = Policy(obs_dim=47, seed=seed)
     # Room for ``retained`` samples, none ageing out: the priorities still differ (by the
@@ -116,7 +118,9 @@ def build_case(retained: int, seed: int) -> tuple[Policy, SharedRolloutBuffer, l
     return policy, buffer, make_episode(policy, 30, rng, episode)
 
 
-def run_ours(policy: Policy, buffer: SharedRolloutBuffer, episode: list, config: SPPOConfig):
+def run_ours(
+    policy: Policy, buffer: SharedRolloutBuffer, episode: list[Transition], config: SPPOConfig
+) -> tuple[float, UpdateStats]:
     trial_policy = policy.copy()
     trial_buffer = SharedRolloutBuffer(buffer.config)
     trial_buffer.retained = [replace(item) for item in buffer.retained]  # commit ages copies
@@ -126,7 +130,11 @@ def run_ours(policy: Policy, buffer: SharedRolloutBuffer, episode: list, config:
 
 
 def run_torch(
-    policy: Policy, buffer: SharedRolloutBuffer, episode: list, config: SPPOConfig, epochs: int
+    policy: Policy,
+    buffer: SharedRolloutBuffer,
+    episode: list[Transition],
+    config: SPPOConfig,
+    epochs: int,
 ) -> float:
     """The same minibatch steps with torch autograd + torch.optim.Adam, for comparison."""
     ppo = SharedPPO(config)
@@ -166,7 +174,7 @@ def run_torch(
                 - config.entropy_coef * entropy.mean()
             )
             optimiser.zero_grad()
-            loss.backward()
+            loss.backward()  # type: ignore[no-untyped-call]
             torch.nn.utils.clip_grad_norm_(trial.net.parameters(), config.max_grad_norm)
             optimiser.step()
     trial.refresh()
