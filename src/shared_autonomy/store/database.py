@@ -372,7 +372,8 @@ class StudyStore:
         return episode_id
 
     def last_state(self, run_id: int) -> tuple[int, bytes] | None:
-        """``(lh_step, state)`` of the run's last complete episode, or ``None``; ``state`` is
+        """``(lh_step, state)`` of the run's last complete episode with a checkpoint (every
+        episode has one, but with ``--steps none`` only a run's last), or ``None``; ``state`` is
         the stored bytes, read by :meth:`RunState.from_bytes
         <shared_autonomy.store.checkpoint.RunState.from_bytes>` (which refuses a pickle)."""
         with self.session() as s:

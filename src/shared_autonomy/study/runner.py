@@ -11,7 +11,9 @@ Every random draw derives from ``(study seed, participant, experiment, episode)`
 episode (policy, shared PPO and buffer, stored as data by
 :class:`~shared_autonomy.store.checkpoint.RunState`), so rerunning the same command on the
 same database after a crash ends with the same metrics, updates and checkpoints as an
-uninterrupted run; a half-written episode is deleted and replayed.
+uninterrupted run; a half-written episode is deleted and replayed. With ``steps="none"`` a
+run is stored whole when it ends (one checkpoint, after its last episode), so an unfinished run
+is replayed from its start.
 """
 
 from __future__ import annotations
