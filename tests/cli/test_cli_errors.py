@@ -26,14 +26,43 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize(("args", "message"), CASES, ids=[m for _, m in CASES])
-def test_bad_input_exits_2_naming_the_argument(
-    args: list[str], message: str, tmp_path: Path
-) -> None:
+def _argv(args: list[str], tmp_path: Path) -> tuple[list[str], Path]:
     out = tmp_path / "out"
     argv = [a.format(tmp=tmp_path) for a in args]
     if argv[0] in ("study", "power"):
         argv += ["--out", str(out), "--quiet"]
+    return argv, out
+
+
+def _nothing_created(out: Path, tmp_path: Path) -> bool:
+    return not out.exists() and not (tmp_path / "none.sqlite").exists()
+
+
+@pytest.mark.parametrize(("args", "message"), CASES, ids=[m for _, m in CASES])
+def test_bad_input_exits_2_naming_the_argument(
+    args: list[str],
+    message: str,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """Through :func:`shared_autonomy.cli.main`, the function the console script calls (one
+    case goes through a real process below: each costs the package's imports)."""
+    from shared_autonomy.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    argv, out = _argv(args, tmp_path)
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert message in err
+    assert "Traceback" not in err
+    assert _nothing_created(out, tmp_path)
+
+
+def test_bad_input_on_the_real_command_line_exits_2_without_a_traceback(tmp_path: Path) -> None:
+    args, message = CASES[6]  # power --participants 1,10
+    argv, out = _argv(args, tmp_path)
     result = subprocess.run(
         [sys.executable, "-m", "shared_autonomy", *argv],
         capture_output=True,
@@ -45,7 +74,7 @@ def test_bad_input_exits_2_naming_the_argument(
     assert result.returncode == 2, result.stderr
     assert message in result.stderr
     assert "Traceback" not in result.stderr
-    assert not out.exists() and not (tmp_path / "none.sqlite").exists()
+    assert _nothing_created(out, tmp_path)
 
 
 def test_bench_lists_and_runs_a_benchmark() -> None:
