@@ -104,7 +104,12 @@ class Process:
         raise AssertionError(f"no line starting {prefix!r} in {timeout} s: {self.lines}")
 
     def wait(self, timeout: float = 60.0) -> int:
-        code = self.process.wait(timeout)
+        try:
+            code = self.process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            raise AssertionError(
+                f"still running {timeout} s later; it printed: {self.lines}"
+            ) from None
         self._reader.join(5)
         return code
 
