@@ -286,7 +286,9 @@ def test_the_mujoco_arm_executes_the_commands_and_publishes_its_joints(
         np.testing.assert_allclose(got, expected, atol=1e-9)
         assert sent.header.frame_id == "base_link"
         arm.process.send_signal(signal.SIGINT)  # Ctrl-C
-        assert arm.wait(30) == 0
+        # A clean exit is the contract, not its speed: on a loaded 2-core machine (a fresh
+        # clone's suite) the MuJoCo arm has taken over 30 s to wind down.
+        assert arm.wait(90) == 0
         assert arm.lines[-1] == "ros-arm: stopped after 3 commands"  # home, move, undo
     finally:
         robot.close()
