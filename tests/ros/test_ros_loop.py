@@ -278,16 +278,21 @@ def test_the_mujoco_arm_executes_the_commands_and_publishes_its_joints(
         assert moved.reached and moved.cell == (1, 0) and moved.duration_s > 0
         time.sleep(0.5)
         assert not np.allclose(np.array(joints[-1].position), first)  # the arm moved
+        published = len(joints)
         back = robot.undo()
         assert back.cell == (0, 0) and robot.cell == (0, 0)
+        deadline = time.monotonic() + 30
+        while len(joints) == published:  # the arm's last act for a command: its joints
+            assert time.monotonic() < deadline, "no JointState after the undo"
+            time.sleep(0.05)
         sent = poses[-2]  # the move's target: ring 1, sector 0 at travel height
         expected, _ = target_pose(CellPoses(robot.layout), "move", (1, 0), False)
         got = [sent.pose.position.x, sent.pose.position.y, sent.pose.position.z]
         np.testing.assert_allclose(got, expected, atol=1e-9)
         assert sent.header.frame_id == "base_link"
         arm.process.send_signal(signal.SIGINT)  # Ctrl-C
-        # A clean exit is the contract, not its speed: on a loaded 2-core machine (a fresh
-        # clone's suite) the MuJoCo arm has taken over 30 s to wind down.
+        # Ctrl-C once the arm is idle (see above). In three fresh clones' suites the MuJoCo arm,
+        # interrupted right after its arrival message, never exited; the cause is not known.
         assert arm.wait(90) == 0
         assert arm.lines[-1] == "ros-arm: stopped after 3 commands"  # home, move, undo
     finally:
