@@ -8,7 +8,11 @@ vocabulary renamed the metrics ``overrides`` → ``override_rate`` and ``overrid
 → ``override_rate_per_length`` (keys, CSV cells and the figure's file name), once a check had
 shown the new files equal to the old ones with those names replaced, every value
 byte-identical; and once more when issue 15 added ``"decision_times": []``, ``"workload": []`` and
-``"order_effects": {}`` to ``stats.json``, every other key and file unchanged.
+``"order_effects": {}`` to ``stats.json``, every other key and file unchanged; and once more
+when issue 17 computed the ANOVAs, the t-tests and Holm's correction in numpy instead of
+pingouin, once a check had shown every number of the new files within 3e-13 (relative) of the
+old one and every other cell, key and file identical (the tests of
+``tests/analysis/test_anova_reference.py`` hold the new code to pingouin itself).
 """
 
 from __future__ import annotations

@@ -1,14 +1,22 @@
-"""The tests on the objective metrics (paper §6.3, §7.2), with pingouin.
+"""The tests on the objective metrics (paper §6.3, §7.2), in numpy and scipy.
 
 - :func:`rm_anova`: one-way repeated-measures ANOVA with the experiment as the within-subject
-  factor (``pingouin.rm_anova``: F, degrees of freedom, uncorrected and Greenhouse–Geisser
-  corrected p);
-- :func:`posthoc`: paired t-tests (``pingouin.ttest``) for chosen pairs, Holm-corrected across
-  the testable ones (``pingouin.multicomp``);
+  factor (F, degrees of freedom, uncorrected and Greenhouse–Geisser corrected p);
+- :func:`posthoc`: paired t-tests for chosen pairs, Holm-corrected across the testable ones;
 - :func:`interaction_anova`: beyond the paper, the experiment × LH-step interaction (two-way
   repeated-measures ANOVA), which asks H2 directly.
 
-A constant metric or a pair without variance is reported as not testable instead of failing.
+The formulas are pingouin's (``rm_anova``, ``rm_anova2``, ``ttest``, ``multicomp``), which
+this module used until a power analysis ran them some 13,000 times: on the tables of a study
+they cost more in pandas than in arithmetic. The test suite holds them to pingouin and
+statsmodels' ``AnovaRM`` on the same tables (``tests/analysis/test_anova_reference.py``).
+A constant metric, a pair without variance, or a table without within-subject error variance
+is reported as not testable instead of failing.
+
+>>> wide = pd.DataFrame({"A": [1.0, 2.0, 3.0], "B": [2.0, 2.5, 4.5], "C": [3.0, 4.0, 4.0]})
+>>> result = rm_anova(wide)
+>>> (result.df1, result.df2), round(result.F, 4), round(result.p, 4), round(result.p_gg, 4)
+((2, 4), 7.6, 0.0434, 0.1053)
 """
 
 from __future__ import annotations
@@ -20,25 +28,51 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from scipy import stats as scipy_stats
 
 from shared_autonomy.analysis.config import pair_key
-from shared_autonomy.analysis.numeric import complete_cases, finite, is_constant, pingouin, quiet
+from shared_autonomy.analysis.numeric import complete_cases, finite, is_constant
 from shared_autonomy.analysis.results import AnovaResult, InteractionResult, PairTest
+
+Array = np.ndarray[Any, Any]
 
 
 def _untestable_anova(n: int, k: int, note: str) -> AnovaResult:
     return AnovaResult(None, k - 1, (k - 1) * (n - 1), None, None, None, n, False, note)
 
 
-def _long_frame(wide: pd.DataFrame) -> pd.DataFrame:
-    n, k = wide.shape
-    return pd.DataFrame(
-        {
-            "participant": np.repeat(np.asarray(wide.index, dtype=str), k),
-            "experiment": np.tile(np.asarray(wide.columns, dtype=str), n),
-            "value": wide.to_numpy(dtype=float).ravel(),
-        }
-    )
+def _no_error_variance(ss_error: float, values: Array) -> bool:
+    """Whether the residuals are zero up to rounding at the values' scale (the rule of
+    :func:`~.numeric.is_constant`): F is then undefined."""
+    scale = max(1.0, float(np.max(np.abs(values))))
+    return not ss_error > (1e-12 * scale) ** 2 * values.size
+
+
+def _gg_epsilon(values: Array, projection: Array) -> float:
+    """Greenhouse–Geisser ε of the contrasts ``projection`` spans (an orthogonal projector
+    onto them, of rank ``d``): ``tr(D)² / (d · tr(D²))`` with ``D = P S P``, ``S`` the
+    covariance of the columns; 1 when ``d ≤ 1``."""
+    d = round(float(np.trace(projection)))
+    if d <= 1:
+        return 1.0
+    centred = projection @ np.cov(values, rowvar=False) @ projection
+    square = float(np.sum(centred * centred))
+    if square == 0.0:
+        return 1.0
+    return min(float(np.trace(centred)) ** 2 / (d * square), 1.0)
+
+
+def _centring(k: int) -> Array:
+    """The projector onto the contrasts of ``k`` levels (``I − J/k``)."""
+    projector: Array = np.eye(k) - np.full((k, k), 1.0 / k)
+    return projector
+
+
+def _f_test(f_value: float, df1: int, df2: int, eps: float) -> tuple[float | None, float | None]:
+    """Uncorrected and Greenhouse–Geisser corrected p of ``F(df1, df2)``."""
+    p = finite(scipy_stats.f.sf(f_value, df1, df2))
+    p_gg = finite(scipy_stats.f.sf(f_value, max(df1 * eps, 1.0), max(df2 * eps, 1.0)))
+    return p, p_gg
 
 
 def rm_anova(wide: pd.DataFrame) -> AnovaResult:
@@ -59,39 +93,30 @@ def rm_anova(wide: pd.DataFrame) -> AnovaResult:
         return _untestable_anova(
             n, k, f"the metric is constant ({values.flat[0]:g}) in every cell: no variance"
         )
-    with quiet():
-        table = pingouin().rm_anova(
-            data=_long_frame(wide),
-            dv="value",
-            within="experiment",
-            subject="participant",
-            correction=True,
-        )
-    row = table.iloc[0]
-    f_value = finite(row.get("F", math.nan))
-    if f_value is None:
+    grand = values.mean()
+    levels, subjects = values.mean(axis=0), values.mean(axis=1)
+    ss_effect = n * float(np.sum((levels - grand) ** 2))
+    ss_error = float(np.sum((values - levels - subjects[:, None] + grand) ** 2))
+    if _no_error_variance(ss_error, values):
         return _untestable_anova(
             n,
             k,
             "no within-subject error variance (each participant's values differ between "
             "experiments by the same amounts): F is undefined",
         )
-    p = finite(row["p_unc"])
-    p_gg = finite(row.get("p_GG_corr", p if p is not None else math.nan))
+    df1, df2 = k - 1, (k - 1) * (n - 1)
+    f_value = (ss_effect / df1) / (ss_error / df2)
+    eps = _gg_epsilon(values, _centring(k))
+    p, p_gg = _f_test(f_value, df1, df2, eps)
     return AnovaResult(
-        F=f_value,
-        df1=int(row["ddof1"]),
-        df2=int(row["ddof2"]),
-        p=p,
-        p_gg=p if k == 2 else p_gg,
-        eps=finite(row.get("eps", 1.0)),
-        n=n,
+        F=f_value, df1=df1, df2=df2, p=p, p_gg=p if k == 2 else p_gg, eps=eps, n=n,
         testable=True,
-    )
+    )  # fmt: skip
 
 
-def _paired_t(x: np.ndarray[Any, Any], y: np.ndarray[Any, Any], a: str, b: str) -> PairTest:
-    """The uncorrected paired t-test of one pair (``p_holm`` and ``significant`` unset)."""
+def _paired_t(x: Array, y: Array, a: str, b: str) -> PairTest:
+    """The uncorrected two-sided paired t-test of one pair (``p_holm`` and ``significant``
+    unset)."""
     base = PairTest(
         a, b, float(np.mean(x)), float(np.mean(y)), t=None, dof=len(x) - 1, p_unc=None,
         p_holm=None, significant=False, testable=False,
@@ -103,10 +128,26 @@ def _paired_t(x: np.ndarray[Any, Any], y: np.ndarray[Any, Any], a: str, b: str) 
         return replace(
             base, note=f"{a} − {b} is {diff[0]:g} for every participant: no variance to test"
         )
-    with quiet():
-        test = pingouin().ttest(x, y, paired=True).iloc[0]
-    t, dof, p_unc = float(test["T"]), int(test["dof"]), float(test["p_val"])
+    dof = len(diff) - 1
+    t = float(np.mean(diff) / (np.std(diff, ddof=1) / math.sqrt(len(diff))))
+    p_unc = float(min(2.0 * scipy_stats.t.sf(abs(t), dof), 1.0))
     return replace(base, t=t, dof=dof, p_unc=p_unc, testable=True)
+
+
+def holm(p_values: Sequence[float]) -> list[float]:
+    """Holm–Bonferroni adjusted p-values, in the order given.
+
+    >>> holm([0.04, 0.01, 0.03])
+    [0.06, 0.03, 0.06]
+    """
+    m = len(p_values)
+    order = sorted(range(m), key=lambda i: p_values[i])
+    adjusted = [0.0] * m
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min((m - rank) * p_values[i], 1.0))
+        adjusted[i] = running
+    return adjusted
 
 
 def posthoc(
@@ -123,11 +164,9 @@ def posthoc(
         for a, b in pairs
     }
     tested = [key for key, test in out.items() if test.testable]
-    if tested:
-        with quiet():
-            _, corrected = pingouin().multicomp([out[k].p_unc for k in tested], method="holm")
-        for key, p_holm in zip(tested, corrected, strict=True):
-            out[key] = replace(out[key], p_holm=float(p_holm), significant=bool(p_holm < alpha))
+    corrected = holm([out[k].p_unc or 0.0 for k in tested])
+    for key, p_holm in zip(tested, corrected, strict=True):
+        out[key] = replace(out[key], p_holm=p_holm, significant=bool(p_holm < alpha))
     return out
 
 
@@ -145,7 +184,7 @@ def interaction_anova(
     """
     rows = episodes[episodes["lh_step"].isin(list(lh_steps))]
     wide = rows.pivot_table(
-        index="participant", columns=["experiment", "lh_step"], values=metric, aggfunc="first"
+        index="participant", columns=["experiment", "lh_step"], values=metric, aggfunc="mean"
     )
     columns = pd.MultiIndex.from_product([list(experiments), list(lh_steps)])
     complete, excluded = complete_cases(wide.reindex(columns=columns), everyone)
@@ -157,38 +196,40 @@ def interaction_anova(
         )
 
     values = complete.to_numpy(dtype=float)
-    if len(complete) < 2:
-        return untestable(f"needs at least 2 participants with every cell (have {len(complete)})")
+    n, a, b = len(complete), len(experiments), len(steps)
+    if n < 2:
+        return untestable(f"needs at least 2 participants with every cell (have {n})")
     if values.size == 0 or not np.isfinite(values).any():
         return untestable("the metric has no values in these cells")
     if is_constant(values):
         return untestable(f"the metric is constant ({values.flat[0]:g}) in every cell: no variance")
-    keep = rows["participant"].isin(set(complete.index)) & rows["experiment"].isin(
-        list(experiments)
-    )
-    long = rows[keep].rename(columns={metric: "value"})
-    with quiet():
-        table = pingouin().rm_anova(
-            data=long[["participant", "experiment", "lh_step", "value"]],
-            dv="value",
-            within=["experiment", "lh_step"],
-            subject="participant",
-            correction=True,
-        )
-    row = table.iloc[-1]
-    f_value = finite(row.get("F", math.nan))
-    if f_value is None:
+    if a < 2 or b < 2:
+        return untestable(f"needs at least 2 experiments and 2 LH steps (have {a} and {b})")
+    cube = values.reshape(n, a, b)
+    grand = cube.mean()
+    by_a, by_b, by_ab = cube.mean(axis=(0, 2)), cube.mean(axis=(0, 1)), cube.mean(axis=0)
+    by_s, by_as, by_bs = cube.mean(axis=(1, 2)), cube.mean(axis=2), cube.mean(axis=1)
+    effect = by_ab - by_a[:, None] - by_b[None, :] + grand
+    residual = (
+        cube - by_as[:, :, None] - by_bs[:, None, :] - by_ab[None] + by_s[:, None, None]
+        + by_a[None, :, None] + by_b[None, None, :] - grand
+    )  # fmt: skip
+    ss_effect = n * float(np.sum(effect**2))
+    ss_error = float(np.sum(residual**2))
+    if _no_error_variance(ss_error, values):
         return untestable("no within-subject error variance for the interaction: F is undefined")
-    p = finite(row["p_unc"])
-    p_gg = finite(row["p_GG_corr"]) if "p_GG_corr" in row.index else p
+    df1, df2 = (a - 1) * (b - 1), (a - 1) * (b - 1) * (n - 1)
+    f_value = (ss_effect / df1) / (ss_error / df2)
+    eps = _gg_epsilon(values, np.kron(_centring(a), _centring(b)))
+    p, p_gg = _f_test(f_value, df1, df2, eps)
     return InteractionResult(
         lh_steps=steps,
         F=f_value,
-        df1=int(row["ddof1"]),
-        df2=int(row["ddof2"]),
+        df1=df1,
+        df2=df2,
         p=p,
         p_gg=p if p_gg is None else p_gg,
-        n=len(complete),
+        n=n,
         excluded=excluded,
         testable=True,
     )

@@ -55,10 +55,11 @@ def complete_cases(
 ) -> tuple[pd.DataFrame, tuple[Exclusion, ...]]:
     """Rows of ``wide`` without a missing cell, and who was left out for lacking which cells."""
     wide = wide.reindex(list(everyone))
-    missing = wide.isna()
+    missing: np.ndarray[Any, np.dtype[np.bool_]] = wide.isna().to_numpy()
+    lacking: np.ndarray[Any, np.dtype[np.bool_]] = np.any(missing, axis=1)
     excluded = tuple(
-        Exclusion(str(p), tuple(str(c) for c in wide.columns[missing.loc[p]]))
-        for p in wide.index
-        if missing.loc[p].any()
+        Exclusion(str(p), tuple(str(c) for c in wide.columns[missing[row]]))
+        for row, p in enumerate(wide.index)
+        if lacking[row]
     )
-    return wide.dropna(), excluded
+    return (wide.loc[~lacking] if lacking.any() else wide), excluded

@@ -65,7 +65,7 @@ def cell_table(
 
 def episode_participants(data: StudyData) -> list[str]:
     """Participants with at least one episode, in natural order."""
-    ids = set(data.episodes["participant"])
+    ids = set(data.episodes["participant"].unique())
     return [p for p in data.participants if p in ids]
 
 
