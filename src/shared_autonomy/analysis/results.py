@@ -1,6 +1,6 @@
 """The statistics as typed records: what :func:`~.stats.compute_stats` returns.
 
-Each test's result is a frozen dataclass whose fields are the numbers pingouin gives (None
+Each test's result is a frozen dataclass whose fields are the numbers pingouin's tests give (None
 where a value is undefined, with ``testable`` False and a ``note`` saying why). Nothing here
 is JSON: :mod:`~shared_autonomy.analysis.stats_json` turns the records into ``stats.json``
 (its keys are these fields, in this order).
@@ -30,7 +30,7 @@ class Exclusion:
 
 @dataclass(frozen=True)
 class AnovaResult:
-    """One-way repeated-measures ANOVA across the experiments (pingouin ``rm_anova``)."""
+    """One-way repeated-measures ANOVA across the experiments (as pingouin's ``rm_anova``)."""
 
     F: float | None
     df1: int
