@@ -107,8 +107,8 @@ class StudyData:
     @property
     def participants(self) -> tuple[str, ...]:
         """Participant ids in natural order."""
-        ids = {str(p) for p in self.episodes["participant"]}
-        ids.update(str(p) for p in self.questionnaire["participant"])
+        ids = {str(p) for p in self.episodes["participant"].unique()}
+        ids.update(str(p) for p in self.questionnaire["participant"].unique())
         return tuple(sorted(ids, key=natural_key))
 
     @property
@@ -120,7 +120,7 @@ class StudyData:
     @property
     def lh_steps(self) -> tuple[int, ...]:
         """The LH steps present in the episodes, ascending."""
-        return tuple(sorted({int(s) for s in self.episodes["lh_step"]}))
+        return tuple(sorted({int(s) for s in self.episodes["lh_step"].unique()}))
 
     @classmethod
     def from_frames(
