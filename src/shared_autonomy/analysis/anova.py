@@ -7,9 +7,10 @@
   repeated-measures ANOVA), which asks H2 directly.
 
 The formulas are pingouin's (``rm_anova``, ``rm_anova2``, ``ttest``, ``multicomp``), which
-this module used until a power analysis ran them some 13,000 times: on the tables of a study
-they cost more in pandas than in arithmetic. The test suite holds them to pingouin and
-statsmodels' ``AnovaRM`` on the same tables (``tests/analysis/test_anova_reference.py``).
+this module called until issue 17: the issue's power analysis (20 replicates) runs them about
+4,600 times, and on a study's small tables pingouin's pandas work cost far more than the
+arithmetic. The test suite holds them to pingouin and statsmodels' ``AnovaRM`` on the same
+tables (``tests/analysis/test_anova_reference.py``).
 A constant metric, a pair without variance, or a table without within-subject error variance
 is reported as not testable instead of failing.
 
