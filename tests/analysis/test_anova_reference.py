@@ -128,12 +128,14 @@ def test_an_additive_table_has_no_error_variance(values: dict[str, list[float]])
     assert "no within-subject error variance" in result.note
 
 
-def test_two_participants_and_five_experiments_are_tested() -> None:
-    # pingouin 0.7 divides by zero here (in Mauchly's test, which the ANOVA never needed).
-    wide = table(2, 5, 3)
+@pytest.mark.parametrize("k", [3, 5])
+def test_two_participants_are_tested(k: int) -> None:
+    # With 3 experiments pingouin 0.7 divides by zero (in Mauchly's test, which the ANOVA
+    # never needed).
+    wide = table(2, k, 3)
     result = rm_anova(wide)
     reference = AnovaRM(long(wide), "value", "participant", within=["experiment"]).fit()
     row = reference.anova_table.loc["experiment"]
-    assert result.testable and (result.df1, result.df2) == (4, 4)
+    assert result.testable and (result.df1, result.df2) == (k - 1, k - 1)
     assert pytest.approx(row["F Value"], rel=1e-10) == result.F
     assert result.p == pytest.approx(row["Pr > F"], rel=1e-10)
