@@ -4,8 +4,6 @@ has (2–5 experiments, 2–24 participants, 2–3 LH steps), with ties and skew
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 import pandas as pd
 import pingouin
@@ -13,6 +11,7 @@ import pytest
 from statsmodels.stats.anova import AnovaRM
 
 from shared_autonomy.analysis.anova import holm, interaction_anova, posthoc, rm_anova
+from shared_autonomy.analysis.numeric import quiet
 
 SHAPES = [(3, 3), (3, 2), (5, 3), (10, 5), (24, 5), (7, 4)]
 
@@ -32,8 +31,7 @@ def table(n: int, k: int, seed: int) -> pd.DataFrame:
 
 
 def quiet_pingouin(function: str, **kwargs: object) -> pd.DataFrame:
-    with warnings.catch_warnings(), np.errstate(all="ignore"):
-        warnings.simplefilter("ignore")
+    with quiet():
         return getattr(pingouin, function)(**kwargs)  # type: ignore[no-any-return]
 
 
