@@ -62,4 +62,4 @@ def complete_cases(
         for row, p in enumerate(wide.index)
         if lacking[row]
     )
-    return (wide.loc[~lacking] if lacking.any() else wide), excluded
+    return wide.loc[~lacking], excluded
