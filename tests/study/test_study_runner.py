@@ -274,13 +274,15 @@ def test_a_different_study_on_the_same_database_is_refused(
         run_study(small(policy_path, seed=1), serial_db)
 
 
-def _rows(db: str, table: str) -> int:
-    """Rows in ``table`` of a SQLite file another process is writing (0 before it exists)."""
+def _rows(db: str, table: str, where: str = "1") -> int:
+    """Rows in ``table`` (those ``where`` holds) of a SQLite file another process is writing
+    (0 before it exists)."""
     if not Path(db).is_file():
         return 0
     try:
         with closing(sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=1.0)) as con:
-            return int(con.execute(f'SELECT count(*) FROM "{table}"').fetchone()[0])
+            query = f'SELECT count(*) FROM "{table}" WHERE {where}'
+            return int(con.execute(query).fetchone()[0])
     except sqlite3.OperationalError:  # the schema is not there yet
         return 0
 
@@ -327,6 +329,45 @@ def test_sigkill_at_random_points_then_resume_equals_uninterrupted(
     final = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
     assert final.returncode == 0, final.stderr
     assert kills >= 2, kills
+    assert_same_study(db, serial_db)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_ctrl_c_stops_the_study_where_it_is_and_the_rerun_finishes_it(
+    serial_db: str, policy_path: str, tmp_path: Path, workers: int
+) -> None:
+    """Ctrl-C at a terminal (SIGINT to the whole process group) with the progress bars drawn:
+    the study stops, says how many episodes are stored and exits 130, without a traceback;
+    the same command again finishes it as if it had never stopped. (It used to play on to
+    the study's end, or with ``--workers`` every run not yet started, before a traceback.)"""
+    db = str(tmp_path / "interrupted.sqlite")
+    command = [
+        sys.executable, "-m", "shared_autonomy", "study", "--participants", "2",
+        "--episodes", "3", "--experiments", "1,5", "--policy", policy_path, "--db", db,
+        "--out", str(tmp_path), "--no-analysis", "--workers", str(workers),
+    ]  # fmt: skip
+    complete = "status = 'complete'"
+    process = subprocess.Popen(
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group, as a terminal's foreground job
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    deadline = time.monotonic() + 300
+    while process.poll() is None and _rows(db, "episode", complete) < 1:
+        assert time.monotonic() < deadline, "no episode was stored in 300 s"
+        time.sleep(0.005)
+    os.killpg(process.pid, signal.SIGINT)
+    stdout, stderr = process.communicate(timeout=300)
+    assert process.returncode == 130, stderr
+    assert "Traceback" not in stderr, stderr
+    stored = _rows(db, "episode", complete)
+    assert 1 <= stored < 12  # it stopped: every run had episodes to go when the signal came
+    assert f"interrupted: {stored} episodes are stored in {db}; rerun the same command" in stdout
+    again = subprocess.run([*command, "--quiet"], capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
     assert_same_study(db, serial_db)
 
 

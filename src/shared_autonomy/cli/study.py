@@ -98,15 +98,22 @@ def run(args: argparse.Namespace) -> int:
     )
     print(f"database: {db}  (rerun with --db {db} to resume)")
     bars = None if args.quiet else _progress
-    outcome = run_study(
-        config,
-        db,
-        workers=args.workers,
-        backend=args.backend,
-        ray_address=args.ray_address,
-        progress=bars,
-        steps=args.steps,
-    )
+    try:
+        outcome = run_study(
+            config,
+            db,
+            workers=args.workers,
+            backend=args.backend,
+            ray_address=args.ray_address,
+            progress=bars,
+            steps=args.steps,
+        )
+    except KeyboardInterrupt:
+        print(
+            f"interrupted: {_stored_episodes(db)} episodes are stored in {db}; rerun the same "
+            "command to resume"
+        )
+        return 130
     resumed = [s for s in outcome.runs if s.resumed_from is not None or s.replayed]
     print(f"done in {outcome.wall_s:.1f} s: {len(outcome.runs)} runs", end="")
     print(f" ({len(resumed)} resumed)" if resumed else "")
@@ -119,6 +126,24 @@ def run(args: argparse.Namespace) -> int:
     print(f"report: {report_dir / 'report.html'}")
     print(f"tables: {report_dir / 'tables.md'}  statistics: {report_dir / 'stats.json'}")
     return 0
+
+
+def _stored_episodes(db: str) -> int:
+    """Complete episodes in the study database ``db`` (0 if it holds no study yet)."""
+    from sqlalchemy import func, select
+
+    from shared_autonomy.store import StudyStore, schema
+
+    try:
+        store = StudyStore(db, create=False)
+    except ConfigError:
+        return 0
+    try:
+        with store.session() as s:
+            complete = schema.Episode.status == "complete"
+            return int(s.scalar(select(func.count()).where(complete)) or 0)
+    finally:
+        store.close()
 
 
 def _progress(store: Any, specs: Sequence[RunSpec], done: Callable[[], bool]) -> None:

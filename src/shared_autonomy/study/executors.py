@@ -3,8 +3,9 @@ Ray tasks; each may draw progress bars by polling the database meanwhile."""
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from multiprocessing import get_context
 from typing import Any
@@ -57,14 +58,19 @@ def run_serial(
     progress: Progress | None,
 ) -> list[RunSummary]:
     # The runs write through the study's open store (opening one per run cost more than a
-    # short run's episodes).
+    # short run's episodes), in this thread: Ctrl-C lands here and stops the run in flight
+    # at once (its half-played episode is replayed on resume).
     if progress is None:
         return [execute_run(spec, store=store) for spec in specs]
-    # Runs go in a thread so that the progress bars can poll the database meanwhile.
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        future = pool.submit(lambda: [execute_run(spec, store=store) for spec in specs])
-        progress(store, specs, future.done)
-        return future.result()
+    # The progress bars poll the database from another thread meanwhile.
+    finished = threading.Event()
+    bars = threading.Thread(target=progress, args=(store, specs, finished.is_set), daemon=True)
+    bars.start()
+    try:
+        return [execute_run(spec, store=store) for spec in specs]
+    finally:
+        finished.set()
+        bars.join()
 
 
 def run_pool(
@@ -73,11 +79,16 @@ def run_pool(
     store: StudyStore,
     progress: Progress | None,
 ) -> list[RunSummary]:
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
+    try:
         futures = [pool.submit(execute_run, spec) for spec in specs]
         if progress is not None:
             progress(store, specs, lambda: all(f.done() for f in futures))
         return [f.result() for f in as_completed(futures)]
+    finally:
+        # On Ctrl-C or a failed run, the runs not started are dropped (a rerun resumes them);
+        # the runs in flight end first (Ctrl-C at a terminal interrupts them too).
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def run_ray(
