@@ -147,3 +147,18 @@ def test_a_target_made_in_code_is_checked_too() -> None:
         Target("EXP-1", "task_return", 0.5)
     with pytest.raises(ConfigError, match=r"value 2\.0 must be a rate in \[0, 1\]"):
         Target("EXP-1", "override_rate", 2.0)
+
+
+def test_ctrl_c_during_a_search_says_so_and_writes_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import shared_autonomy.calibration as calibration
+
+    def interrupted(*args: object, **kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(calibration, "calibrate_to_targets", interrupted)
+    out = tmp_path / "population.toml"
+    assert main(["calibrate", "--out", str(out), "--quiet"]) == 130
+    assert f"interrupted: nothing was written to {out}" in capsys.readouterr().out
+    assert not out.exists()

@@ -109,3 +109,16 @@ def test_bench_lists_and_runs_a_benchmark() -> None:
         check=False,
     )
     assert bad.returncode == 2 and "benchmark 'nope' is unknown" in bad.stderr
+
+
+def test_ctrl_c_in_any_command_exits_130_with_a_line_not_a_traceback(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from shared_autonomy.cli import export, main
+
+    def interrupted(args: object) -> int:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(export, "run", interrupted)
+    assert main(["export", str(tmp_path / "study.sqlite"), "--out", str(tmp_path)]) == 130
+    assert capsys.readouterr().err == "shared-autonomy export: interrupted\n"

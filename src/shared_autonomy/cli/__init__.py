@@ -72,6 +72,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SharedAutonomyError as error:
         print(f"shared-autonomy {args.command}: error: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: the commands that keep work say what they kept
+        print(f"shared-autonomy {args.command}: interrupted", file=sys.stderr)
+        return 130
     return code
 
 

@@ -165,10 +165,14 @@ def _search(args: argparse.Namespace, settings: SearchConfig) -> int:
         + f" at LH step {settings.lh_step}: {settings.participants} participants x seeds "
         f"{','.join(map(str, settings.seeds))}, at most {settings.max_evaluations} evaluations"
     )
-    if args.quiet:
-        result = calibrate_to_targets(settings)
-    else:
-        result = _with_progress(settings, calibrate_to_targets)
+    try:
+        if args.quiet:
+            result = calibrate_to_targets(settings)
+        else:
+            result = _with_progress(settings, calibrate_to_targets)
+    except KeyboardInterrupt:
+        print(f"interrupted: nothing was written to {args.out}; a search starts anew when rerun")
+        return 130
     write_fragment(args.out, targets_header(result, command), result.population)
     print(f"best of {len(result.evaluations)} evaluations ({result.message}):")
     for target, simulated, residual in zip(
