@@ -122,3 +122,12 @@ def test_ctrl_c_in_any_command_exits_130_with_a_line_not_a_traceback(
     monkeypatch.setattr(export, "run", interrupted)
     assert main(["export", str(tmp_path / "study.sqlite"), "--out", str(tmp_path)]) == 130
     assert capsys.readouterr().err == "shared-autonomy export: interrupted\n"
+
+
+def test_the_command_line_loads_without_torch() -> None:
+    """``shared-autonomy --help`` (and a spawned worker, which imports the command line as its
+    main module before it can ignore Ctrl-C) need not import torch: each command imports its
+    own work when it runs."""
+    code = "import sys, shared_autonomy.cli; print('torch' in sys.modules)"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "False"

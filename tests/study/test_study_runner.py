@@ -420,6 +420,18 @@ class _Crash(Exception):
     """Stands for a crash (SIGKILL, power cut) in the middle of a run."""
 
 
+_RUNS_HERE = {"n": 0}
+
+
+def _failing_at_the_second_run(spec: Any, **kwargs: Any) -> Any:
+    """``execute_run``, failing at a process's second run (it pickles, by name, into the
+    spawned processes too, each with its own count)."""
+    _RUNS_HERE["n"] += 1
+    if _RUNS_HERE["n"] == 2:
+        raise _Crash
+    return execute_run(spec, **kwargs)
+
+
 @pytest.mark.parametrize("before", ["none", "all"])
 def test_steps_none_interrupted_mid_run_resumes_to_the_uninterrupted_study(
     serial_db: str, policy_path: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, before: str
@@ -449,6 +461,25 @@ def test_steps_none_interrupted_mid_run_resumes_to_the_uninterrupted_study(
 
 def test_two_workers_equal_serial(serial_db: str, policy_path: str, tmp_path: Path) -> None:
     db = str(tmp_path / "workers.sqlite")
+    run_study(small(policy_path), db, workers=2)
+    assert_same_study(db, serial_db)
+
+
+def test_a_run_failing_with_workers_stops_the_study_and_the_rerun_finishes_it(
+    serial_db: str, policy_path: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """With ``--workers 2`` this process runs runs beside the spawned one; when one of its
+    runs fails, no run starts after it, the spawned process is ended, the error reaches the
+    caller, and a rerun finishes the study as if nothing had failed."""
+    from shared_autonomy.study import executors
+
+    db = str(tmp_path / "failed.sqlite")
+    _RUNS_HERE["n"] = 0
+    monkeypatch.setattr(executors, "execute_run", _failing_at_the_second_run)
+    with pytest.raises(_Crash):
+        run_study(small(policy_path), db, workers=2)
+    monkeypatch.setattr(executors, "execute_run", execute_run)
+    assert StudyStore(db).counts()["episode"] < 12
     run_study(small(policy_path), db, workers=2)
     assert_same_study(db, serial_db)
 

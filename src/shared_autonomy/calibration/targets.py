@@ -36,9 +36,7 @@ from __future__ import annotations
 
 import tempfile
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +48,7 @@ from sqlalchemy import func, select
 from shared_autonomy.channels import EXPERIMENTS, get_experiment
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.operators.population import PopulationConfig
+from shared_autonomy.spawn import SpawnPool
 from shared_autonomy.store import schema
 from shared_autonomy.store.database import StudyStore
 from shared_autonomy.study.config import StudyConfig
@@ -349,7 +348,7 @@ def calibrate_to_targets(
     pool = None
     if settings.workers > 1 and len(settings.seeds) > 1:
         workers = min(settings.workers, len(settings.seeds))
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
+        pool = SpawnPool(workers)
     evaluations: list[Evaluation] = []
     seen: dict[PopulationConfig, Evaluation] = {}
 
@@ -399,7 +398,7 @@ def calibrate_to_targets(
         message = f"the budget of {settings.max_evaluations} distinct evaluations is spent"
     finally:
         if pool is not None:
-            pool.shutdown(cancel_futures=True)
+            pool.shutdown()
     best = min(evaluations, key=lambda e: (e.objective, e.index))
     return SearchResult(settings, best, tuple(evaluations), message)
 

@@ -4,19 +4,15 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from shared_autonomy.errors import ConfigError
-from shared_autonomy.pretrain import (
-    Evaluation,
-    OperatorModelConfig,
-    PretrainConfig,
-    optimal_agreement,
-    pretrain,
-)
+
+if TYPE_CHECKING:  # imported where used: torch is not needed to build the parser
+    from shared_autonomy.pretrain import Evaluation
 
 
 def add_parser(commands: Any) -> None:
@@ -85,6 +81,13 @@ def add_parser(commands: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from shared_autonomy.pretrain import (
+        OperatorModelConfig,
+        PretrainConfig,
+        optimal_agreement,
+        pretrain,
+    )
+
     if args.suboptimal:
         return _run_suboptimal(args)
     config = PretrainConfig(

@@ -12,9 +12,8 @@ from __future__ import annotations
 import csv
 import json
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +27,7 @@ from shared_autonomy.power.replicate import (
     write_atomically,
 )
 from shared_autonomy.power.summary import PowerResult, summarise
+from shared_autonomy.spawn import SpawnPool
 from shared_autonomy.study.executors import check_engine, ray_session
 
 Progress = Callable[[int, int], None]
@@ -127,8 +127,7 @@ def _run_pool(
     workers: int,
     finished: Callable[[ReplicateSpec, dict[str, Any]], None],
 ) -> None:
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
-    try:
+    with SpawnPool(workers) as pool:
         running: dict[Future[dict[str, Any]], ReplicateSpec] = {
             pool.submit(run_replicate, spec): spec for spec in specs
         }
@@ -136,8 +135,6 @@ def _run_pool(
             done, _ = wait(running, return_when=FIRST_COMPLETED)
             for future in done:
                 finished(running.pop(future), future.result())
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _run_ray(

@@ -1,16 +1,16 @@
-"""Where a study's runs execute: one after the other in this process, a local process pool, or
-Ray tasks; each may draw progress bars by polling the database meanwhile."""
+"""Where a study's runs execute: one after the other in this process, on this process and
+spawned ones, or as Ray tasks; each may draw progress bars by polling the database meanwhile."""
 
 from __future__ import annotations
 
 import threading
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Future, wait
 from contextlib import contextmanager
-from multiprocessing import get_context
 from typing import Any
 
 from shared_autonomy.errors import ConfigError, DependencyNotInstalled
+from shared_autonomy.spawn import SpawnPool
 from shared_autonomy.store.database import StudyStore
 from shared_autonomy.study.run import RunSpec, RunSummary, execute_run
 
@@ -57,20 +57,8 @@ def run_serial(
     store: StudyStore,
     progress: Progress | None,
 ) -> list[RunSummary]:
-    # The runs write through the study's open store (opening one per run cost more than a
-    # short run's episodes), in this thread: Ctrl-C lands here and stops the run in flight
-    # at once (its half-played episode is replayed on resume).
-    if progress is None:
-        return [execute_run(spec, store=store) for spec in specs]
-    # The progress bars poll the database from another thread meanwhile.
-    finished = threading.Event()
-    bars = threading.Thread(target=progress, args=(store, specs, finished.is_set), daemon=True)
-    bars.start()
-    try:
-        return [execute_run(spec, store=store) for spec in specs]
-    finally:
-        finished.set()
-        bars.join()
+    """The runs one after the other in this process."""
+    return run_pool(specs, 1, store, progress)
 
 
 def run_pool(
@@ -79,16 +67,102 @@ def run_pool(
     store: StudyStore,
     progress: Progress | None,
 ) -> list[RunSummary]:
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
+    """The runs on ``workers`` processes: this one and ``workers − 1`` spawned ones, each
+    taking the next run not started.
+
+    This process runs from the start, while the spawned ones import and load the compiled
+    kernels (some 5 s, much of a short study). Its runs write through the study's open store
+    (opening one per run cost more than a short run's episodes), in this thread: Ctrl-C lands
+    here and stops the run in flight at once (its half-played episode is replayed on resume).
+    The progress bars poll the database from another thread meanwhile.
+    """
+    runs = _Runs(specs)
+    finished = threading.Event()
+    bars = dispatcher = None
+    if progress is not None:
+        bars = threading.Thread(target=progress, args=(store, specs, finished.is_set), daemon=True)
+        bars.start()
     try:
-        futures = [pool.submit(execute_run, spec) for spec in specs]
-        if progress is not None:
-            progress(store, specs, lambda: all(f.done() for f in futures))
-        return [f.result() for f in as_completed(futures)]
+        spec = runs.take()  # this process's first, before the spawned ones take any
+        if workers > 1 and spec is not None:
+            dispatcher = threading.Thread(target=runs.dispatch, args=(workers - 1,), daemon=True)
+            dispatcher.start()
+        while spec is not None:
+            runs.done(execute_run(spec, store=store))
+            spec = runs.take()
+    except BaseException:  # Ctrl-C, or a run failed here
+        runs.abort()
+        raise
     finally:
-        # On Ctrl-C or a failed run, the runs not started are dropped (a rerun resumes them);
-        # the runs in flight end first (Ctrl-C at a terminal interrupts them too).
-        pool.shutdown(wait=True, cancel_futures=True)
+        if dispatcher is not None:
+            dispatcher.join()
+        finished.set()
+        if bars is not None:
+            bars.join()
+    return runs.summaries()
+
+
+class _Runs:
+    """The runs of :func:`run_pool`: those not started, those done, and the spawned processes'
+    share (:meth:`dispatch`, in its own thread)."""
+
+    def __init__(self, specs: Sequence[RunSpec]) -> None:
+        self._waiting = list(reversed(specs))
+        self._done: list[RunSummary] = []
+        self._lock = threading.Lock()
+        self._stopped = threading.Event()
+        self._failure: BaseException | None = None
+        self._pool: SpawnPool | None = None
+
+    def take(self) -> RunSpec | None:
+        """The next run not started; None when there is none, or after :meth:`abort`."""
+        with self._lock:
+            if self._stopped.is_set() or not self._waiting:
+                return None
+            return self._waiting.pop()
+
+    def done(self, summary: RunSummary) -> None:
+        with self._lock:
+            self._done.append(summary)
+
+    def abort(self) -> None:
+        """Start no more runs, and end the spawned processes now (Ctrl-C, or a run failed;
+        a run cut short is resumed by the next call, as after a crash)."""
+        with self._lock:
+            self._stopped.set()
+            if self._pool is not None:
+                self._pool.terminate()
+
+    def summaries(self) -> list[RunSummary]:
+        """The runs done; re-raises a spawned process's failure."""
+        if self._failure is not None:
+            raise self._failure
+        return list(self._done)
+
+    def dispatch(self, processes: int) -> None:
+        """Keep one run in flight on each of ``processes`` spawned processes until none is
+        left (then wait for those in flight) or :meth:`abort`."""
+        with self._lock:
+            if self._stopped.is_set():
+                return
+            pool = self._pool = SpawnPool(processes)
+        running: set[Future[RunSummary]] = set()
+        try:
+            while True:
+                while len(running) < processes and (spec := self.take()) is not None:
+                    running.add(pool.submit(execute_run, spec))
+                if not running:
+                    return
+                ready, _ = wait(running, return_when=FIRST_COMPLETED)
+                for future in ready:
+                    running.discard(future)
+                    self.done(future.result())
+        except BaseException as error:  # a failed run (or one cut short by abort)
+            if self._failure is None and not self._stopped.is_set():
+                self._failure = error
+            self.abort()
+        finally:
+            pool.shutdown()
 
 
 def run_ray(

@@ -178,7 +178,8 @@ def run_study(
     """Run every run of the study (resuming what the database already holds).
 
     Args:
-        workers: runs at once; 1 runs them one after the other in this process.
+        workers: runs at once; 1 runs them one after the other in this process, N on this
+            process and N − 1 spawned ones (which this one does not wait for to start).
         backend: ``process`` (a local process pool) or ``ray`` (Ray tasks; ``ray_address``
             joins a cluster, default a local Ray with ``workers`` CPUs).
         progress: called with the store, the runs and a ``done()`` probe; it may poll the

@@ -1,0 +1,38 @@
+"""The spawned worker pool: tasks run, nothing starts after a shutdown, terminate ends them."""
+
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import CancelledError
+from concurrent.futures.process import BrokenProcessPool
+
+from shared_autonomy.spawn import SpawnPool
+
+
+def test_tasks_run_in_other_processes() -> None:
+    with SpawnPool(2) as pool:
+        pids = {pool.submit(os.getpid).result() for _ in range(4)}
+    assert os.getpid() not in pids
+
+
+def test_at_a_shutdown_the_task_running_ends_and_none_queued_starts() -> None:
+    pool = SpawnPool(1)
+    assert pool.submit(os.getpid).result() != os.getpid()  # the worker is up
+    first = pool.submit(time.sleep, 1.0)
+    second = pool.submit(os.getpid)  # already handed to the worker, or still queued
+    time.sleep(0.2)  # the worker has taken the first
+    pool.shutdown()
+    assert first.result() is None
+    assert second.cancelled() or isinstance(second.exception(), CancelledError)
+
+
+def test_terminate_ends_a_running_task_and_the_pool_shuts_down() -> None:
+    pool = SpawnPool(1)
+    assert pool.submit(os.getpid).result() != os.getpid()  # the worker is up
+    long = pool.submit(time.sleep, 600)
+    while not long.running():
+        time.sleep(0.01)
+    pool.terminate()
+    pool.shutdown()
+    assert isinstance(long.exception(), BrokenProcessPool)
