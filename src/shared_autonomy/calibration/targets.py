@@ -396,6 +396,10 @@ def calibrate_to_targets(
         message = str(outcome.message)
     except _BudgetSpent:
         message = f"the budget of {settings.max_evaluations} distinct evaluations is spent"
+    except BaseException:  # Ctrl-C, or a simulation failed: the others need not finish
+        if pool is not None:
+            pool.terminate()
+        raise
     finally:
         if pool is not None:
             pool.shutdown()
