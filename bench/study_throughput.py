@@ -15,8 +15,8 @@ run:
   process and with ``--workers 2``.
 
 Each configuration runs in a fresh Python process, after a warm-up study in that process (so
-numba's cache load and the imports are not timed; a pool's worker start-up is timed, as the
-user waits for it: about 5 s of a 500-episode study here). Then (not with ``--quick``) the
+numba's cache load and the imports are not timed; with ``--workers 2`` the spawned worker's
+start-up, about 5 s, is timed, as the user waits for it, while the warm process runs runs). Then (not with ``--quick``) the
 power analysis the issue names — 4 participant counts (6, 10, 16, 24) × 20 replicates of the
 default study, ``--steps none``, ``--workers 2`` — is timed on its first 2 replicates through
 ``run_power`` itself (each replicate runs the largest count, 24 × 50 = 1,200 episodes, then its
