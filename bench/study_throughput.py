@@ -16,12 +16,13 @@ run:
 
 Each configuration runs in a fresh Python process, after a warm-up study in that process (so
 numba's cache load and the imports are not timed; with ``--workers 2`` the spawned worker's
-start-up, about 5 s, is timed, as the user waits for it, while the warm process runs runs). Then (not with ``--quick``) the
-power analysis the issue names — 4 participant counts (6, 10, 16, 24) × 20 replicates of the
-default study, ``--steps none``, ``--workers 2`` — is timed on its first 2 replicates through
-``run_power`` itself (each replicate runs the largest count, 24 × 50 = 1,200 episodes, then its
-tests) and extrapolated to 20: the pool's start-up (2 spawned workers importing and loading the
-compiled kernels, timed beside it) once, the rest × 10.
+start-up, about 5 s, is timed, as the user waits for it, while the warm process runs runs).
+Then (not with ``--quick``) the power analysis the issue names — 4 participant counts (6, 10,
+16, 24) × 20 replicates of the default study, ``--steps none``, ``--workers 2`` — is timed on
+its first 2 replicates through ``run_power`` itself (each replicate runs the largest count,
+24 × 50 = 1,200 episodes, then its tests) and extrapolated to 20: the pool's start-up (2
+spawned workers importing and loading the compiled kernels, timed beside it) once, the rest
+× 10.
 
 Targets (issue 17): ≥ 100 episodes/s on 2 cores with the database, ≥ 4× the baseline side by
 side, and that power analysis in ≤ 10 minutes.
