@@ -36,3 +36,10 @@ def test_terminate_ends_a_running_task_and_the_pool_shuts_down() -> None:
     pool.terminate()
     pool.shutdown()
     assert isinstance(long.exception(), BrokenProcessPool)
+
+
+def test_terminate_after_a_shutdown_does_nothing() -> None:
+    pool = SpawnPool(1)
+    assert pool.submit(os.getpid).result() != os.getpid()
+    pool.shutdown()
+    pool.terminate()  # e.g. a run here failed after the spawned processes had finished

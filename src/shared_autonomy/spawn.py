@@ -74,7 +74,8 @@ class SpawnPool:
         if end_all is not None:
             end_all()
             return
-        for process in list(getattr(self._executor, "_processes", {}).values()):
+        workers = getattr(self._executor, "_processes", None) or {}  # None once shut down
+        for process in list(workers.values()):
             process.terminate()
 
     def shutdown(self) -> None:
