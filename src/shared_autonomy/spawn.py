@@ -8,8 +8,11 @@ handed to a worker would still run to its end after the Ctrl-C. So the processes
 them after the pool was shut down, and are ended at once when the pool is left on an
 exception (:meth:`SpawnPool.terminate`).
 
-This module imports nothing of the package: a worker reads it (to set itself up) before the
-heavy imports, which then happen with Ctrl-C ignored.
+This module imports only the standard library: a worker reads it to set itself up before it
+unpickles its first task, whose imports (torch and most of the package, the bulk of the
+start-up) then happen with Ctrl-C ignored. Only the first half-second or so (the
+interpreter, the package's light top level and, under the command line, its parser, which
+imports no torch) comes before.
 
 >>> import operator
 >>> with SpawnPool(1) as pool:
