@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import os
+import shlex
 import time
 from concurrent.futures import CancelledError
 from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
 
 from shared_autonomy.spawn import SpawnPool
 
@@ -16,14 +18,15 @@ def test_tasks_run_in_other_processes() -> None:
     assert os.getpid() not in pids
 
 
-def test_at_a_shutdown_the_task_running_ends_and_none_queued_starts() -> None:
+def test_at_a_shutdown_the_task_running_ends_and_none_queued_starts(tmp_path: Path) -> None:
     pool = SpawnPool(1)
-    assert pool.submit(os.getpid).result() != os.getpid()  # the worker is up
-    first = pool.submit(time.sleep, 1.0)
+    started = tmp_path / "started"
+    first = pool.submit(os.system, f"touch {shlex.quote(str(started))} && sleep 1")
     second = pool.submit(os.getpid)  # already handed to the worker, or still queued
-    time.sleep(0.2)  # the worker has taken the first
+    while not started.exists():
+        time.sleep(0.01)
     pool.shutdown()
-    assert first.result() is None
+    assert first.result() == 0
     assert second.cancelled() or isinstance(second.exception(), CancelledError)
 
 
