@@ -344,11 +344,11 @@ def test_ctrl_c_stops_the_study_where_it_is_and_the_rerun_finishes_it(
     command = [
         sys.executable, "-m", "shared_autonomy", "study", "--participants", "2",
         "--episodes", "3", "--experiments", "1,5", "--policy", policy_path, "--db", db,
-        "--out", str(tmp_path), "--no-analysis", "--workers", str(workers),
+        "--out", str(tmp_path), "--no-analysis",
     ]  # fmt: skip
     complete = "status = 'complete'"
     process = subprocess.Popen(
-        command,
+        [*command, "--workers", str(workers)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -367,6 +367,7 @@ def test_ctrl_c_stops_the_study_where_it_is_and_the_rerun_finishes_it(
     assert 1 <= stored < 12  # it stopped: every run had episodes to go when the signal came
     assert f"interrupted: {stored} episodes are stored in {db}; rerun the same command" in stdout
     again = subprocess.run([*command, "--quiet"], capture_output=True, text=True, timeout=600)
+    # (one process: what a rerun resumes does not depend on how the stopped one ran)
     assert again.returncode == 0, again.stderr
     assert_same_study(db, serial_db)
 
