@@ -130,28 +130,36 @@ def run(args: argparse.Namespace) -> int:
 
 def _stored_episodes(db: str) -> int:
     """Complete episodes in the study database ``db`` (0 if it holds no study yet)."""
-    from sqlalchemy import func, select
-
-    from shared_autonomy.store import StudyStore, schema
+    from shared_autonomy.store import StudyStore
 
     try:
         store = StudyStore(db, create=False)
     except ConfigError:
         return 0
     try:
-        with store.session() as s:
-            complete = schema.Episode.status == "complete"
-            return int(s.scalar(select(func.count()).where(complete)) or 0)
+        return sum(_complete_episodes(store).values())
     finally:
         store.close()
 
 
-def _progress(store: Any, specs: Sequence[RunSpec], done: Callable[[], bool]) -> None:
-    """Progress bars per run in flight and overall, drawn by polling the database."""
+def _complete_episodes(store: Any) -> dict[int, int]:
+    """Complete episodes per run id."""
     from sqlalchemy import func, select
 
-    from shared_autonomy.cli.bars import progress_bars
     from shared_autonomy.store import schema
+
+    with store.session() as s:
+        rows = s.execute(
+            select(schema.Episode.run_id, func.count())
+            .where(schema.Episode.status == "complete")
+            .group_by(schema.Episode.run_id)
+        ).all()
+    return {int(run_id): int(count) for run_id, count in rows}
+
+
+def _progress(store: Any, specs: Sequence[RunSpec], done: Callable[[], bool]) -> None:
+    """Progress bars per run in flight and overall, drawn by polling the database."""
+    from shared_autonomy.cli.bars import progress_bars
 
     episodes = specs[0].config.episodes if specs else 0
     with progress_bars() as bars:
@@ -160,14 +168,7 @@ def _progress(store: Any, specs: Sequence[RunSpec], done: Callable[[], bool]) ->
         names = {s.run_id: f"{s.participant.name} {s.experiment}" for s in specs}
         while True:
             finished = done()
-            with store.session() as s:
-                counts = dict(
-                    s.execute(
-                        select(schema.Episode.run_id, func.count())
-                        .where(schema.Episode.status == "complete")
-                        .group_by(schema.Episode.run_id)
-                    ).all()
-                )
+            counts = _complete_episodes(store)
             for run_id, count in counts.items():
                 if run_id not in names:
                     continue
