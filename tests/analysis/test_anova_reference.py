@@ -1,6 +1,8 @@
 """The numpy ANOVAs, t-tests and Holm correction of :mod:`shared_autonomy.analysis.anova`
 against pingouin, which computed them until issue 17, on random tables of the shapes a study
-has (2–5 experiments, 2–24 participants, 2–3 LH steps), with ties and skew as in the metrics."""
+has (2–5 experiments, 2–24 participants, 2–3 LH steps), with ties and skew as in the metrics;
+Cronbach's alpha against pingouin, which computed it until the analysis stopped summing
+through BLAS; and those fixed-order sums against numpy's."""
 
 from __future__ import annotations
 
@@ -11,7 +13,8 @@ import pytest
 from statsmodels.stats.anova import AnovaRM
 
 from shared_autonomy.analysis.anova import holm, interaction_anova, posthoc, rm_anova
-from shared_autonomy.analysis.numeric import quiet
+from shared_autonomy.analysis.likert import alpha_and_ci
+from shared_autonomy.analysis.numeric import covariance, product, quiet
 
 SHAPES = [(3, 3), (3, 2), (5, 3), (10, 5), (24, 5), (7, 4)]
 
@@ -137,3 +140,29 @@ def test_two_participants_are_tested(k: int) -> None:
     assert result.testable and (result.df1, result.df2) == (k - 1, k - 1)
     assert pytest.approx(row["F Value"], rel=1e-10) == result.F
     assert result.p == pytest.approx(row["Pr > F"], rel=1e-10)
+
+
+@pytest.mark.parametrize(("n", "k"), [(3, 2), (5, 3), (10, 5), (24, 7)])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_cronbach_alpha_equals_pingouin(n: int, k: int, seed: int) -> None:
+    # Likert items: a participant's leaning plus noise, on the 1..5 grid (ties, as answers).
+    rng = np.random.default_rng(seed)
+    items = np.clip(np.round(3 + rng.normal(size=(n, 1)) + rng.normal(size=(n, k))), 1, 5)
+    alpha, ci = alpha_and_ci(items)
+    with quiet():
+        expected, expected_ci = pingouin.cronbach_alpha(data=pd.DataFrame(items))
+    assert alpha == pytest.approx(expected, rel=1e-12)
+    assert ci == pytest.approx(tuple(expected_ci), abs=1e-3)  # both rounded to 3 decimals
+
+
+@pytest.mark.parametrize(("n", "k"), [(2, 2), (10, 5), (24, 15)])
+def test_the_fixed_order_sums_equal_numpy(n: int, k: int) -> None:
+    rng = np.random.default_rng(n * k)
+    values, square = rng.normal(size=(n, k)), rng.normal(size=(k, k))
+    assert np.allclose(covariance(values), np.cov(values, rowvar=False), rtol=1e-12, atol=0.0)
+    assert np.allclose(product(values, square), values @ square, rtol=1e-12, atol=1e-15)
+    # The order is the index order: each entry is the plain running sum of its terms.
+    running = np.zeros((n, k))
+    for j in range(k):
+        running = running + values[:, j : j + 1] * square[j : j + 1, :]
+    assert product(values, square).tobytes() == running.tobytes()

@@ -9,7 +9,10 @@ rerun twice since: for issue 16's renamed metrics ``override_rate`` and
 ``override_rate_per_length``, the values did not move; for issue 15's decision times,
 workload and order effects, which add the keys ``"decision_times": []``, ``"workload": []``
 and ``"order_effects": {}`` to ``stats.json`` (a synthetic study has none of them) and change
-nothing else, checked key by key.)
+nothing else, checked key by key; for issue 17's numpy ANOVAs, every number within 3e-13; and
+when the Greenhouse–Geisser ε and Cronbach's alpha stopped summing through BLAS, so that the
+files are the same on every CPU: 109 numbers moved by at most 8e-15, relative, every other
+character unchanged.)
 
     python tests/data/make_synthetic_analysis.py      # writes tests/data/synthetic_analysis/
 

@@ -32,7 +32,13 @@ import pandas as pd
 from scipy import stats as scipy_stats
 
 from shared_autonomy.analysis.config import pair_key
-from shared_autonomy.analysis.numeric import complete_cases, finite, is_constant
+from shared_autonomy.analysis.numeric import (
+    complete_cases,
+    covariance,
+    finite,
+    is_constant,
+    product,
+)
 from shared_autonomy.analysis.results import AnovaResult, InteractionResult, PairTest
 
 Array = np.ndarray[Any, Any]
@@ -52,11 +58,12 @@ def _no_error_variance(ss_error: float, values: Array) -> bool:
 def _gg_epsilon(values: Array, projection: Array) -> float:
     """Greenhouse–Geisser ε of the contrasts ``projection`` spans (an orthogonal projector
     onto them, of rank ``d``): ``tr(D)² / (d · tr(D²))`` with ``D = P S P``, ``S`` the
-    covariance of the columns; 1 when ``d ≤ 1``."""
+    covariance of the columns; 1 when ``d ≤ 1``. Summed without BLAS, so that ε has the same
+    bits on every CPU (:mod:`~shared_autonomy.analysis.numeric`)."""
     d = round(float(np.trace(projection)))
     if d <= 1:
         return 1.0
-    centred = projection @ np.cov(values, rowvar=False) @ projection
+    centred = product(product(projection, covariance(values)), projection)
     square = float(np.sum(centred * centred))
     if square == 0.0:
         return 1.0

@@ -1,10 +1,15 @@
-"""The questionnaire's statistics (paper §6.3, §7.3): reliability and effect sizes, with pingouin.
+"""The questionnaire's statistics (paper §6.3, §7.3): reliability and effect sizes.
 
-Cronbach's alpha per experiment (``pingouin.cronbach_alpha``) and Cohen's d between every two
-experiments on the Likert composite (``pingouin.compute_effsize``, paired).
+Cronbach's alpha per experiment, with its exact F-based 95 % interval (pingouin's
+``cronbach_alpha``, computed here with the covariance of
+:func:`~shared_autonomy.analysis.numeric.covariance`, which has the same bits on every CPU),
+and Cohen's d between every two experiments on the Likert composite
+(``pingouin.compute_effsize``, paired).
 
 >>> cohen_d(np.array([1.0, 2.0, 3.0]), np.array([0.0, 2.0, 1.0]))
 1.0
+>>> alpha_and_ci(np.array([[1.0, 2.0], [2.0, 3.0], [3.0, 3.0]]))
+(0.857142857142857, (-4.571, 0.996))
 """
 
 from __future__ import annotations
@@ -14,10 +19,18 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from scipy import stats as scipy_stats
 
 from shared_autonomy.analysis.config import AnalysisConfig
 from shared_autonomy.analysis.data import StudyData, natural_key
-from shared_autonomy.analysis.numeric import complete_cases, finite, is_constant, pingouin, quiet
+from shared_autonomy.analysis.numeric import (
+    complete_cases,
+    covariance,
+    finite,
+    is_constant,
+    pingouin,
+    quiet,
+)
 from shared_autonomy.analysis.results import AlphaResult, LikertResult
 
 
@@ -39,8 +52,7 @@ def cronbach_alpha(answers: pd.DataFrame, threshold: float) -> AlphaResult:
         return untestable(f"needs at least 2 participants and 2 items (have {n} and {k})")
     if float(np.var(values.sum(axis=1), ddof=1)) == 0.0:
         return untestable("every participant has the same total score: alpha is undefined")
-    with quiet():
-        alpha, ci = pingouin().cronbach_alpha(data=complete, nan_policy="listwise")
+    alpha, ci = alpha_and_ci(values)
     alpha_value = finite(alpha)
     return AlphaResult(
         alpha=alpha_value,
@@ -51,6 +63,24 @@ def cronbach_alpha(answers: pd.DataFrame, threshold: float) -> AlphaResult:
         excluded=excluded,
         testable=alpha_value is not None,
     )
+
+
+def alpha_and_ci(
+    values: np.ndarray[Any, Any], ci: float = 0.95
+) -> tuple[float, tuple[float, float]]:
+    """Cronbach's alpha of a complete participants × items table, ``k/(k − 1) · (1 − tr C /
+    ΣC)`` with ``C`` the items' covariance, and its exact interval from ``F(n − 1, (n − 1)(k −
+    1))`` (Feldt's), rounded to 3 decimals: ``pingouin.cronbach_alpha``'s formulas."""
+    n, k = values.shape
+    c = covariance(values)
+    with np.errstate(all="ignore"):
+        alpha = k / (k - 1) * (1.0 - float(np.trace(c)) / float(c.sum()))
+    tail = 1.0 - ci
+    df1, df2 = n - 1, (n - 1) * (k - 1)
+    lower = 1.0 - (1.0 - alpha) * scipy_stats.f.isf(tail / 2, df1, df2)
+    upper = 1.0 - (1.0 - alpha) * scipy_stats.f.isf(1.0 - tail / 2, df1, df2)
+    low, high = np.round([lower, upper], 3)
+    return alpha, (float(low), float(high))
 
 
 def cohen_d(x: np.ndarray[Any, Any], y: np.ndarray[Any, Any]) -> float | None:

@@ -16,7 +16,6 @@ normal errors; where the two disagree, the simulation is the one that ran the te
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -25,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import stats as scipy_stats
 
+from shared_autonomy.analysis.numeric import covariance
 from shared_autonomy.power.config import PowerConfig
 
 LEVEL = 0.95
@@ -61,9 +61,11 @@ def effect_of(cells: NDArray[np.float64]) -> Effect | None:
     if not within > 0.0:
         return None
     f_squared = float(np.mean((means - means.mean()) ** 2)) / within
-    with warnings.catch_warnings(), np.errstate(invalid="ignore", divide="ignore"):
-        warnings.simplefilter("ignore")
-        correlation = np.atleast_2d(np.asarray(np.corrcoef(cells, rowvar=False)))
+    # np.corrcoef's formula, over the covariance that has the same bits on every CPU.
+    c = covariance(cells)
+    sd = np.sqrt(np.diag(c))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        correlation = c / sd[:, None] / sd[None, :]
     pairs = correlation[np.triu_indices(k, 1)]
     pairs = np.clip(pairs[np.isfinite(pairs)], -0.999, 0.999)
     corr = float(np.tanh(np.arctanh(pairs).mean())) if pairs.size else 0.0
