@@ -5,7 +5,7 @@ This script ran once on main *before* that change (commit f9aca0e); the test
 ``tests/analysis/test_analysis_recorded.py`` reruns the same analyses and compares
 ``stats.json``, ``tables.md`` and every CSV byte for byte with what was recorded here. Rerun
 it only when a change is *meant* to move the output, and say so in the CHANGELOG. (It was
-rerun twice since: for issue 16's renamed metrics ``override_rate`` and
+rerun four times since: for issue 16's renamed metrics ``override_rate`` and
 ``override_rate_per_length``, the values did not move; for issue 15's decision times,
 workload and order effects, which add the keys ``"decision_times": []``, ``"workload": []``
 and ``"order_effects": {}`` to ``stats.json`` (a synthetic study has none of them) and change
@@ -14,7 +14,7 @@ when the Greenhouse–Geisser ε and Cronbach's alpha stopped summing through BL
 files are the same on every CPU: 109 numbers moved by at most 8e-15, relative, every other
 character unchanged.)
 
-    python tests/data/make_synthetic_analysis.py      # writes tests/data/synthetic_analysis/
+    python tests/data/make_synthetic_analysis.py [OUT]  # default: tests/data/synthetic_analysis/
 
 Each case is one analysis of (a variant of) tests/data/synthetic_study; between them they
 reach the paper's settings, all pairs with the Greenhouse–Geisser gate, left-out
