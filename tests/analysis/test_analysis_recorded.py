@@ -77,7 +77,8 @@ def test_the_recording_does_not_depend_on_the_blas_kernel(tmp_path: Path) -> Non
     # order; Prescott (SSE3, no FMA) sums unlike the AVX2 kernels of today's machines.
     maker = str(DATA / "make_synthetic_analysis.py")
     env = {**os.environ, "OPENBLAS_CORETYPE": "Prescott"}
-    subprocess.run([sys.executable, maker, str(tmp_path)], env=env, check=True, capture_output=True)
+    done = subprocess.run([sys.executable, maker, str(tmp_path)], env=env, capture_output=True)
+    assert done.returncode == 0, done.stderr.decode()
     different = [
         f"{case}/{p.name}"
         for case in MAKER.CASES
