@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -48,6 +49,15 @@ def test_the_search_recovers_the_leniency_behind_a_satisfaction() -> None:
     assert high - low == pytest.approx(base_high - base_low)  # the half-width is kept
     assert result.population.override_propensity == settings.base.population.override_propensity
     assert abs(result.residuals[0]) < 0.02
+
+
+def test_seeds_simulated_at_once_give_the_serial_search() -> None:
+    # Two seeds on two spawned processes: the same evaluations, in the same order.
+    settings = replace(tiny(0.5), seeds=(0, 1), max_evaluations=3)
+    serial = calibrate_to_targets(settings)
+    parallel = calibrate_to_targets(replace(settings, workers=2))
+    assert parallel.evaluations == serial.evaluations
+    assert parallel.message == serial.message
 
 
 def test_the_command_writes_a_loadable_section_with_its_provenance(

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import tempfile
 from collections.abc import Callable, Sequence
+from contextlib import nullcontext
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -345,10 +346,17 @@ def calibrate_to_targets(
 ) -> SearchResult:
     """Search the searched ranges' centres (see the module); ``on_evaluation`` sees each point."""
     settings.study(settings.base.population, settings.seeds[0])  # a bad base fails before work
-    pool = None
-    if settings.workers > 1 and len(settings.seeds) > 1:
-        workers = min(settings.workers, len(settings.seeds))
-        pool = SpawnPool(workers)
+    workers = min(settings.workers, len(settings.seeds))
+    # Leaving the pool on an exception (Ctrl-C, a failed simulation) ends its processes at once.
+    with SpawnPool(workers) if workers > 1 else nullcontext() as pool:
+        return _search(settings, pool, on_evaluation)
+
+
+def _search(
+    settings: SearchConfig,
+    pool: SpawnPool | None,
+    on_evaluation: Callable[[Evaluation], None] | None,
+) -> SearchResult:
     evaluations: list[Evaluation] = []
     seen: dict[PopulationConfig, Evaluation] = {}
 
@@ -396,13 +404,6 @@ def calibrate_to_targets(
         message = str(outcome.message)
     except _BudgetSpent:
         message = f"the budget of {settings.max_evaluations} distinct evaluations is spent"
-    except BaseException:  # Ctrl-C, or a simulation failed: the others need not finish
-        if pool is not None:
-            pool.terminate()
-        raise
-    finally:
-        if pool is not None:
-            pool.shutdown()
     best = min(evaluations, key=lambda e: (e.objective, e.index))
     return SearchResult(settings, best, tuple(evaluations), message)
 
