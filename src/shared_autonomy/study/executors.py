@@ -110,14 +110,14 @@ class _Runs:
         self._waiting = list(reversed(specs))
         self._done: list[RunSummary] = []
         self._lock = threading.Lock()
-        self._stopped = threading.Event()
+        self._stopped = False
         self._failure: BaseException | None = None
         self._pool: SpawnPool | None = None
 
     def take(self) -> RunSpec | None:
         """The next run not started; None when there is none, or after :meth:`abort`."""
         with self._lock:
-            if self._stopped.is_set() or not self._waiting:
+            if self._stopped or not self._waiting:
                 return None
             return self._waiting.pop()
 
@@ -129,7 +129,7 @@ class _Runs:
         """Start no more runs, and end the spawned processes now (Ctrl-C, or a run failed;
         a run cut short is resumed by the next call, as after a crash)."""
         with self._lock:
-            self._stopped.set()
+            self._stopped = True
             if self._pool is not None:
                 self._pool.terminate()
 
@@ -143,7 +143,7 @@ class _Runs:
         """Keep one run in flight on each of ``processes`` spawned processes until none is
         left (then wait for those in flight) or :meth:`abort`."""
         with self._lock:
-            if self._stopped.is_set():
+            if self._stopped:
                 return
             pool = self._pool = SpawnPool(processes)
         running: set[Future[RunSummary]] = set()
@@ -158,7 +158,7 @@ class _Runs:
                     running.discard(future)
                     self.done(future.result())
         except BaseException as error:  # a failed run (or one cut short by abort)
-            if self._failure is None and not self._stopped.is_set():
+            if self._failure is None and not self._stopped:
                 self._failure = error
             self.abort()
         finally:
