@@ -25,7 +25,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -33,6 +32,7 @@ from scipy import stats as scipy_stats
 
 from shared_autonomy.analysis.config import pair_key
 from shared_autonomy.analysis.numeric import (
+    Array,
     complete_cases,
     covariance,
     finite,
@@ -40,8 +40,6 @@ from shared_autonomy.analysis.numeric import (
     product,
 )
 from shared_autonomy.analysis.results import AnovaResult, InteractionResult, PairTest
-
-Array = np.ndarray[Any, Any]
 
 
 def _untestable_anova(n: int, k: int, note: str) -> AnovaResult:

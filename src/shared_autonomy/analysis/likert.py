@@ -24,6 +24,7 @@ from scipy import stats as scipy_stats
 from shared_autonomy.analysis.config import AnalysisConfig
 from shared_autonomy.analysis.data import StudyData, natural_key
 from shared_autonomy.analysis.numeric import (
+    Array,
     complete_cases,
     covariance,
     finite,
@@ -65,9 +66,7 @@ def cronbach_alpha(answers: pd.DataFrame, threshold: float) -> AlphaResult:
     )
 
 
-def alpha_and_ci(
-    values: np.ndarray[Any, Any], ci: float = 0.95
-) -> tuple[float, tuple[float, float]]:
+def alpha_and_ci(values: Array, ci: float = 0.95) -> tuple[float, tuple[float, float]]:
     """Cronbach's alpha of a complete participants × items table, ``k/(k − 1) · (1 − tr C /
     ΣC)`` with ``C`` the items' covariance, and its exact interval from ``F(n − 1, (n − 1)(k −
     1))`` (Feldt's), rounded to 3 decimals: ``pingouin.cronbach_alpha``'s formulas."""
