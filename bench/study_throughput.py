@@ -15,14 +15,16 @@ run:
   process and with ``--workers 2``.
 
 Each configuration runs in a fresh Python process, after a warm-up study in that process (so
-numba's cache load and the imports are not timed; with ``--workers 2`` the spawned worker's
-start-up, about 5 s, is timed, as the user waits for it, while the warm process runs runs).
+numba's cache load and the imports are not timed; with ``--workers 2`` the worker's start-up
+is timed, as the user waits for it: forked on Linux, a copy of the warm process, it is up in
+milliseconds; spawned (``SHARED_AUTONOMY_START_METHOD=spawn``, or off Linux) it imports and
+loads the kernels for some 5 s while the warm process runs runs).
 Then (not with ``--quick``) the power analysis the issue names — 4 participant counts (6, 10,
 16, 24) × 20 replicates of the default study, ``--steps none``, ``--workers 2`` — is timed on
 its first 2 replicates through ``run_power`` itself (each replicate runs the largest count,
 24 × 50 = 1,200 episodes, then its tests) and extrapolated to 20: the pool's start-up (2
-spawned workers importing and loading the compiled kernels, timed beside it) once, the rest
-× 10.
+workers, started as ``run_power`` starts them, loading the compiled kernels; timed beside
+it) once, the rest × 10.
 
 Targets (issue 17): ≥ 100 episodes/s on 2 cores with the database, ≥ 4× the baseline side by
 side, and that power analysis in ≤ 10 minutes.
@@ -58,9 +60,8 @@ POWER_COUNTS, POWER_REPLICATES, POWER_TIMED = (6, 10, 16, 24), 20, 2
 
 POWER = r"""
 import json, sys, tempfile, time
-from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
 from pathlib import Path
+from shared_autonomy.pool import WorkerPool
 from shared_autonomy.power import PowerConfig, run_power
 from shared_autonomy.study.config import StudyConfig
 
@@ -75,8 +76,8 @@ if __name__ == "__main__":
     config = PowerConfig(participants=counts, replicates=timed, steps="none")
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        with ProcessPoolExecutor(2, mp_context=get_context("spawn")) as pool:
-            list(pool.map(warm_up, [tmp, tmp]))
+        with WorkerPool(2) as pool:
+            [f.result() for f in [pool.submit(warm_up, tmp) for _ in range(2)]]
         startup = time.perf_counter() - start
         start = time.perf_counter()
         run_power(config, Path(tmp) / "power", workers=2)
@@ -152,7 +153,7 @@ def power_wall(source: Path) -> tuple[float, float]:
     start-up itself."""
     env = {**os.environ, "PYTHONPATH": str(source)}
     args = [json.dumps(POWER_COUNTS), str(POWER_TIMED)]
-    with tempfile.TemporaryDirectory() as tmp:  # spawned workers re-import the script
+    with tempfile.TemporaryDirectory() as tmp:  # spawned workers would re-import the script
         script = Path(tmp) / "power_wall.py"
         script.write_text(POWER, encoding="utf-8")
         done = subprocess.run(

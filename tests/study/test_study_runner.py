@@ -460,7 +460,17 @@ def test_steps_none_interrupted_mid_run_resumes_to_the_uninterrupted_study(
     assert_same_without_steps(db, serial_db)
 
 
-def test_two_workers_equal_serial(serial_db: str, policy_path: str, tmp_path: Path) -> None:
+@pytest.mark.parametrize("method", ["fork", "spawn"])
+def test_two_workers_equal_serial(
+    serial_db: str, policy_path: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, method: str
+) -> None:
+    """Forked (a copy of this process, made with the study's database open here: its
+    connections are closed first) or spawned, a worker's runs are the serial ones."""
+    from shared_autonomy.pool import START_METHOD_VARIABLE
+
+    if method == "fork" and sys.platform != "linux":
+        pytest.skip("workers fork on Linux only")
+    monkeypatch.setenv(START_METHOD_VARIABLE, method)
     db = str(tmp_path / "workers.sqlite")
     run_study(small(policy_path), db, workers=2)
     assert_same_study(db, serial_db)
@@ -490,6 +500,23 @@ def test_ray_backend_equals_serial(serial_db: str, policy_path: str, tmp_path: P
     db = str(tmp_path / "ray.sqlite")
     run_study(small(policy_path), db, workers=2, backend="ray")
     assert_same_study(db, serial_db)
+
+
+def test_a_bad_start_method_exits_2_naming_it_before_anything_is_stored(
+    policy_path: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from shared_autonomy.cli import main
+    from shared_autonomy.pool import START_METHOD_VARIABLE
+
+    monkeypatch.setenv(START_METHOD_VARIABLE, "forkserver")
+    db = tmp_path / "a.sqlite"
+    with pytest.raises(ConfigError, match="SHARED_AUTONOMY_START_METHOD='forkserver'"):
+        run_study(small(policy_path), str(db), workers=2)
+    args = ["study", "--participants", "1", "--episodes", "1", "--experiments", "1"]
+    args += ["--policy", policy_path, "--db", str(db), "--workers", "2"]
+    assert main([*args, "--out", str(tmp_path), "--no-analysis", "--quiet"]) == 2
+    assert not db.exists()
+    run_study(small(policy_path), str(db))  # one process: no worker to start
 
 
 def test_the_ray_backend_without_ray_names_the_extra_and_exits_2(

@@ -49,7 +49,7 @@ from sqlalchemy import func, select
 from shared_autonomy.channels import EXPERIMENTS, get_experiment
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.operators.population import PopulationConfig
-from shared_autonomy.spawn import SpawnPool
+from shared_autonomy.pool import WorkerPool
 from shared_autonomy.store import schema
 from shared_autonomy.store.database import StudyStore
 from shared_autonomy.study.config import StudyConfig
@@ -348,13 +348,13 @@ def calibrate_to_targets(
     settings.study(settings.base.population, settings.seeds[0])  # a bad base fails before work
     workers = min(settings.workers, len(settings.seeds))
     # Leaving the pool on an exception (Ctrl-C, a failed simulation) ends its processes at once.
-    with SpawnPool(workers) if workers > 1 else nullcontext() as pool:
+    with WorkerPool(workers) if workers > 1 else nullcontext() as pool:
         return _search(settings, pool, on_evaluation)
 
 
 def _search(
     settings: SearchConfig,
-    pool: SpawnPool | None,
+    pool: WorkerPool | None,
     on_evaluation: Callable[[Evaluation], None] | None,
 ) -> SearchResult:
     evaluations: list[Evaluation] = []

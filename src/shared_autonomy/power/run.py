@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.pool import WorkerPool
 from shared_autonomy.power.config import PowerConfig
 from shared_autonomy.power.figure import write_power_figure
 from shared_autonomy.power.replicate import (
@@ -27,7 +28,6 @@ from shared_autonomy.power.replicate import (
     write_atomically,
 )
 from shared_autonomy.power.summary import PowerResult, summarise
-from shared_autonomy.spawn import SpawnPool
 from shared_autonomy.study.executors import check_engine, ray_session
 
 Progress = Callable[[int, int], None]
@@ -127,7 +127,7 @@ def _run_pool(
     workers: int,
     finished: Callable[[ReplicateSpec, dict[str, Any]], None],
 ) -> None:
-    with SpawnPool(workers) as pool:
+    with WorkerPool(workers) as pool:
         running: dict[Future[dict[str, Any]], ReplicateSpec] = {
             pool.submit(run_replicate, spec): spec for spec in specs
         }

@@ -1,5 +1,5 @@
 """Where a study's runs execute: one after the other in this process, on this process and
-spawned ones, or as Ray tasks; each may draw progress bars by polling the database meanwhile."""
+worker ones, or as Ray tasks; each may draw progress bars by polling the database meanwhile."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from contextlib import contextmanager
 from typing import Any
 
 from shared_autonomy.errors import ConfigError, DependencyNotInstalled
-from shared_autonomy.spawn import SpawnPool
+from shared_autonomy.pool import WorkerPool, start_method
 from shared_autonomy.store.database import StudyStore
 from shared_autonomy.study.run import RunSpec, RunSummary, execute_run
 
@@ -24,11 +24,14 @@ ENGINES = ("process", "ray")
 
 
 def check_engine(workers: int, backend: str) -> None:
-    """Refuse a worker count below 1 or an unknown backend, naming the flag."""
+    """Refuse a worker count below 1, an unknown backend, or (for worker processes) a bad
+    ``SHARED_AUTONOMY_START_METHOD``, naming the flag or the variable."""
     if workers < 1:
         raise ConfigError(f"--workers {workers} must be at least 1")
     if backend not in ENGINES:
         raise ConfigError(f"--backend {backend!r} must be 'process' or 'ray'")
+    if workers > 1 and backend == "process":
+        start_method()
 
 
 @contextmanager
@@ -67,25 +70,31 @@ def run_pool(
     store: StudyStore,
     progress: Progress | None,
 ) -> list[RunSummary]:
-    """The runs on ``workers`` processes: this one and ``workers − 1`` spawned ones, each
+    """The runs on ``workers`` processes: this one and ``workers − 1`` worker ones, each
     taking the next run not started.
 
-    This process runs from the start, while the spawned ones import and load the compiled
-    kernels (some 5 s, much of a short study). Its runs write through the study's open store
-    (opening one per run cost more than a short run's episodes), in this thread: Ctrl-C lands
-    here and stops the run in flight at once (its half-played episode is replayed on resume).
-    The progress bars poll the database from another thread meanwhile.
+    The workers are made first, before any thread here starts and with the store's
+    connections closed (:mod:`shared_autonomy.pool`: forked, they are up at once; spawned,
+    they import and load the compiled kernels for some 5 s, much of a short study, while this
+    process runs runs). This process's runs write through the study's open store (opening one
+    per run cost more than a short run's episodes), in this thread: Ctrl-C lands here and
+    stops the run in flight at once (its half-played episode is replayed on resume). The
+    progress bars poll the database from another thread meanwhile.
     """
-    runs = _Runs(specs)
+    pool = None
+    if workers > 1 and len(specs) > 1:
+        store.close()  # no connection crosses a fork; the store reconnects when next used
+        pool = WorkerPool(min(workers, len(specs)) - 1)
+    runs = _Runs(specs, pool)
     finished = threading.Event()
     bars = dispatcher = None
     if progress is not None:
         bars = threading.Thread(target=progress, args=(store, specs, finished.is_set), daemon=True)
         bars.start()
     try:
-        spec = runs.take()  # this process's first, before the spawned ones take any
-        if workers > 1 and spec is not None:
-            dispatcher = threading.Thread(target=runs.dispatch, args=(workers - 1,), daemon=True)
+        spec = runs.take()  # this process's first, before the workers take any
+        if pool is not None:
+            dispatcher = threading.Thread(target=runs.dispatch, args=(pool,), daemon=True)
             dispatcher.start()
         while spec is not None:
             runs.done(execute_run(spec, store=store))
@@ -96,6 +105,8 @@ def run_pool(
     finally:
         if dispatcher is not None:
             dispatcher.join()
+        elif pool is not None:  # this process took every run, or failed at its first
+            pool.shutdown()
         finished.set()
         if bars is not None:
             bars.join()
@@ -103,16 +114,16 @@ def run_pool(
 
 
 class _Runs:
-    """The runs of :func:`run_pool`: those not started, those done, and the spawned processes'
+    """The runs of :func:`run_pool`: those not started, those done, and the worker processes'
     share (:meth:`dispatch`, in its own thread)."""
 
-    def __init__(self, specs: Sequence[RunSpec]) -> None:
+    def __init__(self, specs: Sequence[RunSpec], pool: WorkerPool | None) -> None:
         self._waiting = list(reversed(specs))
         self._done: list[RunSummary] = []
         self._lock = threading.Lock()
         self._stopped = False
         self._failure: BaseException | None = None
-        self._pool: SpawnPool | None = None
+        self._pool = pool
 
     def take(self) -> RunSpec | None:
         """The next run not started; None when there is none, or after :meth:`abort`."""
@@ -126,7 +137,7 @@ class _Runs:
             self._done.append(summary)
 
     def abort(self) -> None:
-        """Start no more runs, and end the spawned processes now (Ctrl-C, or a run failed;
+        """Start no more runs, and end the worker processes now (Ctrl-C, or a run failed;
         a run cut short is resumed by the next call, as after a crash)."""
         with self._lock:
             self._stopped = True
@@ -134,22 +145,18 @@ class _Runs:
                 self._pool.terminate()
 
     def summaries(self) -> list[RunSummary]:
-        """The runs done; re-raises a spawned process's failure."""
+        """The runs done; re-raises a worker process's failure."""
         if self._failure is not None:
             raise self._failure
         return list(self._done)
 
-    def dispatch(self, processes: int) -> None:
-        """Keep one run in flight on each of ``processes`` spawned processes until none is
-        left (then wait for those in flight) or :meth:`abort`."""
-        with self._lock:
-            if self._stopped:
-                return
-            pool = self._pool = SpawnPool(processes)
+    def dispatch(self, pool: WorkerPool) -> None:
+        """Keep one run in flight on each of ``pool``'s processes until none is left (then
+        wait for those in flight) or :meth:`abort`; then shut the pool down."""
         running: set[Future[RunSummary]] = set()
         try:
             while True:
-                while len(running) < processes and (spec := self.take()) is not None:
+                while len(running) < pool.processes and (spec := self.take()) is not None:
                     running.add(pool.submit(execute_run, spec))
                 if not running:
                     return
