@@ -27,7 +27,8 @@ workers, started as ``run_power`` starts them, loading the compiled kernels; tim
 it) once, the rest × 10.
 
 Targets (issue 17): ≥ 100 episodes/s on 2 cores with the database, ≥ 4× the baseline side by
-side, and that power analysis in ≤ 10 minutes.
+side (both judged on ``--steps all``, the default study's storage; the ``--steps none`` figure
+is printed beside them), and that power analysis in ≤ 10 minutes.
 
 ``--json`` prints one object on the last line: ``episodes_per_s``, ``episodes_per_s_workers2``,
 ``baseline_episodes_per_s``, ``steps_none_episodes_per_s``,
@@ -220,6 +221,9 @@ def main() -> None:
     if base:
         print(f"target ≥ 4× the baseline side by side: {best / base:.2f}×, "
               f"{'met' if best >= 4 * base else 'NOT met'}")  # fmt: skip
+        fastest = max(rate[("now, --steps none", 1)], rate[("now, --steps none", 2)])
+        print(f"  (with --steps none, what a power replicate stores: {fastest:.1f} episodes/s, "
+              f"{fastest / base:.2f}×)")  # fmt: skip
     projected = figures["power_projected_s"]
     if projected is not None:
         verdict = "met" if projected <= 600 else "NOT met"

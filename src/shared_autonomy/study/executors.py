@@ -81,20 +81,21 @@ def run_pool(
     stops the run in flight at once (its half-played episode is replayed on resume). The
     progress bars poll the database from another thread meanwhile.
     """
-    pool = None
-    if workers > 1 and len(specs) > 1:
-        store.close()  # no connection crosses a fork; the store reconnects when next used
-        pool = WorkerPool(min(workers, len(specs)) - 1)
-    runs = _Runs(specs, pool)
+    runs = _Runs(specs)
     finished = threading.Event()
     bars = dispatcher = None
-    if progress is not None:
-        bars = threading.Thread(target=progress, args=(store, specs, finished.is_set), daemon=True)
-        bars.start()
     try:
+        if workers > 1 and len(specs) > 1:
+            store.close()  # no connection crosses a fork; the store reconnects when next used
+            runs.pool = WorkerPool(min(workers, len(specs)) - 1)
+        if progress is not None:
+            bars = threading.Thread(
+                target=progress, args=(store, specs, finished.is_set), daemon=True
+            )
+            bars.start()
         spec = runs.take()  # this process's first, before the workers take any
-        if pool is not None:
-            dispatcher = threading.Thread(target=runs.dispatch, args=(pool,), daemon=True)
+        if runs.pool is not None:
+            dispatcher = threading.Thread(target=runs.dispatch, args=(runs.pool,), daemon=True)
             dispatcher.start()
         while spec is not None:
             runs.done(execute_run(spec, store=store))
@@ -105,8 +106,8 @@ def run_pool(
     finally:
         if dispatcher is not None:
             dispatcher.join()
-        elif pool is not None:  # this process took every run, or failed at its first
-            pool.shutdown()
+        elif runs.pool is not None:  # this process took every run, or stopped at its first
+            runs.pool.shutdown()
         finished.set()
         if bars is not None:
             bars.join()
@@ -117,13 +118,14 @@ class _Runs:
     """The runs of :func:`run_pool`: those not started, those done, and the worker processes'
     share (:meth:`dispatch`, in its own thread)."""
 
-    def __init__(self, specs: Sequence[RunSpec], pool: WorkerPool | None) -> None:
+    def __init__(self, specs: Sequence[RunSpec]) -> None:
         self._waiting = list(reversed(specs))
         self._done: list[RunSummary] = []
         self._lock = threading.Lock()
         self._stopped = False
         self._failure: BaseException | None = None
-        self._pool = pool
+        self.pool: WorkerPool | None = None
+        """The worker processes (set before any thread starts), if any."""
 
     def take(self) -> RunSpec | None:
         """The next run not started; None when there is none, or after :meth:`abort`."""
@@ -141,8 +143,8 @@ class _Runs:
         a run cut short is resumed by the next call, as after a crash)."""
         with self._lock:
             self._stopped = True
-            if self._pool is not None:
-                self._pool.terminate()
+            if self.pool is not None:
+                self.pool.terminate()
 
     def summaries(self) -> list[RunSummary]:
         """The runs done; re-raises a worker process's failure."""
