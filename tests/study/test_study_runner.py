@@ -502,6 +502,41 @@ def test_ray_backend_equals_serial(serial_db: str, policy_path: str, tmp_path: P
     assert_same_study(db, serial_db)
 
 
+def test_the_study_forks_its_workers_before_its_progress_thread_starts(
+    serial_db: str, policy_path: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The progress bars poll from a thread of their own; the pool is made before it, so on
+    Linux the workers still fork (a pool made with another thread running spawns)."""
+    import threading
+
+    from shared_autonomy.pool import START_METHOD_VARIABLE, WorkerPool
+    from shared_autonomy.study import executors
+
+    if sys.platform != "linux" or threading.active_count() > 1:
+        pytest.skip("workers fork on Linux, from a process with no other thread")
+    monkeypatch.delenv(START_METHOD_VARIABLE, raising=False)
+    made: list[str] = []
+
+    class Recorded(WorkerPool):
+        def __init__(self, processes: int) -> None:
+            super().__init__(processes)
+            made.append(self.start_method)
+
+    polled: list[bool] = []
+
+    def progress(store: StudyStore, specs: Any, done: Any) -> None:
+        while not done():
+            polled.append(store.counts()["episode"] >= 0)
+            time.sleep(0.05)
+
+    monkeypatch.setattr(executors, "WorkerPool", Recorded)
+    db = str(tmp_path / "bars.sqlite")
+    run_study(small(policy_path), db, workers=2, progress=progress)
+    assert made == ["fork"]
+    assert polled and all(polled)
+    assert_same_study(db, serial_db)
+
+
 def test_a_bad_start_method_exits_2_naming_it_before_anything_is_stored(
     policy_path: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
