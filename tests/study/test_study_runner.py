@@ -502,25 +502,27 @@ def test_ray_backend_equals_serial(serial_db: str, policy_path: str, tmp_path: P
     assert_same_study(db, serial_db)
 
 
-def test_the_study_forks_its_workers_before_its_progress_thread_starts(
+def test_the_study_makes_its_pool_before_its_progress_thread_starts(
     serial_db: str, policy_path: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The progress bars poll from a thread of their own; the pool is made before it, so on
-    Linux the workers still fork (a pool made with another thread running spawns)."""
+    """The progress bars poll from a thread of their own; the pool is made before it (and
+    before the dispatcher's), so on Linux the workers still fork: a pool made while another
+    thread runs spawns them. (Another test may have left a thread in this process, e.g.
+    rospy's, which cannot be stopped: then the pool spawns, as it should.)"""
     import threading
 
     from shared_autonomy.pool import START_METHOD_VARIABLE, WorkerPool
     from shared_autonomy.study import executors
 
-    if sys.platform != "linux" or threading.active_count() > 1:
-        pytest.skip("workers fork on Linux, from a process with no other thread")
     monkeypatch.delenv(START_METHOD_VARIABLE, raising=False)
-    made: list[str] = []
+    before = threading.active_count()
+    made: list[tuple[int, str]] = []
 
     class Recorded(WorkerPool):
         def __init__(self, processes: int) -> None:
+            threads = threading.active_count()
             super().__init__(processes)
-            made.append(self.start_method)
+            made.append((threads, self.start_method))
 
     polled: list[bool] = []
 
@@ -532,7 +534,8 @@ def test_the_study_forks_its_workers_before_its_progress_thread_starts(
     monkeypatch.setattr(executors, "WorkerPool", Recorded)
     db = str(tmp_path / "bars.sqlite")
     run_study(small(policy_path), db, workers=2, progress=progress)
-    assert made == ["fork"]
+    alone = sys.platform == "linux" and before == 1
+    assert made == [(before, "fork" if alone else "spawn")]
     assert polled and all(polled)
     assert_same_study(db, serial_db)
 
