@@ -21,9 +21,10 @@ _HERE = {"set": False}
 """Set in this process; a forked worker, a copy of it, sees it set; a spawned one does not."""
 
 
-@pytest.fixture(autouse=True, params=["fork", "spawn"])
+@pytest.fixture(params=["fork", "spawn"])
 def method(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
-    """Every test here with each start method."""
+    """The test with each start method (those of the choice itself set the variable their
+    own way, and run once)."""
     method = str(request.param)
     if method == "fork" and sys.platform != "linux":
         pytest.skip("workers fork on Linux only")
@@ -47,7 +48,7 @@ def test_a_forked_worker_is_a_copy_of_this_process_and_a_spawned_one_is_new(
 def test_without_the_variable_workers_fork_on_linux_unless_another_thread_runs(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    monkeypatch.delenv(START_METHOD_VARIABLE)
+    monkeypatch.delenv(START_METHOD_VARIABLE, raising=False)
     expected = "fork" if sys.platform == "linux" and threading.active_count() == 1 else "spawn"
     assert start_method() == expected
     release = threading.Event()
@@ -68,12 +69,14 @@ def test_a_bad_start_method_names_the_variable_and_the_choices(
         WorkerPool(1)
 
 
+@pytest.mark.usefixtures("method")
 def test_tasks_run_in_other_processes() -> None:
     with WorkerPool(2) as pool:
         pids = {pool.submit(os.getpid).result() for _ in range(4)}
     assert os.getpid() not in pids
 
 
+@pytest.mark.usefixtures("method")
 def test_at_a_shutdown_the_task_running_ends_and_none_queued_starts(tmp_path: Path) -> None:
     pool = WorkerPool(1)
     started = tmp_path / "started"
@@ -86,6 +89,7 @@ def test_at_a_shutdown_the_task_running_ends_and_none_queued_starts(tmp_path: Pa
     assert second.cancelled() or isinstance(second.exception(), CancelledError)
 
 
+@pytest.mark.usefixtures("method")
 def test_terminate_ends_a_running_task_and_the_pool_shuts_down() -> None:
     pool = WorkerPool(1)
     assert pool.submit(os.getpid).result() != os.getpid()  # the worker is up
@@ -97,8 +101,9 @@ def test_terminate_ends_a_running_task_and_the_pool_shuts_down() -> None:
     assert isinstance(long.exception(), BrokenProcessPool)
 
 
+@pytest.mark.usefixtures("method")
 def test_terminate_after_a_shutdown_does_nothing() -> None:
     pool = WorkerPool(1)
     assert pool.submit(os.getpid).result() != os.getpid()
     pool.shutdown()
-    pool.terminate()  # e.g. a run here failed after the spawned processes had finished
+    pool.terminate()  # e.g. a run here failed after the worker processes had finished

@@ -52,7 +52,7 @@ def test_the_search_recovers_the_leniency_behind_a_satisfaction() -> None:
 
 
 def test_seeds_simulated_at_once_give_the_serial_search() -> None:
-    # Two seeds on two spawned processes: the same evaluations, in the same order.
+    # Two seeds on two worker processes: the same evaluations, in the same order.
     settings = replace(tiny(0.5), seeds=(0, 1), max_evaluations=3)
     serial = calibrate_to_targets(settings)
     parallel = calibrate_to_targets(replace(settings, workers=2))
