@@ -6,10 +6,12 @@ import os
 import shutil
 import socket
 import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from types import ModuleType
 
 import matplotlib
 import pytest
@@ -70,3 +72,44 @@ def postgres_url() -> Iterator[str]:
             [*as_user, pg_ctl, "-D", str(data), "-m", "fast", "-w", "stop"], capture_output=True
         )
         shutil.rmtree(root, ignore_errors=True)
+
+
+class PoolBirths:
+    """Records, for every :class:`~shared_autonomy.pool.WorkerPool` a watched module makes, the
+    Python threads running when it was made and how its workers started. A pool made while
+    another thread runs spawns them, on Linux too (see :mod:`shared_autonomy.pool`)."""
+
+    def __init__(self, monkeypatch: pytest.MonkeyPatch) -> None:
+        from shared_autonomy.pool import START_METHOD_VARIABLE
+
+        monkeypatch.delenv(START_METHOD_VARIABLE, raising=False)  # the rule decides
+        self._monkeypatch = monkeypatch
+        self.made: list[tuple[int, str]] = []
+
+    def watch(self, module: ModuleType) -> None:
+        """Record the pools ``module`` makes (through its name ``WorkerPool``)."""
+        import threading
+
+        from shared_autonomy.pool import WorkerPool
+
+        made = self.made
+
+        class Recorded(WorkerPool):
+            def __init__(self, processes: int) -> None:
+                threads = threading.active_count()
+                super().__init__(processes)
+                made.append((threads, self.start_method))
+
+        self._monkeypatch.setattr(module, "WorkerPool", Recorded)
+
+    @staticmethod
+    def forked_if_alone(threads_before: int) -> str:
+        """The start method of a pool made with no thread started since ``threads_before``
+        were counted: fork on Linux when that was this one alone, else spawn (another test
+        may have left a thread, e.g. rospy's, which cannot be stopped)."""
+        return "fork" if sys.platform == "linux" and threads_before == 1 else "spawn"
+
+
+@pytest.fixture
+def pool_births(monkeypatch: pytest.MonkeyPatch) -> PoolBirths:
+    return PoolBirths(monkeypatch)

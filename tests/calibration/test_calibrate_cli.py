@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -162,3 +163,22 @@ def test_ctrl_c_during_a_search_says_so_and_writes_nothing(
     assert main(["calibrate", "--out", str(out), "--quiet"]) == 130
     assert f"interrupted: nothing was written to {out}" in capsys.readouterr().out
     assert not out.exists()
+
+
+def test_the_workers_fork_though_the_progress_bar_is_drawn(
+    tmp_path: Path, pool_births: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The bar starts once the seeds' pool is up, so on Linux its workers fork."""
+    import threading
+
+    from shared_autonomy.calibration import targets
+
+    before = threading.active_count()
+    pool_births.watch(targets)
+    out = tmp_path / "population.toml"
+    argv = ["--participants", "2", "--seeds", "0,1", "--workers", "2", "--maxfev", "1"]
+    assert main(["calibrate", "--out", str(out), *argv]) == 0
+    assert pool_births.made == [(before, pool_births.forked_if_alone(before))]
+    assert "evaluations" in capsys.readouterr().out  # the bar was drawn
+    assert threading.active_count() == before
+    assert out.exists()

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -214,3 +215,25 @@ def test_an_interrupted_power_run_keeps_its_finished_replicates(tmp_path: Path) 
     assert "r001.json" in finished
     again = subprocess.run(command, capture_output=True, text=True, timeout=600, check=True)
     assert f"{3 - len(finished)} replicates run, {len(finished)} read back" in again.stdout
+
+
+def test_the_workers_fork_though_the_progress_bar_is_drawn(
+    tmp_path: Path, pool_births: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The bar (rich, redrawn from a thread of its own) starts once the pool is up, so on
+    Linux its workers fork rather than spawn."""
+    import threading
+
+    from shared_autonomy.cli import main
+    from shared_autonomy.power import run as power_run
+
+    before = threading.active_count()
+    pool_births.watch(power_run)
+    out = tmp_path / "power"
+    argv = ["--participants", "2,3", "--replicates", "2", "--experiments", "1,5"]
+    argv += ["--episodes", "2", "--steps", "none", "--workers", "2", "--out", str(out)]
+    assert main(["power", *argv]) == 0
+    assert pool_births.made == [(before, pool_births.forked_if_alone(before))]
+    printed = capsys.readouterr().out
+    assert "replicates" in printed and "2/2" in printed  # the bar was drawn, to its end
+    assert threading.active_count() == before  # and its thread stopped

@@ -503,27 +503,16 @@ def test_ray_backend_equals_serial(serial_db: str, policy_path: str, tmp_path: P
 
 
 def test_the_study_makes_its_pool_before_its_progress_thread_starts(
-    serial_db: str, policy_path: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    serial_db: str, policy_path: str, tmp_path: Path, pool_births: Any
 ) -> None:
     """The progress bars poll from a thread of their own; the pool is made before it (and
-    before the dispatcher's), so on Linux the workers still fork: a pool made while another
-    thread runs spawns them. (Another test may have left a thread in this process, e.g.
-    rospy's, which cannot be stopped: then the pool spawns, as it should.)"""
+    before the dispatcher's), so on Linux the workers still fork."""
     import threading
 
-    from shared_autonomy.pool import START_METHOD_VARIABLE, WorkerPool
     from shared_autonomy.study import executors
 
-    monkeypatch.delenv(START_METHOD_VARIABLE, raising=False)
     before = threading.active_count()
-    made: list[tuple[int, str]] = []
-
-    class Recorded(WorkerPool):
-        def __init__(self, processes: int) -> None:
-            threads = threading.active_count()
-            super().__init__(processes)
-            made.append((threads, self.start_method))
-
+    pool_births.watch(executors)
     polled: list[bool] = []
 
     def progress(store: StudyStore, specs: Any, done: Any) -> None:
@@ -531,11 +520,9 @@ def test_the_study_makes_its_pool_before_its_progress_thread_starts(
             polled.append(store.counts()["episode"] >= 0)
             time.sleep(0.05)
 
-    monkeypatch.setattr(executors, "WorkerPool", Recorded)
     db = str(tmp_path / "bars.sqlite")
     run_study(small(policy_path), db, workers=2, progress=progress)
-    alone = sys.platform == "linux" and before == 1
-    assert made == [(before, "fork" if alone else "spawn")]
+    assert pool_births.made == [(before, pool_births.forked_if_alone(before))]
     assert polled and all(polled)
     assert_same_study(db, serial_db)
 

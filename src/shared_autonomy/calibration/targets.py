@@ -342,13 +342,21 @@ def simulate_seed(settings: SearchConfig, population: PopulationConfig, seed: in
 
 
 def calibrate_to_targets(
-    settings: SearchConfig, on_evaluation: Callable[[Evaluation], None] | None = None
+    settings: SearchConfig,
+    on_evaluation: Callable[[Evaluation], None] | None = None,
+    on_start: Callable[[], None] | None = None,
 ) -> SearchResult:
-    """Search the searched ranges' centres (see the module); ``on_evaluation`` sees each point."""
+    """Search the searched ranges' centres (see the module); ``on_evaluation`` sees each point.
+
+    ``on_start`` is called once the workers are up, before the first evaluation: a progress
+    display started then (with its refresh thread) leaves the workers forked rather than
+    spawned (:mod:`shared_autonomy.pool`)."""
     settings.study(settings.base.population, settings.seeds[0])  # a bad base fails before work
     workers = min(settings.workers, len(settings.seeds))
     # Leaving the pool on an exception (Ctrl-C, a failed simulation) ends its processes at once.
     with WorkerPool(workers) if workers > 1 else nullcontext() as pool:
+        if on_start is not None:
+            on_start()
         return _search(settings, pool, on_evaluation)
 
 

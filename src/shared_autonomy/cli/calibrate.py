@@ -202,16 +202,19 @@ def _describe(settings: SearchConfig, point: Evaluation) -> str:
 def _with_progress(settings: SearchConfig, search: Any) -> Any:
     from shared_autonomy.cli.bars import progress_bars
 
-    with progress_bars() as bars:
-        task = bars.add_task("evaluations", total=settings.max_evaluations)
+    bars = progress_bars()  # started once the workers are up: they fork before its thread
+    task = bars.add_task("evaluations", total=settings.max_evaluations)
 
-        def seen(point: Evaluation) -> None:
-            bars.console.print(_describe(settings, point), highlight=False, soft_wrap=True)
-            bars.update(task, completed=point.index)
+    def seen(point: Evaluation) -> None:
+        bars.console.print(_describe(settings, point), highlight=False, soft_wrap=True)
+        bars.update(task, completed=point.index)
 
-        result = search(settings, seen)
+    try:
+        result = search(settings, seen, bars.start)
         bars.update(task, total=len(result.evaluations), completed=len(result.evaluations))
         return result
+    finally:
+        bars.stop()
 
 
 def _from_db(args: argparse.Namespace) -> int:

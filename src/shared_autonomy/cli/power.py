@@ -112,13 +112,17 @@ def _with_bar(config: Any, args: argparse.Namespace) -> Any:
     from shared_autonomy.cli.bars import progress_bars
     from shared_autonomy.power import run_power
 
-    with progress_bars() as bars:
-        task = bars.add_task("replicates", total=config.replicates)
+    bars = progress_bars()
+    task = bars.add_task("replicates", total=config.replicates)
 
-        def progress(done: int, total: int) -> None:
-            bars.update(task, completed=done, total=total)
+    def progress(done: int, total: int) -> None:
+        bars.start()  # at the first report, once the workers are up (they fork before it)
+        bars.update(task, completed=done, total=total)
 
+    try:
         return run_power(config, args.out, args.workers, args.backend, args.ray_address, progress)
+    finally:
+        bars.stop()
 
 
 def _table(result: Any) -> str:

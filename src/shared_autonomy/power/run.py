@@ -31,7 +31,9 @@ from shared_autonomy.power.summary import PowerResult, summarise
 from shared_autonomy.study.executors import check_engine, ray_session
 
 Progress = Callable[[int, int], None]
-"""Called with (replicates finished, replicates in all) as replicates finish."""
+"""Called with (replicates finished, replicates in all): first once the workers are up (so a
+display started then, with its refresh thread, does not make the pool spawn rather than fork
+its workers, see :mod:`shared_autonomy.pool`), then as replicates finish."""
 
 SETTINGS_FILE = "power_settings.json"
 
@@ -73,20 +75,23 @@ def run_power(
     todo = [s for s in specs if s.index not in records]
     total = len(specs)
 
-    def finished(spec: ReplicateSpec, record: dict[str, Any]) -> None:
-        records[spec.index] = record
+    def report() -> None:
         if progress is not None:
             progress(len(records), total)
 
-    if progress is not None:
-        progress(len(records), total)
+    def finished(spec: ReplicateSpec, record: dict[str, Any]) -> None:
+        records[spec.index] = record
+        report()
+
     if backend == "ray":
+        report()
         _run_ray(todo, workers, ray_address, finished)
     elif workers == 1 or len(todo) <= 1:
+        report()
         for spec in todo:
             finished(spec, run_replicate(spec))
     else:
-        _run_pool(todo, workers, finished)
+        _run_pool(todo, workers, finished, report)
     result = summarise(config, [records[i] for i in range(total)])
     return PowerOutcome(result, write_power_files(result, folder), len(todo))
 
@@ -126,8 +131,10 @@ def _run_pool(
     specs: Sequence[ReplicateSpec],
     workers: int,
     finished: Callable[[ReplicateSpec, dict[str, Any]], None],
+    started: Callable[[], None],
 ) -> None:
     with WorkerPool(workers) as pool:
+        started()
         running: dict[Future[dict[str, Any]], ReplicateSpec] = {
             pool.submit(run_replicate, spec): spec for spec in specs
         }
