@@ -14,8 +14,12 @@ run:
   ``--steps none`` (only what the tests read, what ``power --steps none`` stores), each in one
   process and with ``--workers 2``.
 
-Each configuration runs in a fresh Python process, after a warm-up study in that process (so
-numba's cache load and the imports are not timed; with ``--workers 2`` the worker's start-up
+Each configuration runs ``--rounds`` times (default 3; ``--quick``: once), the rounds one
+after another, every other one in reverse order (baseline first, then last), since this shared
+machine's speed drifts by a fifth to a third within minutes: a configuration's figure is the
+median of its rounds, its ratio to the baseline the median of its rounds' ratios to the
+baseline of the same round. Each run is a fresh Python process, after a warm-up study in
+that process (so numba's cache load and the imports are not timed; with ``--workers 2`` the worker's start-up
 is timed, as the user waits for it: forked on Linux, a copy of the warm process, it is up in
 milliseconds; spawned (``SHARED_AUTONOMY_START_METHOD=spawn``, or off Linux) it imports and
 loads the kernels for some 5 s while the warm process runs runs).
@@ -32,9 +36,11 @@ is printed beside them), and that power analysis in ≤ 10 minutes.
 
 ``--json`` prints one object on the last line: ``episodes_per_s``, ``episodes_per_s_workers2``,
 ``baseline_episodes_per_s``, ``steps_none_episodes_per_s``,
-``steps_none_episodes_per_s_workers2``, ``power_projected_s`` (``null`` with ``--quick``).
+``steps_none_episodes_per_s_workers2`` (medians of the rounds), ``times_baseline`` and
+``steps_none_times_baseline`` (the ratios the verdict reads; ``null`` without git history),
+``power_projected_s`` (``null`` with ``--quick``).
 
-    python bench/study_throughput.py [--quick] [--json] [--participants N]
+    python bench/study_throughput.py [--quick] [--json] [--participants N] [--rounds N]
 """
 
 from __future__ import annotations
@@ -42,6 +48,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tarfile
@@ -56,6 +63,7 @@ from shared_autonomy.sppo import SPPOConfig
 BASELINE = "ea2ba95^"
 """The last commit before the fast path (ea2ba95 put a simulated episode in one transaction)."""
 ROOT = Path(__file__).resolve().parent.parent
+BASE_LABEL = "baseline (per-step commits)"
 POWER_COUNTS, POWER_REPLICATES, POWER_TIMED = (6, 10, 16, 24), 20, 2
 """The power analysis the target names, and how many of its replicates the benchmark times."""
 
@@ -177,40 +185,56 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="2 participants (100 episodes)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON last")
     parser.add_argument("--participants", type=int, help="simulated participants (default 10)")
+    parser.add_argument("--rounds", type=int, help="rounds of every configuration (default 3)")
     args = parser.parse_args()
     participants = args.participants or (2 if args.quick else 10)
+    rounds = args.rounds or (1 if args.quick else 3)
     now = ROOT / "src"
-    rows: list[tuple[str, int, dict[str, float]]] = []
+    measured: dict[tuple[str, int], list[dict[str, float]]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         protocol = protocol_file(Path(tmp))
         old = baseline_source(Path(tmp))
         if old is None:
             print(f"(no git history: the baseline {BASELINE} is not measured)")
-        else:
-            baseline = measure(old, participants, 1, "-", protocol)
-            rows.append(("baseline (per-step commits)", 1, baseline))
-        for workers in (1, 2):
-            for steps in ("all", "none"):
-                measured = measure(now, participants, workers, steps, protocol)
-                rows.append((f"now, --steps {steps}", workers, measured))
-    base = rows[0][2]["episodes_per_s"] if old is not None else None
-    print(f"simulated study throughput: default protocol, {participants} participants")
-    print(f"{'path':<30}{'workers':>8}{'episodes':>10}{'wall s':>9}{'eps/s':>9}{'× base':>8}")
-    for label, workers, f in rows:
-        ratio = f"{f['episodes_per_s'] / base:.2f}" if base else "-"
-        print(
-            f"{label:<30}{workers:>8}{int(f['episodes']):>10}{f['wall_s']:>9.1f}"
-            f"{f['episodes_per_s']:>9.1f}{ratio:>8}"
-        )
-    rate = {(label, w): f["episodes_per_s"] for label, w, f in rows}
+        paths = [] if old is None else [(BASE_LABEL, 1, "-", old)]
+        paths += [(f"now, --steps {s}", w, s, now) for w in (1, 2) for s in ("all", "none")]
+        for round_ in range(rounds):
+            # Every other round in reverse order, so that a drift of the machine's speed
+            # within a round weighs on the baseline and on the configurations alike.
+            for label, workers, steps, source in paths if round_ % 2 == 0 else paths[::-1]:
+                result = measure(source, participants, workers, steps, protocol)
+                measured.setdefault((label, workers), []).append(result)
+    rates = {key: [f["episodes_per_s"] for f in runs] for key, runs in measured.items()}
+    rate = {key: statistics.median(each) for key, each in rates.items()}
+    base_rates = rates.get((BASE_LABEL, 1))
+    ratios = {  # each configuration against the baseline of its own round
+        key: [r / b for r, b in zip(each, base_rates, strict=True)]
+        for key, each in rates.items()
+        if base_rates
+    }
+    plural = "s" if rounds > 1 else ""
+    print(f"simulated study throughput: default protocol, {participants} participants, "
+          f"{rounds} round{plural} (medians; × base: the median of the rounds' ratios to "
+          "their own baseline)")  # fmt: skip
+    print(f"{'path':<30}{'workers':>8}{'episodes':>10}{'wall s':>9}{'eps/s':>9}{'× base':>8}"
+          "  eps/s each round")  # fmt: skip
+    for key, runs in measured.items():
+        label, workers = key
+        wall = statistics.median(f["wall_s"] for f in runs)
+        ratio = f"{statistics.median(ratios[key]):.2f}" if key in ratios else "-"
+        each = ", ".join(f"{r:.1f}" for r in rates[key])
+        print(f"{label:<30}{workers:>8}{int(runs[0]['episodes']):>10}{wall:>9.1f}"
+              f"{rate[key]:>9.1f}{ratio:>8}  {each}")  # fmt: skip
     figures: dict[str, float | None] = {
         "episodes_per_s": rate[("now, --steps all", 1)],
         "episodes_per_s_workers2": rate[("now, --steps all", 2)],
-        "baseline_episodes_per_s": base,
+        "baseline_episodes_per_s": rate.get((BASE_LABEL, 1)),
         "steps_none_episodes_per_s": rate[("now, --steps none", 1)],
         "steps_none_episodes_per_s_workers2": rate[("now, --steps none", 2)],
+        "times_baseline": best_ratio(ratios, "all") if ratios else None,
+        "steps_none_times_baseline": best_ratio(ratios, "none") if ratios else None,
     }
-    startup = None
+    startup: float | None = None
     if args.quick:
         figures["power_projected_s"] = None
     else:
@@ -218,12 +242,13 @@ def main() -> None:
     best = max(rate[("now, --steps all", 1)], rate[("now, --steps all", 2)])
     print(f"target ≥ 100 episodes/s on 2 cores with the database: {best:.1f}, "
           f"{'met' if best >= 100 else 'NOT met'}")  # fmt: skip
-    if base:
-        print(f"target ≥ 4× the baseline side by side: {best / base:.2f}×, "
-              f"{'met' if best >= 4 * base else 'NOT met'}")  # fmt: skip
+    times, none_times = figures["times_baseline"], figures["steps_none_times_baseline"]
+    if times is not None and none_times is not None:
+        print(f"target ≥ 4× the baseline side by side: {times:.2f}×, "
+              f"{'met' if times >= 4 else 'NOT met'}")  # fmt: skip
         fastest = max(rate[("now, --steps none", 1)], rate[("now, --steps none", 2)])
         print(f"  (with --steps none, what a power replicate stores: {fastest:.1f} episodes/s, "
-              f"{fastest / base:.2f}×)")  # fmt: skip
+              f"{none_times:.2f}×)")  # fmt: skip
     projected = figures["power_projected_s"]
     if projected is not None:
         verdict = "met" if projected <= 600 else "NOT met"
@@ -233,6 +258,13 @@ def main() -> None:
               f"{verdict}")  # fmt: skip
     if args.json:
         print(json.dumps({k: None if v is None else round(v, 2) for k, v in figures.items()}))
+
+
+def best_ratio(ratios: dict[tuple[str, int], list[float]], steps: str) -> float:
+    """The median over the rounds of the faster of 1 and 2 workers' ratio to the round's
+    baseline, storing ``--steps steps``."""
+    one, two = ratios[(f"now, --steps {steps}", 1)], ratios[(f"now, --steps {steps}", 2)]
+    return statistics.median(max(a, b) for a, b in zip(one, two, strict=True))
 
 
 if __name__ == "__main__":
