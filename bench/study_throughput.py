@@ -19,10 +19,10 @@ after another, every other one in reverse order (baseline first, then last), sin
 machine's speed drifts by a fifth to a third within minutes: a configuration's figure is the
 median of its rounds, its ratio to the baseline the median of its rounds' ratios to the
 baseline of the same round. Each run is a fresh Python process, after a warm-up study in
-that process (so numba's cache load and the imports are not timed; with ``--workers 2`` the worker's start-up
-is timed, as the user waits for it: forked on Linux, a copy of the warm process, it is up in
-milliseconds; spawned (``SHARED_AUTONOMY_START_METHOD=spawn``, or off Linux) it imports and
-loads the kernels for some 5 s while the warm process runs runs).
+that process (so numba's cache load and the imports are not timed; with ``--workers 2`` the
+worker's start-up is timed, as the user waits for it: forked on Linux, a copy of the warm
+process, it is up in milliseconds; spawned (``SHARED_AUTONOMY_START_METHOD=spawn``, or off
+Linux) it imports and loads the kernels for some 5 s while the warm process runs runs).
 Then (not with ``--quick``) the power analysis the issue names — 4 participant counts (6, 10,
 16, 24) × 20 replicates of the default study, ``--steps none``, ``--workers 2`` — is timed on
 its first 2 replicates through ``run_power`` itself (each replicate runs the largest count,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import pickle
 import sqlite3
+from collections.abc import Callable
 from contextlib import closing
 from dataclasses import replace
 from pathlib import Path
@@ -162,7 +163,7 @@ def test_a_state_of_the_previous_version_is_refused_with_how_to_rerun() -> None:
     ``lh_step`` and ``rating``): such a state is refused, never half-read."""
     from shared_autonomy.policy.archive import read_archive, write_archive
 
-    assert RUN_STATE_VERSION == 3
+    assert RUN_STATE_VERSION == 4
     head, arrays = read_archive(_version_2(_filled_state()), "test")
     columns = head["buffer"]["episode"]["columns"]
     assert "lh_step" in columns and "rating" in columns and "episode" not in columns
@@ -171,7 +172,7 @@ def test_a_state_of_the_previous_version_is_refused_with_how_to_rerun() -> None:
     with pytest.raises(CheckpointError) as refused:
         RunState.from_bytes(write_archive(head, arrays))
     message = str(refused.value)
-    assert "format_version = 1" in message and "reads format_version 2 or 3" in message
+    assert "format_version = 1" in message and "reads format_version 2 or 3 or 4" in message
     assert "rerun the study into a new database (another --db)" in message
 
 
@@ -265,12 +266,36 @@ def test_a_version_2_state_still_reads_as_the_same_state() -> None:
     assert again.to_bytes() == state.to_bytes()
 
 
-def test_the_checkpoint_row_hashes_and_writes_the_policy_once_for_both_columns() -> None:
+def test_the_checkpoint_row_hashes_and_writes_the_policy_once() -> None:
+    """The row's state names the policy in its ``policy`` column instead of holding it again:
+    read with that file it is the self-contained state; without it, or with another policy's
+    file, it is refused, naming what to give."""
+    from shared_autonomy.policy.archive import read_archive
+
     state = _filled_state()
     sha, policy, data = state.checkpoint()
     assert sha == state.policy.weights_sha256() and policy == state.policy.to_bytes()
-    assert data == state.to_bytes() == state.to_bytes(policy)
     assert Policy.from_bytes(policy).weights_sha256() == sha
+    whole = state.to_bytes()
+    assert whole == state.to_bytes(policy)
+    assert len(data) < len(whole) - len(policy) + 1024  # the policy's bytes are not in it
+    head, arrays = read_archive(data, "test")
+    assert "policy" not in arrays and head["policy_beside"] == sha
+    again = RunState.from_bytes(data, policy=policy)
+    _same_state(again, RunState.from_bytes(whole))
+    assert again.to_bytes() == whole
+    with pytest.raises(CheckpointError, match="policy column: read the state with it"):
+        RunState.from_bytes(data)
+    other = Policy(47, seed=1).to_bytes()
+    with pytest.raises(CheckpointError, match="is not the one the state names"):
+        RunState.from_bytes(data, policy=other)
+
+
+def test_a_version_3_state_still_reads_as_the_same_state() -> None:
+    """Version 3 is version 4's self-contained state under the older number (its rows held
+    the policy twice): such a state reads as itself."""
+    state = _filled_state()
+    _same_state(RunState.from_bytes(_version_3(state)), state)
 
 
 def test_columns_of_mixed_or_numpy_types_read_back_as_json_gives_them() -> None:
@@ -326,11 +351,22 @@ def _contents(db: Path) -> dict[str, pd.DataFrame]:
     return out
 
 
-def test_a_database_of_version_2_states_resumes_to_the_uninterrupted_study(
-    policy_path: str, tmp_path: Path
+def _version_3(state: RunState) -> bytes:
+    """``state`` as version 3 wrote it: self-contained, the policy's file embedded."""
+    from shared_autonomy.policy.archive import read_archive, write_archive
+
+    head, arrays = read_archive(state.to_bytes(), "test")
+    head["format_version"] = 3
+    return write_archive(head, arrays)
+
+
+@pytest.mark.parametrize("older", [_version_2, _version_3])
+def test_a_database_of_older_states_resumes_to_the_uninterrupted_study(
+    policy_path: str, tmp_path: Path, older: Callable[[RunState], bytes]
 ) -> None:
-    """An existing database (states of version 2) stopped after its second episode continues,
-    from that state, to the study run without interruption."""
+    """An existing database (states of version 2, or 3: the policy embedded in every row's
+    state) stopped after its second episode continues, from that state, to the study run
+    without interruption."""
     config = StudyConfig(participants=1, episodes=3, experiments=("EXP-5",), policy=policy_path)
     whole, resumed = tmp_path / "whole.sqlite", tmp_path / "resumed.sqlite"
     run_study(config, whole)
@@ -342,8 +378,9 @@ def test_a_database_of_version_2_states_resumes_to_the_uninterrupted_study(
         con.execute("DELETE FROM episode WHERE id = ?", (last,))
         con.execute("DELETE FROM questionnaire")
         con.execute("UPDATE run SET status = 'running'")
-        for row_id, state in con.execute("SELECT id, state FROM checkpoint").fetchall():
-            old = _version_2(RunState.from_bytes(state))
+        rows = con.execute("SELECT id, state, policy FROM checkpoint").fetchall()
+        for row_id, state, policy in rows:
+            old = older(RunState.from_bytes(state, policy=policy))
             con.execute("UPDATE checkpoint SET state = ? WHERE id = ?", (old, row_id))
         con.commit()
     run_study(config, resumed)

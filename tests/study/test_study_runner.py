@@ -385,8 +385,8 @@ def test_step_by_step_commits_equal_the_whole_episode_ones(
     assert_same_study(db, serial_db)
 
 
-def _last_states(db: str) -> dict[int, tuple[int, bytes]]:
-    """Per run: the LH step and bytes of its last stored checkpoint."""
+def _last_states(db: str) -> dict[int, tuple[int, bytes, bytes]]:
+    """Per run: the LH step, state and policy bytes of its last stored checkpoint."""
     store = StudyStore(db)
     try:
         states = {run: store.last_state(run) for run in range(1, 5)}
@@ -413,7 +413,7 @@ def test_steps_none_stores_each_run_whole_with_its_last_checkpoint(
     assert counts["episode"] == 12 and counts["update"] == 12 and counts["step"] == 0
     assert counts["checkpoint"] == 4  # one per run: after its last episode
     assert len(read_study_frames(db)["steps"]) == 0
-    assert {step for step, _ in _last_states(db).values()} == {2}
+    assert {step for step, *_ in _last_states(db).values()} == {2}
     assert_same_without_steps(db, serial_db)
 
 

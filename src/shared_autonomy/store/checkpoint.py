@@ -9,8 +9,13 @@ retained samples with their targets, priorities and ages). It is one explicit ar
 :data:`RUN_STATE_VERSION`, read with ``allow_pickle=False``, the embedded policy file too.
 Resuming a database someone else wrote therefore runs nothing it holds.
 :meth:`RunState.checkpoint` gives the whole ``checkpoint`` row, the policy hashed and written
-once for both its columns. States of version 2 (the policy's header and weights spread over
-the state's own header and ``policy/…`` arrays) are still read.
+once: in the row's ``policy`` column, and not again in its ``state``, whose header names the
+policy's hash instead (version 4; a third less data per episode, written and kept). Read such
+a state with the row's policy file (``RunState.from_bytes(state, policy=...)``, what
+:meth:`StudyStore.last_state <shared_autonomy.store.database.StudyStore.last_state>` gives);
+:meth:`RunState.to_bytes` is self-contained, the policy embedded. States of version 3 (the
+policy always embedded) and 2 (the policy's header and weights spread over the state's own
+header and ``policy/…`` arrays) are still read.
 
 Databases written before this format hold a Python pickle there; they are refused
 unread (:class:`~shared_autonomy.policy.CheckpointError`, telling how to rerun).
@@ -20,6 +25,9 @@ unread (:class:`~shared_autonomy.policy.CheckpointError`, telling how to rerun).
 >>> again = RunState.from_bytes(state.to_bytes())
 >>> again.policy.weights_sha256() == state.policy.weights_sha256(), again.sppo.updates
 (True, 0)
+>>> sha, policy, row_state = state.checkpoint()      # the checkpoint row: the policy once
+>>> RunState.from_bytes(row_state, policy=policy).policy.weights_sha256() == sha
+True
 """
 
 from __future__ import annotations
@@ -50,9 +58,10 @@ from shared_autonomy.transitions import Source, Transition
 RUN_STATE_FORMAT = "shared-autonomy-run-state"
 #: Version of the run-state layout written now; a state of a version not in
 #: :data:`READ_VERSIONS` is refused.
-RUN_STATE_VERSION = 3
-#: Versions still read: 2 held the policy as ``policy/…`` arrays and a ``policy`` header entry.
-READ_VERSIONS = (2, 3)
+RUN_STATE_VERSION = 4
+#: Versions still read: 2 held the policy as ``policy/…`` arrays and a ``policy`` header entry;
+#: 3 always embedded the policy's file (4 leaves it out of a checkpoint row's state).
+READ_VERSIONS = (2, 3, 4)
 _FIX = "rerun the study into a new database (another --db)"
 
 #: Why a pickled state is refused, and what to do instead.
@@ -74,21 +83,27 @@ class RunState:
 
     def checkpoint(self) -> tuple[str, bytes, bytes]:
         """The ``checkpoint`` row's ``(sha256, policy, state)``: the policy's weights hash, its
-        checkpoint file (what :meth:`Policy.to_bytes` gives) and :meth:`to_bytes`; the policy
-        is hashed and written once, for both."""
+        checkpoint file (what :meth:`Policy.to_bytes` gives) and the state without it (its
+        header names the policy's hash: read it with ``from_bytes(state, policy=policy)``).
+        The policy is hashed and written once."""
         header, arrays = policy_parts(self.policy)
-        policy_file = write_archive(header, arrays)
-        return str(header["sha256"]), policy_file, self.to_bytes(policy_file)
+        sha = str(header["sha256"])
+        return sha, write_archive(header, arrays), self._archive(None, sha)
 
     def to_bytes(self, policy_file: bytes | None = None) -> bytes:
-        """The archive stored in the ``checkpoint.state`` column; ``policy_file`` is the
-        policy's checkpoint file when the caller has it already (see :meth:`checkpoint`)."""
+        """The state as one self-contained archive, the policy's checkpoint file embedded
+        (``policy_file`` when the caller has it already)."""
         if policy_file is None:
             policy_file = policy_to_bytes(self.policy)
+        return self._archive(policy_file, None)
+
+    def _archive(self, policy_file: bytes | None, policy_beside: str | None) -> bytes:
+        """The archive with the policy's file embedded, or (``policy_file`` None) without it
+        and the hash ``policy_beside`` of the policy kept beside it."""
         buffer = self.buffer
         episode, episode_arrays = _encode(buffer.episode)
         retained, retained_arrays = _encode([r.transition for r in buffer.retained])
-        arrays = {"policy": np.frombuffer(policy_file, dtype=np.uint8)}
+        arrays = {} if policy_file is None else {"policy": np.frombuffer(policy_file, np.uint8)}
         arrays |= {f"episode/{k}": v for k, v in episode_arrays.items()}
         arrays |= {f"retained/{k}": v for k, v in retained_arrays.items()}
         arrays["samples"] = _table(
@@ -112,15 +127,21 @@ class RunState:
                 "signals": signals,
             },
         }
+        if policy_beside is not None:
+            header["policy_beside"] = policy_beside
         return write_archive(header, arrays)
 
     @classmethod
-    def from_bytes(cls, data: bytes, what: str = "the run's resume state") -> RunState:
-        """The state :meth:`to_bytes` wrote.
+    def from_bytes(
+        cls, data: bytes, what: str = "the run's resume state", policy: bytes | None = None
+    ) -> RunState:
+        """The state :meth:`to_bytes` or :meth:`checkpoint` wrote; ``policy`` is the policy
+        file of the checkpoint row, which a row's state names instead of holding it.
 
         Raises:
             CheckpointError: a pickle (a database of an earlier version; refused unread),
-                another format or version, or a policy failing its hash.
+                another format or version, a policy failing its hash, or a row's state
+                without its row's policy (or with another).
         """
         if is_pickle(data):
             raise CheckpointError(PICKLED_STATE)
@@ -128,7 +149,7 @@ class RunState:
         check_format(header, RUN_STATE_FORMAT, READ_VERSIONS, what, _FIX)
         try:
             return cls(
-                _policy(header, arrays, f"{what}'s policy"),
+                _policy(header, arrays, f"{what}'s policy", policy),
                 SharedPPO.from_state(header["sppo"]),
                 _buffer(header["buffer"], arrays),
             )
@@ -138,13 +159,36 @@ class RunState:
             ) from None
 
 
-def _policy(header: Mapping[str, Any], arrays: Mapping[str, NDArray[Any]], what: str) -> Policy:
-    """The state's policy: its embedded checkpoint file (version 3), read as an archive only
-    (never as torch's format), or its header entry and ``policy/…`` arrays (version 2)."""
+def _policy(
+    header: Mapping[str, Any],
+    arrays: Mapping[str, NDArray[Any]],
+    what: str,
+    beside: bytes | None,
+) -> Policy:
+    """The state's policy: its embedded checkpoint file (versions 3 and 4), or the file kept
+    beside it (``beside``, a checkpoint row's, version 4) with the hash the state names, each
+    read as an archive only (never as torch's format); or its header entry and ``policy/…``
+    arrays (version 2)."""
     if header["format_version"] == 2:
         return policy_from_parts(header["policy"], _under(arrays, "policy"), what)
-    policy_header, policy_arrays = read_archive(arrays["policy"].tobytes(), what)
-    return policy_from_parts(policy_header, policy_arrays, what)
+    if "policy" in arrays:
+        data = arrays["policy"].tobytes()
+    elif beside is None:
+        raise CheckpointError(
+            f"{what} is kept beside the state, in its checkpoint row's policy column: read the "
+            "state with it (StudyStore.last_state gives both)"
+        )
+    else:
+        data = beside
+    policy_header, policy_arrays = read_archive(data, what)
+    policy = policy_from_parts(policy_header, policy_arrays, what)
+    named = header.get("policy_beside")
+    if "policy" not in arrays and policy_header.get("sha256") != named:
+        raise CheckpointError(
+            f"{what} is not the one the state names (weights {policy_header.get('sha256')!r}, "
+            f"the state names {named!r}): give the policy file of the same checkpoint row"
+        )
+    return policy
 
 
 def _buffer(header: Mapping[str, Any], arrays: Mapping[str, NDArray[Any]]) -> SharedRolloutBuffer:

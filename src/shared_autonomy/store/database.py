@@ -371,14 +371,14 @@ class StudyStore:
             connection.execute(insert(schema.Update), update_row(episode_id, episode.update_stats))
         return episode_id
 
-    def last_state(self, run_id: int) -> tuple[int, bytes] | None:
-        """``(lh_step, state)`` of the run's last complete episode with a checkpoint (every
-        episode has one, but with ``--steps none`` only a run's last), or ``None``; ``state`` is
-        the stored bytes, read by :meth:`RunState.from_bytes
+    def last_state(self, run_id: int) -> tuple[int, bytes, bytes] | None:
+        """``(lh_step, state, policy)`` of the run's last complete episode with a checkpoint
+        (every episode has one, but with ``--steps none`` only a run's last), or ``None``; the
+        stored bytes, read by :meth:`RunState.from_bytes(state, policy=policy)
         <shared_autonomy.store.checkpoint.RunState.from_bytes>` (which refuses a pickle)."""
         with self.session() as s:
             row = s.execute(
-                select(schema.Episode.lh_step, schema.Checkpoint.state)
+                select(schema.Episode.lh_step, schema.Checkpoint.state, schema.Checkpoint.policy)
                 .join(schema.Checkpoint, schema.Checkpoint.episode_id == schema.Episode.id)
                 .where(schema.Episode.run_id == run_id, schema.Episode.status == "complete")
                 .order_by(schema.Episode.lh_step.desc())
@@ -386,7 +386,7 @@ class StudyStore:
             ).first()
         if row is None:
             return None
-        return int(row[0]), bytes(row[1])
+        return int(row[0]), bytes(row[1]), bytes(row[2])
 
     def add_questionnaire(
         self,

@@ -271,7 +271,9 @@ def _start_state(store: StudyStore, spec: RunSpec) -> tuple[int | None, RunState
     """The LH step the run resumes after (``None``: a fresh start) and its state then."""
     saved = store.last_state(spec.run_id)
     if saved is not None:
-        return saved[0], RunState.from_bytes(saved[1], f"the resume state of run {spec.run_id}")
+        lh_step, state, policy_file = saved
+        what = f"the resume state of run {spec.run_id}"
+        return lh_step, RunState.from_bytes(state, what, policy=policy_file)
     config = spec.config
     keys = (config.seed, spec.participant_index, spec.experiment_index)
     policy, _ = resolve_policy(config)
