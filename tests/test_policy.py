@@ -197,6 +197,33 @@ def test_a_checkpoint_holds_arrays_and_a_json_header_only(tmp_path) -> None:
     assert header["sha256"] == policy.weights_sha256() and header["metadata"] == {"seed": 2}
 
 
+@pytest.mark.parametrize(
+    "members",
+    [
+        [],
+        [("a.npy", b"")],
+        [("__header__.npy", b"{}"), ("w.npy", bytes(range(256)) * 300), ("größe.npy", b"1")],
+    ],
+)
+def test_the_archives_zip_is_the_one_zipfile_writes(members: list[tuple[str, bytes]]) -> None:
+    """The hand-assembled stored zip, byte for byte what the standard library writes for
+    the same members (``writestr``, ``ZIP_STORED``, dated 1980-01-01), and read back by it."""
+    import io
+    import zipfile
+
+    from shared_autonomy.policy.archive import stored_zip
+
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_STORED) as archive:
+        for name, data in members:
+            archive.writestr(zipfile.ZipInfo(name, (1980, 1, 1, 0, 0, 0)), data)
+    written = stored_zip(members)
+    assert written == buffer.getvalue()
+    with zipfile.ZipFile(io.BytesIO(written)) as archive:
+        assert archive.testzip() is None
+        assert [(i.filename, archive.read(i)) for i in archive.infolist()] == members
+
+
 def test_a_pickle_in_place_of_a_checkpoint_is_refused_unread(tmp_path) -> None:
     written = tmp_path / "written.txt"
     (tmp_path / "evil.pt").write_bytes(pickle.dumps(_WritesOnUnpickle(str(written))))

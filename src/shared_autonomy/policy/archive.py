@@ -23,8 +23,9 @@ from __future__ import annotations
 import functools
 import io
 import json
-import zipfile
-from collections.abc import Mapping
+import struct
+import zlib
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -49,15 +50,56 @@ def is_pickle(data: bytes) -> bool:
 
 def write_archive(header: Mapping[str, Any], arrays: Mapping[str, NDArray[Any]]) -> bytes:
     """The archive of ``arrays`` (numeric or boolean) and the JSON-able ``header``."""
+    if HEADER in arrays:
+        raise CheckpointError(f"array name {HEADER!r} is reserved")
     text = json.dumps(dict(header), sort_keys=True, allow_nan=True)
-    buffer = io.BytesIO()
-    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_STORED) as archive:
-        archive.writestr(zipfile.ZipInfo(f"{HEADER}.npy", _EPOCH), _npy(_text_array(text)))
-        for name in sorted(arrays):
-            if name == HEADER:
-                raise CheckpointError(f"array name {name!r} is reserved")
-            archive.writestr(zipfile.ZipInfo(f"{name}.npy", _EPOCH), _npy(arrays[name]))
-    return buffer.getvalue()
+    members = [(f"{HEADER}.npy", _npy(_text_array(text)))]
+    members += [(f"{name}.npy", _npy(arrays[name])) for name in sorted(arrays)]
+    return stored_zip(members)
+
+
+_LOCAL = struct.Struct("<4s5H3L2H")
+_CENTRAL = struct.Struct("<4s6H3L5H2L")
+_END = struct.Struct("<4s4H2LH")
+_VERSION = 20  # "2.0": what a stored member needs (no zip64: an archive stays below 4 GiB)
+_MADE_BY = 3 << 8 | _VERSION  # made on Unix
+_DOS_DATE = (_EPOCH[0] - 1980) << 9 | _EPOCH[1] << 5 | _EPOCH[2]
+_MODE = 0o600 << 16  # -rw-------, as zipfile marks what writestr stores
+
+
+def stored_zip(members: Sequence[tuple[str, bytes]]) -> bytes:
+    """A zip of ``(name, data)`` members, stored uncompressed, dated :data:`_EPOCH`: the bytes
+    :mod:`zipfile` writes for them (its ``writestr`` with ``ZIP_STORED``), assembled in one
+    pass (``zipfile`` costs about 70 µs a member in Python, most of a checkpoint's archive).
+
+    >>> import zipfile
+    >>> data = stored_zip([("a.npy", b"hello"), ("b.npy", b"")])
+    >>> with zipfile.ZipFile(io.BytesIO(data)) as z:
+    ...     z.read("a.npy"), z.namelist()
+    (b'hello', ['a.npy', 'b.npy'])
+    """
+    parts: list[bytes] = []
+    central: list[bytes] = []
+    offset = 0
+    for name, data in members:
+        encoded = name.encode("utf-8")
+        flags = 0 if encoded.isascii() else 0x800  # bit 11: the name is UTF-8
+        crc, size = zlib.crc32(data), len(data)
+        if offset + size >= 0xFFFFFFFF:
+            raise CheckpointError(f"archive member {name!r} ends beyond 4 GiB (no zip64 here)")
+        local = _LOCAL.pack(
+            b"PK\x03\x04", _VERSION, flags, 0, 0, _DOS_DATE, crc, size, size, len(encoded), 0
+        )
+        entry = _CENTRAL.pack(
+            b"PK\x01\x02", _MADE_BY, _VERSION, flags, 0, 0, _DOS_DATE, crc, size, size,
+            len(encoded), 0, 0, 0, 0, _MODE, offset,
+        )  # fmt: skip
+        central.append(entry + encoded)
+        parts += [local, encoded, data]
+        offset += len(local) + len(encoded) + size
+    directory = b"".join(central)
+    end = _END.pack(b"PK\x05\x06", 0, 0, len(members), len(members), len(directory), offset, 0)
+    return b"".join([*parts, directory, end])
 
 
 def read_archive(data: bytes, what: str) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
