@@ -387,11 +387,18 @@ def test_step_by_step_commits_equal_the_whole_episode_ones(
 
 def _last_states(db: str) -> dict[int, tuple[int, bytes, bytes]]:
     """Per run: the LH step, state and policy bytes of its last stored checkpoint."""
+    from sqlalchemy import select
+
+    from shared_autonomy.store import schema
+
     store = StudyStore(db)
     try:
-        states = {run: store.last_state(run) for run in range(1, 5)}
+        with store.session() as s:
+            runs = s.scalars(select(schema.Run.id).order_by(schema.Run.id)).all()
+        states = {run: store.last_state(run) for run in runs}
     finally:
         store.close()
+    assert states, f"{db} holds no run"
     return {run: state for run, state in states.items() if state is not None}
 
 
