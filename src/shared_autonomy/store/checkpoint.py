@@ -172,18 +172,16 @@ def _policy(
     if header["format_version"] == 2:
         return policy_from_parts(header["policy"], _under(arrays, "policy"), what)
     if "policy" in arrays:
-        data = arrays["policy"].tobytes()
-    elif beside is None:
+        return policy_from_parts(*read_archive(arrays["policy"].tobytes(), what), what)
+    if beside is None:
         raise CheckpointError(
             f"{what} is kept beside the state, in its checkpoint row's policy column: read the "
             "state with it (StudyStore.last_state gives both)"
         )
-    else:
-        data = beside
-    policy_header, policy_arrays = read_archive(data, what)
+    policy_header, policy_arrays = read_archive(beside, what)
     policy = policy_from_parts(policy_header, policy_arrays, what)
     named = header.get("policy_beside")
-    if "policy" not in arrays and policy_header.get("sha256") != named:
+    if policy_header.get("sha256") != named:
         raise CheckpointError(
             f"{what} is not the one the state names (weights {policy_header.get('sha256')!r}, "
             f"the state names {named!r}): give the policy file of the same checkpoint row"
