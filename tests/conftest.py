@@ -8,6 +8,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -85,14 +86,14 @@ class PoolBirths:
         monkeypatch.delenv(START_METHOD_VARIABLE, raising=False)  # the rule decides
         self._monkeypatch = monkeypatch
         self.made: list[tuple[int, str]] = []
+        self._threads: set[threading.Thread] = set()
 
     def watch(self, module: ModuleType) -> None:
         """Record the pools ``module`` makes (through its name ``WorkerPool``)."""
-        import threading
-
         from shared_autonomy.pool import WorkerPool
 
         made = self.made
+        self._threads = set(threading.enumerate())
 
         class Recorded(WorkerPool):
             def __init__(self, processes: int) -> None:
@@ -101,6 +102,14 @@ class PoolBirths:
                 made.append((threads, self.start_method))
 
         self._monkeypatch.setattr(module, "WorkerPool", Recorded)
+
+    def threads_after(self) -> int:
+        """The Python threads running once those started since :meth:`watch` have ended,
+        each given 10 s (a progress bar's refresh thread is told to stop, not joined, so it
+        may still be finishing its last wait)."""
+        for thread in set(threading.enumerate()) - self._threads:
+            thread.join(timeout=10)
+        return threading.active_count()
 
     @staticmethod
     def forked_if_alone(threads_before: int) -> str:

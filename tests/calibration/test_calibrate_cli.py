@@ -180,5 +180,5 @@ def test_the_workers_fork_though_the_progress_bar_is_drawn(
     assert main(["calibrate", "--out", str(out), *argv]) == 0
     assert pool_births.made == [(before, pool_births.forked_if_alone(before))]
     assert "evaluations" in capsys.readouterr().out  # the bar was drawn
-    assert threading.active_count() == before
+    assert pool_births.threads_after() == before  # the bar's thread stopped
     assert out.exists()

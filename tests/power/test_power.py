@@ -236,4 +236,4 @@ def test_the_workers_fork_though_the_progress_bar_is_drawn(
     assert pool_births.made == [(before, pool_births.forked_if_alone(before))]
     printed = capsys.readouterr().out
     assert "replicates" in printed and "2/2" in printed  # the bar was drawn, to its end
-    assert threading.active_count() == before  # and its thread stopped
+    assert pool_births.threads_after() == before  # and its thread stopped
