@@ -6,7 +6,9 @@ the study database — with its 10 simulated participants (500 episodes; ``--qui
 run:
 
 - **baseline**: the code as it was when issue 17 was filed (commit ``BASELINE``, extracted
-  with ``git archive`` into a temporary folder; every protocol step its own transaction);
+  with ``git archive`` into a temporary folder; every protocol step its own transaction), in
+  one process and with ``--workers 2``, as the issue measured it ("about 23 episodes/s on 2
+  cores");
   both paths run the same protocol: a study file spells out today's defaults where the
   baseline's differ (the population, and the shared PPO's KL stop, whose absence since issue
   13 part 6 makes the updates take more epochs);
@@ -18,7 +20,9 @@ Each configuration runs ``--rounds`` times (default 3; ``--quick``: once), the r
 after another, every other one in reverse order (baseline first, then last), since this shared
 machine's speed drifts by a fifth to a third within minutes: a configuration's figure is the
 median of its rounds, its ratio to the baseline the median of its rounds' ratios to the
-baseline of the same round. Each run is a fresh Python process, after a warm-up study in
+baseline of the same round *with the same number of workers* (2 workers against the
+baseline's 2, 1 against its 1: the issue's 4× restates its 100 episodes/s on 2 cores against
+its 23 on 2 cores). Each run is a fresh Python process, after a warm-up study in
 that process (so numba's cache load and the imports are not timed; with ``--workers 2`` the
 worker's start-up is timed, as the user waits for it: forked on Linux, a copy of the warm
 process, it is up in milliseconds; spawned (``SHARED_AUTONOMY_START_METHOD=spawn``, or off
@@ -30,15 +34,16 @@ its first 2 replicates through ``run_power`` itself (each replicate runs the lar
 workers, started as ``run_power`` starts them, loading the compiled kernels; timed beside
 it) once, the rest × 10.
 
-Targets (issue 17): ≥ 100 episodes/s on 2 cores with the database, ≥ 4× the baseline side by
-side (both judged on ``--steps all``, the default study's storage; the ``--steps none`` figure
-is printed beside them), and that power analysis in ≤ 10 minutes.
+Targets (issue 17): ≥ 100 episodes/s on 2 cores with the database, ≥ 4× the baseline on 2
+cores side by side (both judged on ``--steps all``, the default study's storage; the ``--steps
+none`` figure is printed beside them), and that power analysis in ≤ 10 minutes.
 
 ``--json`` prints one object on the last line: ``episodes_per_s``, ``episodes_per_s_workers2``,
-``baseline_episodes_per_s``, ``steps_none_episodes_per_s``,
+``baseline_episodes_per_s``, ``baseline_episodes_per_s_workers2``, ``steps_none_episodes_per_s``,
 ``steps_none_episodes_per_s_workers2`` (medians of the rounds), ``times_baseline`` and
-``steps_none_times_baseline`` (the ratios the verdict reads; ``null`` without git history),
-``power_projected_s`` (``null`` with ``--quick``).
+``steps_none_times_baseline`` (2 workers against the baseline's 2: the ratios the verdict
+reads), ``times_baseline_workers1`` (1 against 1; the ratios are ``null`` without git
+history), ``power_projected_s`` (``null`` with ``--quick``).
 
     python bench/study_throughput.py [--quick] [--json] [--participants N] [--rounds N]
 """
@@ -196,7 +201,7 @@ def main() -> None:
         old = baseline_source(Path(tmp))
         if old is None:
             print(f"(no git history: the baseline {BASELINE} is not measured)")
-        paths = [] if old is None else [(BASE_LABEL, 1, "-", old)]
+        paths = [] if old is None else [(BASE_LABEL, w, "-", old) for w in (1, 2)]
         paths += [(f"now, --steps {s}", w, s, now) for w in (1, 2) for s in ("all", "none")]
         for round_ in range(rounds):
             # Every other round in reverse order, so that a drift of the machine's speed
@@ -206,16 +211,15 @@ def main() -> None:
                 measured.setdefault((label, workers), []).append(result)
     rates = {key: [f["episodes_per_s"] for f in runs] for key, runs in measured.items()}
     rate = {key: statistics.median(each) for key, each in rates.items()}
-    base_rates = rates.get((BASE_LABEL, 1))
-    ratios = {  # each configuration against the baseline of its own round
-        key: [r / b for r, b in zip(each, base_rates, strict=True)]
+    ratios = {  # each configuration against the baseline of its own round and worker count
+        key: [r / b for r, b in zip(each, rates[(BASE_LABEL, key[1])], strict=True)]
         for key, each in rates.items()
-        if base_rates
+        if (BASE_LABEL, key[1]) in rates
     }
     plural = "s" if rounds > 1 else ""
     print(f"simulated study throughput: default protocol, {participants} participants, "
           f"{rounds} round{plural} (medians; × base: the median of the rounds' ratios to "
-          "their own baseline)")  # fmt: skip
+          "their own baseline with as many workers)")  # fmt: skip
     print(f"{'path':<30}{'workers':>8}{'episodes':>10}{'wall s':>9}{'eps/s':>9}{'× base':>8}"
           "  eps/s each round")  # fmt: skip
     for key, runs in measured.items():
@@ -229,10 +233,12 @@ def main() -> None:
         "episodes_per_s": rate[("now, --steps all", 1)],
         "episodes_per_s_workers2": rate[("now, --steps all", 2)],
         "baseline_episodes_per_s": rate.get((BASE_LABEL, 1)),
+        "baseline_episodes_per_s_workers2": rate.get((BASE_LABEL, 2)),
         "steps_none_episodes_per_s": rate[("now, --steps none", 1)],
         "steps_none_episodes_per_s_workers2": rate[("now, --steps none", 2)],
-        "times_baseline": best_ratio(ratios, "all") if ratios else None,
-        "steps_none_times_baseline": best_ratio(ratios, "none") if ratios else None,
+        "times_baseline": median_ratio(ratios, "all", 2),
+        "steps_none_times_baseline": median_ratio(ratios, "none", 2),
+        "times_baseline_workers1": median_ratio(ratios, "all", 1),
     }
     startup: float | None = None
     if args.quick:
@@ -244,11 +250,12 @@ def main() -> None:
           f"{'met' if best >= 100 else 'NOT met'}")  # fmt: skip
     times, none_times = figures["times_baseline"], figures["steps_none_times_baseline"]
     if times is not None and none_times is not None:
-        print(f"target ≥ 4× the baseline side by side: {times:.2f}×, "
-              f"{'met' if times >= 4 else 'NOT met'}")  # fmt: skip
+        print(f"target ≥ 4× the baseline on 2 cores side by side: {times:.2f}×, "
+              f"{'met' if times >= 4 else 'NOT met'} (in one process against the baseline's "
+              f"one: {figures['times_baseline_workers1']:.2f}×)")  # fmt: skip
         fastest = max(rate[("now, --steps none", 1)], rate[("now, --steps none", 2)])
         print(f"  (with --steps none, what a power replicate stores: {fastest:.1f} episodes/s, "
-              f"{none_times:.2f}×)")  # fmt: skip
+              f"{none_times:.2f}× on 2 cores)")  # fmt: skip
     projected = figures["power_projected_s"]
     if projected is not None:
         verdict = "met" if projected <= 600 else "NOT met"
@@ -260,11 +267,13 @@ def main() -> None:
         print(json.dumps({k: None if v is None else round(v, 2) for k, v in figures.items()}))
 
 
-def best_ratio(ratios: dict[tuple[str, int], list[float]], steps: str) -> float:
-    """The median over the rounds of the faster of 1 and 2 workers' ratio to the round's
-    baseline, storing ``--steps steps``."""
-    one, two = ratios[(f"now, --steps {steps}", 1)], ratios[(f"now, --steps {steps}", 2)]
-    return statistics.median(max(a, b) for a, b in zip(one, two, strict=True))
+def median_ratio(
+    ratios: dict[tuple[str, int], list[float]], steps: str, workers: int
+) -> float | None:
+    """The median over the rounds of ``--steps steps`` with ``workers`` workers' ratio to the
+    round's baseline with as many; ``None`` without the baseline."""
+    each = ratios.get((f"now, --steps {steps}", workers))
+    return statistics.median(each) if each else None
 
 
 if __name__ == "__main__":
