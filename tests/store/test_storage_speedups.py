@@ -147,12 +147,30 @@ def test_json_text_is_what_sqlalchemy_stores(value: object) -> None:
         [math.inf, (1.0, -math.inf)],
         {"__float__": "not a float", "other": 1},  # a user's key that merely looks like the tag
         "Infinity",
+        # A value's own objects that look like the tag of a non-finite float read back as
+        # themselves (they were read as floats before), at any depth, escapes included.
+        {"__float__": "inf"},
+        [{"__float__": "nan"}, math.nan],
+        {"info": {"__float__": {"__float__": "-inf"}}},
+        {"__float__": {"__literal__": "inf"}},
+        {"__float__": math.inf},
+        {"__float__": [{"__literal__": 1}, "__float__"]},
     ],
 )
 def test_json_values_round_trip_non_finite_floats_as_standard_json(value: object) -> None:
     text = json_values.dumps(value)
     json.loads(text, parse_constant=_refuse)  # standard JSON: no NaN / Infinity tokens
     assert json_values.dumps(json_values.loads(text)) == text  # reads back to the same value
+    assert repr(json_values.loads(text)) == repr(value).replace("(", "[").replace(")", "]")
+
+
+def test_json_values_reads_what_earlier_versions_wrote() -> None:
+    """Texts written before the escape read as they did: the tag of a float, the bare
+    tokens, and objects with the tag that are not one (two keys, or another string)."""
+    assert math.isinf(json_values.loads('{"__float__": "-inf"}'))
+    assert json_values.loads('[NaN, {"a": Infinity}]').__repr__() == "[nan, {'a': inf}]"
+    for text in ('{"__float__": "x"}', '{"__float__": "inf", "b": 2}'):
+        assert json_values.loads(text) == json.loads(text)
 
 
 def _refuse(token: str) -> None:

@@ -9,12 +9,18 @@ written exactly as :func:`json.dumps` writes it (the first attempt, so finite va
 nothing more). Reading also accepts the bare tokens, which SQLite databases written before
 this module hold.
 
+A value's own one-key object ``{"__float__": x}`` (an environment's ``info``, say) is
+escaped as ``{"__float__": {"__literal__": x}}``, so that it reads back as itself and not as
+a float; only a value whose JSON contains the tag pays for that check.
+
 >>> dumps({"target_kl": float("inf"), "lr": 0.001})
 '{"target_kl": {"__float__": "inf"}, "lr": 0.001}'
 >>> loads(dumps([float("-inf"), 1.5]))
 [-inf, 1.5]
 >>> loads('{"target_kl": Infinity}')   # as an earlier version wrote it
 {'target_kl': inf}
+>>> loads(dumps({"__float__": "inf"}))      # a value's own object that looks like the tag
+{'__float__': 'inf'}
 """
 
 from __future__ import annotations
@@ -25,14 +31,18 @@ from typing import Any
 
 TAG = "__float__"
 """The key of the object that stands for a non-finite float."""
+LITERAL = "__literal__"
+"""The key that wraps what a value's own one-key ``{TAG: x}`` object held."""
 
 
 def dumps(value: Any) -> str:
     """``value`` as standard JSON (non-finite floats tagged; see the module)."""
     try:
-        return json.dumps(value, allow_nan=False)
+        text = json.dumps(value, allow_nan=False)
     except ValueError:  # a non-finite float somewhere
         return json.dumps(_tagged(value), allow_nan=False)
+    # The tag can only be a key if its quoted name is in the text.
+    return json.dumps(_tagged(value), allow_nan=False) if f'"{TAG}"' in text else text
 
 
 def loads(text: str | bytes) -> Any:
@@ -44,16 +54,21 @@ def _tagged(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return {TAG: "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")}
     if isinstance(value, dict):
-        return {key: _tagged(item) for key, item in value.items()}
+        tagged = {key: _tagged(item) for key, item in value.items()}
+        return {TAG: {LITERAL: tagged[TAG]}} if len(tagged) == 1 and TAG in tagged else tagged
     if isinstance(value, list | tuple):
         return [_tagged(item) for item in value]
     return value
 
 
 def _untagged(obj: dict[str, Any]) -> Any:
-    if len(obj) == 1 and TAG in obj and obj[TAG] in ("inf", "-inf", "nan"):
-        return float(obj[TAG])
+    if len(obj) == 1 and TAG in obj:
+        inner = obj[TAG]
+        if inner in ("inf", "-inf", "nan"):
+            return float(inner)
+        if type(inner) is dict and len(inner) == 1 and LITERAL in inner:
+            return {TAG: inner[LITERAL]}
     return obj
 
 
-__all__ = ["TAG", "dumps", "loads"]
+__all__ = ["LITERAL", "TAG", "dumps", "loads"]
