@@ -761,3 +761,12 @@ def test_the_shipped_policy_serves_only_the_shipped_world(policy_path: str, tmp_
     assert ships_base_policy("paper") and not ships_base_policy(str(moved))
     with pytest.raises(ConfigError, match="reads observations of width 47"):
         run_study(small(policy_path, layout=str(moved)), str(tmp_path / "x.sqlite"))
+
+
+def test_running_a_study_does_not_load_pandas() -> None:
+    """A study's runs (and a spawned worker process, or a Ray task, that runs them) write
+    without pandas, about half a second of imports: the store's export loads it when asked for
+    (``from shared_autonomy.store import export_study`` still works, as the tests above use)."""
+    code = "import sys, shared_autonomy.study.runner; print('pandas' in sys.modules)"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "False"
