@@ -18,10 +18,11 @@ import numpy as np
 import pytest
 from sqlalchemy import insert
 
+from shared_autonomy import json_values
 from shared_autonomy.buffer import SharedRolloutBuffer
 from shared_autonomy.policy import Policy
 from shared_autonomy.sppo import SharedPPO
-from shared_autonomy.store import EpisodeMetrics, StudyRecord, StudyStore, json_values, schema
+from shared_autonomy.store import EpisodeMetrics, StudyRecord, StudyStore, schema
 from shared_autonomy.store.checkpoint import RunState
 from shared_autonomy.store.rows import json_text, step_row
 from shared_autonomy.transitions import Source, Transition

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import signal
 import sqlite3
@@ -161,7 +163,16 @@ def test_export_writes_one_csv_per_table_with_the_promised_columns(
     assert set(steps.rating) <= {-1, 0, 1}
     for name in ("study", "participants", "runs", "updates", "checkpoints", "questionnaire"):
         assert (tmp_path / f"{name}.csv").is_file()
-    assert (tmp_path / "study.json").is_file()
+    # study.json is standard JSON, as other tools read it (JavaScript's JSON.parse and R's
+    # jsonlite refuse a bare Infinity, which it held for the default target_kl = inf), and
+    # the analysis reads that setting back as the float.
+    text = (tmp_path / "study.json").read_text(encoding="utf-8")
+    json.loads(text, parse_constant=_refuse_token)
+    assert load_study(tmp_path).settings["sppo"]["target_kl"] == math.inf  # type: ignore[index]
+
+
+def _refuse_token(token: str) -> None:
+    raise AssertionError(f"{token} is not standard JSON")
 
 
 OLD_NAMES = {

@@ -34,6 +34,7 @@ from typing import Any
 
 import pandas as pd
 
+from shared_autonomy import json_values
 from shared_autonomy.analysis.data import (
     ACTIONS,
     EPISODE_COLUMNS,
@@ -135,7 +136,7 @@ def _from_directory(path: Path) -> StudyData:
     study = path / "study.json"
     if study.is_file():
         try:
-            frames["study"] = json.loads(study.read_text(encoding="utf-8"))
+            frames["study"] = json_values.loads(study.read_text(encoding="utf-8"))
         except json.JSONDecodeError as error:
             raise ConfigError(f"{str(study)!r} is not valid JSON ({error}): fix it") from None
     return study_from_frames(frames, str(path))

@@ -39,9 +39,10 @@ from sqlalchemy import (
 from sqlalchemy.exc import DatabaseError, OperationalError
 from sqlalchemy.orm import Session
 
+from shared_autonomy import json_values
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.session.timing import PromptTime
-from shared_autonomy.store import json_values, schema
+from shared_autonomy.store import schema
 from shared_autonomy.store.rows import FINISH_EPISODE, insert_steps, update_row
 from shared_autonomy.store.upgrade import ADDED_EPISODE_COLUMNS as ADDED_EPISODE_COLUMNS
 from shared_autonomy.store.upgrade import upgrade

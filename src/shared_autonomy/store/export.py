@@ -12,15 +12,15 @@ the ``shown`` column (now ``n_shown``), in today's metric definitions
 from __future__ import annotations
 
 import importlib.util
-import json
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 from sqlalchemy import inspect, select
 
+from shared_autonomy import json_values
 from shared_autonomy.errors import ConfigError
-from shared_autonomy.store import json_values, schema
+from shared_autonomy.store import schema
 from shared_autonomy.store.database import StudyStore
 from shared_autonomy.store.upgrade import readable_columns, stored_columns
 from shared_autonomy.transitions import Source
@@ -232,7 +232,8 @@ def export_study(url: str | Path, out_dir: str | Path) -> list[Path]:
             frame.to_parquet(out / f"{stem}.parquet", index=False)
             written.append(out / f"{stem}.parquet")
     study_json = out / "study.json"
-    study_json.write_text(json.dumps(frames["study"], indent=2, default=str), encoding="utf-8")
+    text = json_values.dumps(frames["study"], indent=2, default=str)  # no bare Infinity
+    study_json.write_text(text, encoding="utf-8")
     written.append(study_json)
     return written
 

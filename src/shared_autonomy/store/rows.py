@@ -25,8 +25,9 @@ from typing import Any
 import numpy as np
 from sqlalchemy import Connection, bindparam, insert, update
 
+from shared_autonomy import json_values
 from shared_autonomy.session.timing import PromptTime
-from shared_autonomy.store import json_values, schema
+from shared_autonomy.store import schema
 from shared_autonomy.transitions import Transition
 
 FINISH_EPISODE = update(schema.Episode).where(schema.Episode.id == bindparam("episode_key"))

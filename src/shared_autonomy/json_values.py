@@ -1,4 +1,5 @@
-"""The JSON of the study database's JSON columns: standard JSON, non-finite floats included.
+"""The JSON of the study database's JSON columns and of an export's ``study.json``: standard
+JSON, non-finite floats included.
 
 Python's :mod:`json` writes ``inf`` and ``nan`` as the bare tokens ``Infinity`` and ``NaN``,
 which are not JSON: PostgreSQL refuses them (``invalid input syntax for type json``), and
@@ -7,7 +8,8 @@ of a rejected update (NaN losses). So a non-finite float is written as a one-key
 ``{"__float__": "inf" | "-inf" | "nan"}`` and read back as the float; every other value is
 written exactly as :func:`json.dumps` writes it (the first attempt, so finite values cost
 nothing more). Reading also accepts the bare tokens, which SQLite databases written before
-this module hold.
+this module hold. Standard JSON is what other tools read: JavaScript's ``JSON.parse`` and R's
+``jsonlite`` refuse the bare tokens.
 
 A value's own one-key object ``{"__float__": x}`` (an environment's ``info``, say) is
 escaped as ``{"__float__": {"__literal__": x}}``, so that it reads back as itself and not as
@@ -27,6 +29,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from typing import Any
 
 TAG = "__float__"
@@ -35,14 +38,19 @@ LITERAL = "__literal__"
 """The key that wraps what a value's own one-key ``{TAG: x}`` object held."""
 
 
-def dumps(value: Any) -> str:
-    """``value`` as standard JSON (non-finite floats tagged; see the module)."""
+def dumps(
+    value: Any, *, indent: int | None = None, default: Callable[[Any], Any] | None = None
+) -> str:
+    """``value`` as standard JSON (non-finite floats tagged; see the module); ``indent`` and
+    ``default`` as :func:`json.dumps` takes them."""
     try:
-        text = json.dumps(value, allow_nan=False)
+        text = json.dumps(value, allow_nan=False, indent=indent, default=default)
     except ValueError:  # a non-finite float somewhere
-        return json.dumps(_tagged(value), allow_nan=False)
+        return json.dumps(_tagged(value), allow_nan=False, indent=indent, default=default)
     # The tag can only be a key if its quoted name is in the text.
-    return json.dumps(_tagged(value), allow_nan=False) if f'"{TAG}"' in text else text
+    if f'"{TAG}"' not in text:
+        return text
+    return json.dumps(_tagged(value), allow_nan=False, indent=indent, default=default)
 
 
 def loads(text: str | bytes) -> Any:
