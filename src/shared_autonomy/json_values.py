@@ -39,18 +39,23 @@ LITERAL = "__literal__"
 
 
 def dumps(
-    value: Any, *, indent: int | None = None, default: Callable[[Any], Any] | None = None
+    value: Any,
+    *,
+    indent: int | None = None,
+    sort_keys: bool = False,
+    default: Callable[[Any], Any] | None = None,
 ) -> str:
-    """``value`` as standard JSON (non-finite floats tagged; see the module); ``indent`` and
-    ``default`` as :func:`json.dumps` takes them."""
+    """``value`` as standard JSON (non-finite floats tagged; see the module); ``indent``,
+    ``sort_keys`` and ``default`` as :func:`json.dumps` takes them."""
+    options: dict[str, Any] = {"indent": indent, "sort_keys": sort_keys, "default": default}
     try:
-        text = json.dumps(value, allow_nan=False, indent=indent, default=default)
+        text = json.dumps(value, allow_nan=False, **options)
     except ValueError:  # a non-finite float somewhere
-        return json.dumps(_tagged(value), allow_nan=False, indent=indent, default=default)
+        return json.dumps(_tagged(value), allow_nan=False, **options)
     # The tag can only be a key if its quoted name is in the text.
     if f'"{TAG}"' not in text:
         return text
-    return json.dumps(_tagged(value), allow_nan=False, indent=indent, default=default)
+    return json.dumps(_tagged(value), allow_nan=False, **options)
 
 
 def loads(text: str | bytes) -> Any:

@@ -17,6 +17,7 @@ import pytest
 from sqlalchemy import func, select
 from statsmodels.stats.proportion import proportion_confint
 
+from shared_autonomy import json_values
 from shared_autonomy.analysis.anova import rm_anova
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.power import (
@@ -125,6 +126,13 @@ def test_power_files_hold_every_test_per_count(first_run: tuple[Path, PowerConfi
     csv = pd.read_csv(out / "power.csv")
     assert len(csv) == 2 * len(power["settings"][0]["power"])
     assert (out / "power.png").stat().st_size > 10_000
+    # Every JSON file is standard JSON (the settings' target_kl = inf was a bare Infinity).
+    for path in [*out.glob("*.json"), *(out / "replicates").glob("*.json")]:
+        json.loads(path.read_text(encoding="utf-8"), parse_constant=_refuse_token)
+
+
+def _refuse_token(token: str) -> None:
+    raise AssertionError(f"{token} is not standard JSON")
 
 
 def test_a_replicates_first_participants_are_the_smaller_study(
@@ -155,6 +163,10 @@ def test_a_replicates_first_participants_are_the_smaller_study(
 
 def test_rerun_continues_and_extends(first_run: tuple[Path, PowerConfig, str]) -> None:
     out, config, text = first_run
+    # A folder an earlier version wrote, with Python's bare Infinity, continues as well.
+    settings = out / "power_settings.json"
+    settings.write_text(json.dumps(json_values.loads(settings.read_text())), encoding="utf-8")
+    assert "Infinity" in settings.read_text()
     again = run_power(config, out)
     assert again.ran == 0 and (out / "power.json").read_text() == text
     # An interrupted replicate: its record lost, its database kept. It resumes, and one more

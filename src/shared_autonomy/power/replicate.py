@@ -12,7 +12,6 @@ database is removed (unless ``keep_databases``): the record is the replicate's r
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
@@ -21,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from shared_autonomy import json_values
 from shared_autonomy.analysis.config import pairs_for
 from shared_autonomy.analysis.data import StudyData, natural_key
 from shared_autonomy.analysis.hypotheses import assess
@@ -156,7 +156,7 @@ def _first(data: StudyData, kept: set[str]) -> StudyData:
 def read_record(path: Path) -> dict[str, Any] | None:
     """A finished replicate's record, or ``None`` when absent, unreadable or outdated."""
     try:
-        record = json.loads(path.read_text(encoding="utf-8"))
+        record = json_values.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
     if not isinstance(record, Mapping) or record.get("schema") != REPLICATE_SCHEMA:
@@ -165,7 +165,9 @@ def read_record(path: Path) -> dict[str, Any] | None:
 
 
 def write_atomically(path: Path, value: Any) -> None:
-    """``value`` as JSON at ``path``, complete or not at all (written beside, then renamed)."""
+    """``value`` as JSON at ``path`` (:mod:`~shared_autonomy.json_values`), complete or not at
+    all (written beside, then renamed)."""
     partial = path.with_name(f".{path.name}.partial")
-    partial.write_text(json.dumps(value, indent=1, sort_keys=True), encoding="utf-8")
+    text = json_values.dumps(value, indent=1, sort_keys=True)  # standard JSON: no bare NaN
+    partial.write_text(text, encoding="utf-8")
     os.replace(partial, path)

@@ -10,13 +10,13 @@ database from its last complete episode, exactly as ``shared-autonomy study`` do
 from __future__ import annotations
 
 import csv
-import json
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from shared_autonomy import json_values
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.pool import WorkerPool
 from shared_autonomy.power.config import PowerConfig
@@ -103,10 +103,10 @@ def _claim(folder: Path, config: PowerConfig) -> None:
     except OSError as error:
         raise ConfigError(f"--out {str(folder)!r}: cannot create the folder ({error})") from None
     path = folder / SETTINGS_FILE
-    identity = json.loads(json.dumps(config.identity()))
+    identity = json_values.loads(json_values.dumps(config.identity()))
     if path.exists():
         try:
-            stored = json.loads(path.read_text(encoding="utf-8"))
+            stored = json_values.loads(path.read_text(encoding="utf-8"))
         except (OSError, ValueError):
             stored = None
         if stored != identity:
