@@ -1,5 +1,5 @@
-"""The JSON of the study database's JSON columns and of an export's ``study.json``: standard
-JSON, non-finite floats included.
+"""The JSON of the study database's JSON columns, an export's ``study.json`` and a power
+analysis's files: standard JSON, non-finite floats included.
 
 Python's :mod:`json` writes ``inf`` and ``nan`` as the bare tokens ``Infinity`` and ``NaN``,
 which are not JSON: PostgreSQL refuses them (``invalid input syntax for type json``), and
