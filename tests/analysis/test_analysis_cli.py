@@ -63,3 +63,6 @@ def test_database_input_without_store_exits_2(tmp_path: Path) -> None:
 def test_bad_lh_steps_are_refused(tmp_path: Path) -> None:
     result = cli(STUDY, "--out", tmp_path, "--lh-steps", "one")
     assert result.returncode == 2 and "--lh-steps" in result.stderr
+    result = cli(STUDY, "--out", tmp_path, "--lh-steps", "1,1")
+    assert result.returncode == 2 and "--lh-steps '1,1' names an LH step twice" in result.stderr
+    assert not any(tmp_path.iterdir())  # nothing written

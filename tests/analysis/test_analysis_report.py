@@ -24,6 +24,7 @@ from shared_autonomy.analysis import (
     stats_json,
 )
 from shared_autonomy.analysis.hypotheses import assess
+from shared_autonomy.errors import ConfigError
 
 STUDY = Path(__file__).resolve().parents[1] / "data" / "synthetic_study"
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -259,6 +260,17 @@ def test_verdicts_without_any_difference() -> None:
     assert verdicts["H1a"].verdict == "not supported"
     assert verdicts["H1b"].verdict == "supported"  # nothing is degraded
     assert verdicts["H2"].verdict == "not supported"
+
+
+def test_the_order_of_the_lh_steps_does_not_change_the_verdicts() -> None:
+    """H1a is judged at the earliest step, H1b and H2 at the latest, in whatever order the
+    steps are given (``--lh-steps 9,1`` judged H1a at step 9); a step named twice is refused."""
+    forward = assess(compute_stats(effect_study(+1.0), AnalysisConfig(lh_steps=(1, 9))))
+    backward = assess(compute_stats(effect_study(+1.0), AnalysisConfig(lh_steps=(9, 1))))
+    assert backward == forward
+    assert forward["H1a"].lh_step == 1 and forward["H1b"].lh_step == forward["H2"].lh_step == 9
+    with pytest.raises(ConfigError, match=r"lh_steps=\(1, 1\) names an LH step twice"):
+        AnalysisConfig(lh_steps=(1, 1))
 
 
 def test_one_lh_step_leaves_h1b_untestable() -> None:

@@ -2,6 +2,8 @@
 
 >>> AnalysisConfig().lh_steps, AnalysisConfig().pairs
 ((1, 9), 'paper')
+>>> AnalysisConfig(lh_steps=(9, 1)).lh_steps   # the first is the earliest, whatever the order
+(1, 9)
 """
 
 from __future__ import annotations
@@ -19,7 +21,9 @@ class AnalysisConfig:
     """What to test and at which thresholds; defaults are the paper's (§6.3, §7.2–7.3)."""
 
     lh_steps: tuple[int, ...] = (1, 9)
-    """LH steps to compare the experiments at: step 1 and the last step, 9 (Tables 4, 5)."""
+    """LH steps to compare the experiments at: step 1 and the last step, 9 (Tables 4, 5).
+    Kept in ascending order, whatever order they are given in: H1a is judged at the first,
+    H1b and H2 at the last."""
     pairs: Literal["paper", "all"] = "paper"
     """Post-hoc pairs: ``paper`` = every experiment vs the reference; ``all`` = every pair."""
     alpha: float = 0.05
@@ -41,6 +45,11 @@ class AnalysisConfig:
             raise ConfigError(
                 f"lh_steps={self.lh_steps} must be one or more non-negative integers, e.g. (1, 9)"
             )
+        if len(set(self.lh_steps)) < len(self.lh_steps):
+            raise ConfigError(
+                f"lh_steps={self.lh_steps} names an LH step twice: give each once, e.g. (1, 9)"
+            )
+        object.__setattr__(self, "lh_steps", tuple(sorted(self.lh_steps)))
 
 
 def pair_key(a: str, b: str) -> str:

@@ -20,7 +20,11 @@ def _lh_steps(text: str) -> tuple[int, ...]:
         raise argparse.ArgumentTypeError(
             f"--lh-steps {text!r} must name at least one LH step ≥ 0, e.g. 1,9"
         )
-    return steps
+    if len(set(steps)) < len(steps):
+        raise argparse.ArgumentTypeError(
+            f"--lh-steps {text!r} names an LH step twice: give each once, e.g. 1,9"
+        )
+    return tuple(sorted(steps))
 
 
 def add_parser(commands: Any) -> None:
