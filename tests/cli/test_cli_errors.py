@@ -16,6 +16,10 @@ CASES = [
         "--db '/proc/none/study.sqlite'",
     ),
     (["demo", "--seed", "-1"], "--seed -1 must be an integer >= 0"),
+    # Past a signed 64-bit integer the database refused it with a traceback, after creating
+    # the tables.
+    (["study", "--seed", str(2**63), "--db", "{tmp}/none.sqlite"], "'seed' = 9223372036854775808"),
+    (["power", "--seed", str(2**63)], "must be an integer from 0 to 2**63 - 1"),
     (["serve", "--port", "99999"], "--port 99999 must be a TCP port"),
     (["export", "{tmp}/none.sqlite", "--out", "{tmp}/x"], "does not exist"),
     (["power", "--participants", "1,10"], "--participants 1 is below 2"),

@@ -62,6 +62,8 @@ from shared_autonomy.sppo import SPPOConfig
 from shared_autonomy.study.procedure import ProcedureConfig
 
 PAPER_EXPERIMENTS = ("EXP-1", "EXP-2", "EXP-3", "EXP-4", "EXP-5")
+SEED_LIMIT = 2**63
+"""Study seeds lie below this: the database keeps them as signed 64-bit integers."""
 
 
 @dataclass(frozen=True)
@@ -111,8 +113,12 @@ class StudyConfig:
                 raise ConfigError(f"study field '{name}' = {value!r} must be an integer >= {low}")
         if self.robot not in ("grid", "mujoco"):
             raise ConfigError(f"study field 'robot' = {self.robot!r} must be 'grid' or 'mujoco'")
-        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
-            raise ConfigError(f"study field 'seed' = {self.seed!r} must be an integer >= 0")
+        seed = self.seed
+        if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed < SEED_LIMIT:
+            raise ConfigError(
+                f"study field 'seed' = {seed!r} must be an integer from 0 to 2**63 - 1 (the "
+                "database stores it as a signed 64-bit integer), e.g. 0"
+            )
         for method, values in self.arbitration.items():
             settings_of(method, values)  # names the method and the setting that is wrong
 
