@@ -136,13 +136,20 @@ def update_row(episode_id: int, stats: dict[str, Any]) -> dict[str, Any]:
         "accepted": bool(stats["accepted"]),
         "epochs": int(stats["epochs"]),
         "n_samples": int(stats["n_samples"]),
-        "policy_loss": float(stats["policy_loss"]),
-        "value_loss": float(stats["value_loss"]),
-        "approx_kl": float(stats["approx_kl"]),
+        "policy_loss": _finite(stats["policy_loss"]),
+        "value_loss": _finite(stats["value_loss"]),
+        "approx_kl": _finite(stats["approx_kl"]),
         "clip_fraction": float(stats["clip_fraction"]),
         "duration_s": float(stats["duration_s"]),
         "stats": _jsonable(stats),
     }
+
+
+def _finite(value: Any) -> float | None:
+    """A loss as its column holds it: ``None`` (NULL) for the NaN of a rejected update (SQLite
+    would store a NaN as NULL anyway, and PostgreSQL as NaN: both now read back alike)."""
+    number = float(value)
+    return number if math.isfinite(number) else None
 
 
 def _jsonable(values: dict[str, Any]) -> dict[str, Any]:

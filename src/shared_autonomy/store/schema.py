@@ -176,9 +176,10 @@ class Update(Base):
     accepted: Mapped[bool] = mapped_column(Boolean)
     epochs: Mapped[int] = mapped_column(Integer)
     n_samples: Mapped[int] = mapped_column(Integer)
-    policy_loss: Mapped[float] = mapped_column(Float)
-    value_loss: Mapped[float] = mapped_column(Float)
-    approx_kl: Mapped[float] = mapped_column(Float)
+    # A rejected update (a non-finite loss or gradient) has no losses: NULL.
+    policy_loss: Mapped[float | None] = mapped_column(Float, nullable=True)
+    value_loss: Mapped[float | None] = mapped_column(Float, nullable=True)
+    approx_kl: Mapped[float | None] = mapped_column(Float, nullable=True)
     clip_fraction: Mapped[float] = mapped_column(Float)
     duration_s: Mapped[float] = mapped_column(Float)
     stats: Mapped[dict[str, Any]] = mapped_column(JSON)

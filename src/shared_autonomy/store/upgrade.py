@@ -63,6 +63,46 @@ def upgrade(engine: Engine) -> None:
     add_rates_per_shown(engine)
     add_prompt_times(engine)
     add_empty_columns(engine, schema.Episode, ADDED_EPISODE_MARKS)
+    allow_rejected_updates(engine)
+
+
+NULLABLE_UPDATE_COLUMNS = ("policy_loss", "value_loss", "approx_kl")
+"""Columns of ``update`` that earlier versions declared NOT NULL: a rejected update's losses
+are NaN, which SQLite stores as NULL, so its episode could never be stored."""
+
+
+def allow_rejected_updates(engine: Engine) -> None:
+    """Let an older ``update`` table hold a rejected update's missing losses (NULL).
+
+    PostgreSQL drops the columns' NOT NULL in place. SQLite cannot, so the table is rebuilt in
+    one transaction: renamed aside, created as today's, every row copied (ids included), the
+    old one dropped; nothing refers to an update row, and a failure leaves the table as it
+    was."""
+    table = schema.Update.__tablename__
+    if table not in inspect(engine).get_table_names():
+        return
+    columns = inspect(engine).get_columns(table)
+    nullable = NULLABLE_UPDATE_COLUMNS
+    strict = [c["name"] for c in columns if c["name"] in nullable and not c["nullable"]]
+    if not strict:
+        return
+    quote = engine.dialect.identifier_preparer.quote
+    with engine.begin() as connection:
+        if engine.dialect.name != "sqlite":
+            for name in strict:
+                connection.execute(
+                    text(f"ALTER TABLE {quote(table)} ALTER COLUMN {quote(name)} DROP NOT NULL")
+                )
+            return
+        aside = quote(f"{table}_before_nullable_losses")
+        connection.execute(text(f"ALTER TABLE {quote(table)} RENAME TO {aside}"))
+        schema.Base.metadata.create_all(connection, tables=[schema.Base.metadata.tables[table]])
+        today = schema.Update.__table__.columns
+        names = ", ".join(quote(c["name"]) for c in columns if c["name"] in today)
+        connection.execute(
+            text(f"INSERT INTO {quote(table)} ({names}) SELECT {names} FROM {aside}")
+        )
+        connection.execute(text(f"DROP TABLE {aside}"))
 
 
 def add_prompt_times(engine: Engine) -> None:

@@ -1,0 +1,83 @@
+"""A rejected long-horizon update is stored like any other: its losses are missing (NULL).
+
+Its losses are NaN, which SQLite stores as NULL, and earlier versions declared those columns
+NOT NULL: the episode could never be stored, so its run replayed the same failure on every
+rerun and the study never finished. An older database is rebuilt to allow them when opened.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from contextlib import closing
+from pathlib import Path
+
+import pytest
+
+from shared_autonomy.sppo import SPPOConfig
+from shared_autonomy.sppo.config import UpdateRejectedWarning
+from shared_autonomy.store import StudyStore, read_study_frames
+from shared_autonomy.store.upgrade import NULLABLE_UPDATE_COLUMNS
+from shared_autonomy.study import StudyConfig, prepare_study, run_study
+
+pytestmark = pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
+"""numpy's, on the way to the non-finite loss that rejects the update."""
+
+SMALL = StudyConfig(participants=1, episodes=3, experiments=("EXP-5",))
+DIVERGING = SMALL.with_overrides(sppo=SPPOConfig(learning_rate=1e20))
+"""A learning rate that makes every update's parameters non-finite: each is rejected."""
+
+
+def _rows(db: Path, table: str) -> list[tuple[object, ...]]:
+    with closing(sqlite3.connect(db)) as con:
+        return con.execute(f'SELECT * FROM "{table}" ORDER BY id').fetchall()
+
+
+def _not_null(db: Path) -> set[str]:
+    with closing(sqlite3.connect(db)) as con:
+        return {row[1] for row in con.execute('PRAGMA table_info("update")') if row[3]}
+
+
+def test_a_study_whose_updates_are_rejected_finishes(tmp_path: Path) -> None:
+    db = tmp_path / "study.sqlite"
+    with pytest.warns(UpdateRejectedWarning):
+        run_study(DIVERGING, db)
+    updates = read_study_frames(db, steps=False)["updates"]
+    assert len(updates) == 3 and not updates["accepted"].any()
+    for column in NULLABLE_UPDATE_COLUMNS:
+        assert updates[column].isna().all(), column
+    store = StudyStore(db)
+    assert store.run_status(1) == "done"
+    store.close()
+
+
+def _as_written_before(db: Path) -> None:
+    """Declare the loss columns NOT NULL, as the ``update`` table of earlier versions did."""
+    with closing(sqlite3.connect(db)) as con:
+        (sql,) = con.execute("SELECT sql FROM sqlite_master WHERE name = 'update'").fetchone()
+        for column in NULLABLE_UPDATE_COLUMNS:
+            sql = sql.replace(f"{column} FLOAT,", f"{column} FLOAT NOT NULL,")
+        con.executescript(
+            'ALTER TABLE "update" RENAME TO old_update;'
+            f"{sql};"
+            'INSERT INTO "update" SELECT * FROM old_update; DROP TABLE old_update;'
+        )
+
+
+def test_an_older_database_is_rebuilt_to_hold_them_with_its_rows_intact(tmp_path: Path) -> None:
+    db = tmp_path / "study.sqlite"
+    run_study(SMALL, db)
+    before = _rows(db, "update")
+    _as_written_before(db)
+    assert _not_null(db) >= set(NULLABLE_UPDATE_COLUMNS)
+    assert _rows(db, "update") == before
+    StudyStore(db).close()  # opened to write: brought to today's table
+    assert not _not_null(db) & set(NULLABLE_UPDATE_COLUMNS)
+    assert _rows(db, "update") == before
+    # A study begun in such a database, whose updates are rejected, now finishes in it (its
+    # first episode failed on NOT NULL before).
+    other = tmp_path / "diverging.sqlite"
+    prepare_study(DIVERGING, other)[0].close()
+    _as_written_before(other)
+    with pytest.warns(UpdateRejectedWarning):
+        run_study(DIVERGING, other)
+    assert len(_rows(other, "update")) == 3
