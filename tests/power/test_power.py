@@ -19,7 +19,9 @@ from statsmodels.stats.proportion import proportion_confint
 
 from shared_autonomy import json_values
 from shared_autonomy.analysis.anova import rm_anova
+from shared_autonomy.env import WorldTables, get_encoder, load_layout
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.policy import Policy
 from shared_autonomy.power import (
     Effect,
     PowerConfig,
@@ -163,12 +165,16 @@ def test_a_replicates_first_participants_are_the_smaller_study(
 
 def test_rerun_continues_and_extends(first_run: tuple[Path, PowerConfig, str]) -> None:
     out, config, text = first_run
-    # A folder an earlier version wrote, with Python's bare Infinity, continues as well.
+    # A folder an earlier version wrote, with Python's bare Infinity and without the policy's
+    # hash, continues as well (and keeps the hash from then on).
     settings = out / "power_settings.json"
-    settings.write_text(json.dumps(json_values.loads(settings.read_text())), encoding="utf-8")
+    written = json_values.loads(settings.read_text())
+    sha = written["study"].pop("policy_sha256")
+    settings.write_text(json.dumps(written), encoding="utf-8")
     assert "Infinity" in settings.read_text()
     again = run_power(config, out)
     assert again.ran == 0 and (out / "power.json").read_text() == text
+    assert json_values.loads(settings.read_text())["study"]["policy_sha256"] == sha
     # An interrupted replicate: its record lost, its database kept. It resumes, and one more
     # replicate is added; the resumed replicate's record is what it was.
     record = out / "replicates" / "r002.json"
@@ -188,9 +194,27 @@ def test_other_settings_in_the_same_folder_are_refused(
     first_run: tuple[Path, PowerConfig, str],
 ) -> None:
     out, _, _ = first_run
-    other = PowerConfig(TINY.with_overrides(seed=5), participants=(2, 3), replicates=2)
-    with pytest.raises(ConfigError, match="holds a power analysis with other settings"):
+    other = PowerConfig(
+        TINY.with_overrides(seed=5), participants=(2, 3), replicates=2, steps="none"
+    )
+    with pytest.raises(ConfigError, match=r"other settings \(they differ in: study\.seed\)"):
         run_power(other, out)
+
+
+def test_a_policy_file_replaced_between_runs_is_refused(tmp_path: Path) -> None:
+    """The folder keeps the policy's weights hash, not only its file's name (two policies'
+    replicates were pooled under one name)."""
+    tables = WorldTables.of(load_layout("paper"))
+    path = Policy(get_encoder("paper").size(tables), seed=7).save(tmp_path / "pi0.pt")
+    config = PowerConfig(
+        TINY.with_overrides(policy=str(path), episodes=2), participants=(2,), replicates=1,
+        steps="none",
+    )  # fmt: skip
+    assert run_power(config, tmp_path / "power").ran == 1
+    Policy(get_encoder("paper").size(tables), seed=8).save(path)  # other weights, same name
+    more = PowerConfig(config.study, participants=(2,), replicates=2, steps="none")
+    with pytest.raises(ConfigError, match=r"differ in: study\.policy_sha256"):
+        run_power(more, tmp_path / "power")
 
 
 @pytest.mark.parametrize("backend", ["process", "ray"])

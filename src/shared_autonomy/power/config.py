@@ -17,6 +17,7 @@ from typing import Any, Literal
 from shared_autonomy.analysis.config import AnalysisConfig
 from shared_autonomy.analysis.hypotheses import STATEMENTS
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.policy.shipped import resolve_policy
 from shared_autonomy.study.config import StudyConfig
 from shared_autonomy.study.runner import STEP_RECORDS
 
@@ -117,6 +118,9 @@ class PowerConfig:
                 "seed": study.seed,
                 "layout": study.layout,
                 "policy": study.policy,
+                # The weights, not only their file's name: a file replaced between two runs
+                # into one folder would otherwise pool two policies' replicates.
+                "policy_sha256": resolve_policy(study)[0].weights_sha256(),
                 "experiments": list(study.experiments),
                 "episodes": study.episodes,
             },

@@ -109,10 +109,15 @@ def _claim(folder: Path, config: PowerConfig) -> None:
             stored = json_values.loads(path.read_text(encoding="utf-8"))
         except (OSError, ValueError):
             stored = None
+        old = stored.get("study") if isinstance(stored, dict) else None
+        if isinstance(old, dict) and "policy_sha256" not in old:
+            # Written before the policy's hash was kept: its file's name is all it can match.
+            study = {**old, "policy_sha256": identity["study"]["policy_sha256"]}
+            stored = {**stored, "study": study}
+            if stored == identity:
+                write_atomically(path, identity)  # the hash is kept from now on
         if stored != identity:
-            differ = sorted(
-                k for k in identity if not isinstance(stored, dict) or stored.get(k) != identity[k]
-            )
+            differ = _differences(stored, identity)
             raise ConfigError(
                 f"--out {str(folder)!r} holds a power analysis with other settings (they differ "
                 f"in: {', '.join(differ) or 'the file itself'}): rerun with the same settings to "
@@ -125,6 +130,22 @@ def _claim(folder: Path, config: PowerConfig) -> None:
             "new folder"
         )
     write_atomically(path, identity)
+
+
+def _differences(stored: Any, wanted: dict[str, Any]) -> list[str]:
+    """The settings in which ``stored`` differs from ``wanted``: ``study.policy_sha256``, say."""
+    if not isinstance(stored, dict):
+        return []
+    out = []
+    for key, value in wanted.items():
+        if stored.get(key) == value:
+            continue
+        inner = stored.get(key)
+        if isinstance(value, dict) and isinstance(inner, dict):
+            out += [f"{key}.{k}" for k in value if inner.get(k) != value[k]] or [key]
+        else:
+            out.append(key)
+    return sorted(out)
 
 
 def _run_pool(
