@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -135,3 +137,38 @@ def test_the_command_line_loads_without_torch() -> None:
     code = "import sys, shared_autonomy.cli; print('torch' in sys.modules)"
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "False"
+
+
+@pytest.fixture
+def read_only_database(tmp_path: Path) -> Iterator[Path]:
+    """A study database its user cannot write: mode 0444, and for root (whom modes do not
+    stop) the immutable attribute as well."""
+    from shared_autonomy.cli import main
+
+    db = tmp_path / "study.sqlite"
+    argv = ["study", "--participants", "1", "--episodes", "1", "--experiments", "1"]
+    assert main([*argv, "--db", str(db), "--quiet", "--no-analysis"]) == 0
+    db.chmod(0o444)
+    immutable = os.geteuid() == 0
+    if immutable and subprocess.run(["chattr", "+i", str(db)], check=False).returncode != 0:
+        pytest.skip("running as root, and this file system has no immutable attribute")
+    try:
+        yield db
+    finally:
+        if immutable:
+            subprocess.run(["chattr", "-i", str(db)], check=True)
+        db.chmod(0o644)
+
+
+def test_a_read_only_database_is_refused_before_anything_runs(
+    read_only_database: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Resuming into it failed at its first write, with SQLite's traceback."""
+    from shared_autonomy.cli import main
+
+    before = read_only_database.read_bytes()
+    argv = ["study", "--participants", "1", "--episodes", "2", "--experiments", "1"]
+    assert main([*argv, "--db", str(read_only_database), "--quiet", "--no-analysis"]) == 2
+    err = capsys.readouterr().err
+    assert f"the file '{read_only_database}' is read-only" in err and "Traceback" not in err
+    assert read_only_database.read_bytes() == before

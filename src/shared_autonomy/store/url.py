@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +14,18 @@ from sqlalchemy.engine import URL, make_url
 from sqlalchemy.exc import ArgumentError
 
 from shared_autonomy.errors import ConfigError
+
+
+def _writable(text: str, path: Path) -> None:
+    """Refuse a database file, or a folder, that cannot be written: a study writes to the file
+    and beside it (SQLite's ``-wal`` and ``-shm``), and found out only at its first write."""
+    for place, what in ((path, "file"), (path.parent, "folder")):
+        if place.exists() and not os.access(place, os.W_OK):
+            raise ConfigError(
+                f"--db {text!r}: the {what} {str(place)!r} is read-only: make it writable, or "
+                "copy the database to a folder you can write (analyze and export read it as "
+                "it is)"
+            )
 
 
 def database_url(target: str | Path, create: bool = True) -> URL:
@@ -34,6 +47,8 @@ def database_url(target: str | Path, create: bool = True) -> URL:
             raise ConfigError(
                 f"--db {text!r}: cannot create the folder {str(path.parent)!r} ({error})"
             ) from None
+        if create:
+            _writable(text, path)
         return URL.create("sqlite", database=str(path))
     try:
         url = make_url(text)
