@@ -781,3 +781,22 @@ def test_running_a_study_does_not_load_pandas() -> None:
     code = "import sys, shared_autonomy.study.runner; print('pandas' in sys.modules)"
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "False"
+
+
+def test_a_study_is_resumed_storing_what_it_began_storing(policy_path: str, tmp_path: Path) -> None:
+    """``--steps`` is kept with the settings: resumed the other way, some participants' runs
+    held every step and the others none, silently. A database written before it was kept
+    resumes either way."""
+    config = small(policy_path)
+    db = tmp_path / "study.sqlite"
+    prepare_study(config, db, record_steps=False)[0].close()
+    with pytest.raises(ConfigError, match=r"settings = \{steps: 'none'\}, not \{steps: 'all'\}"):
+        run_study(config, db, steps="all")
+    with closing(sqlite3.connect(db)) as con:  # as an earlier version stored the settings
+        (text,) = con.execute("SELECT settings FROM study").fetchone()
+        settings = json.loads(text)
+        assert settings.pop("steps") == "none"
+        con.execute("UPDATE study SET settings = ?", (json.dumps(settings),))
+        con.commit()
+    run_study(config, db, steps="all")
+    assert StudyStore(db).counts()["step"] > 0

@@ -171,6 +171,9 @@ class StudyStore:
                 return study.id
             wanted = asdict(record)
             stored = {k: getattr(existing, k) for k in wanted}
+            settings = stored["settings"]
+            if isinstance(settings, dict) and "steps" not in settings:  # before --steps was kept
+                wanted["settings"] = {k: v for k, v in wanted["settings"].items() if k != "steps"}
             for key, value in wanted.items():
                 if _canonical(stored[key]) != _canonical(value):
                     shown = (

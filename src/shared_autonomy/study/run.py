@@ -108,8 +108,9 @@ def execute_run(
 
     A run without step records (``spec.record_steps`` False, a simulated participant) is
     stored whole when its last episode ends, in one transaction, with one checkpoint (the
-    state after that episode): interrupted, it replays from its start (or from the last
-    checkpoint an earlier ``--steps all`` left) to the same figures.
+    state after that episode): interrupted, it replays from its start to the same figures (a
+    study is resumed with the ``--steps`` it began with; in a database written before that was
+    kept, from the last checkpoint an earlier ``--steps all`` left).
 
     Args:
         on_episode: called with the LH step after each episode is stored (played, for a

@@ -51,8 +51,14 @@ class StudyOutcome:
     wall_s: float
 
 
-def _open_study(config: StudyConfig, db: str | Path) -> tuple[StudyStore, int, int]:
-    """Open (or create) the study ``config`` describes; return its store, id, object count."""
+def _open_study(
+    config: StudyConfig, db: str | Path, record_steps: bool = True
+) -> tuple[StudyStore, int, int]:
+    """Open (or create) the study ``config`` describes; return its store, id, object count.
+
+    What ``--steps`` says is stored with the settings, so that a study is resumed storing
+    what it began storing: resumed the other way, some participants' runs would hold every
+    step and others none (a database written before this was kept resumes either way)."""
     policy, policy_name = resolve_policy(config)
     layout = load_layout(config.layout)
     width = get_encoder(policy.encoder_name).size(WorldTables.of(layout))
@@ -72,7 +78,7 @@ def _open_study(config: StudyConfig, db: str | Path) -> tuple[StudyStore, int, i
         experiments=list(config.experiments),
         participants=config.participants,
         episodes=config.episodes,
-        settings=config.settings(),
+        settings={**config.settings(), "steps": "all" if record_steps else "none"},
     )
     try:
         study_id = store.open_study(record)
@@ -88,7 +94,7 @@ def prepare_study(
     """Create (or find) the study, its participants and runs; return the runs to execute
     (``record_steps=False``: they store no per-step records)."""
     config = with_base_policy(config)
-    store, study_id, n_objects = _open_study(config, db)
+    store, study_id, n_objects = _open_study(config, db, record_steps)
     people = draw_population(
         config.participants, n_objects, seed=config.seed, config=config.population
     )
