@@ -451,12 +451,12 @@ def _failing_at_the_second_run(spec: Any, **kwargs: Any) -> Any:
     return execute_run(spec, **kwargs)
 
 
-@pytest.mark.parametrize("before", ["none", "all"])
 def test_steps_none_interrupted_mid_run_resumes_to_the_uninterrupted_study(
-    serial_db: str, policy_path: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, before: str
+    serial_db: str, policy_path: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """A run stored whole loses, when interrupted, only itself: the rerun replays it, from its
-    start or from the last checkpoint an earlier ``--steps all`` left, to the same figures."""
+    """A run stored whole loses, when interrupted, only itself: the rerun replays it from its
+    start to the same figures. (Resuming a ``--steps all`` study with ``--steps none`` is
+    refused: see test_a_study_is_resumed_storing_what_it_began_storing.)"""
     from shared_autonomy.sppo import SharedPPO
 
     db = str(tmp_path / "crashed.sqlite")
@@ -470,10 +470,9 @@ def test_steps_none_interrupted_mid_run_resumes_to_the_uninterrupted_study(
 
     monkeypatch.setattr(SharedPPO, "update", crashing)
     with pytest.raises(_Crash):
-        run_study(small(policy_path), db, steps=before)
+        run_study(small(policy_path), db, steps="none")
     monkeypatch.setattr(SharedPPO, "update", update)
-    counts = StudyStore(db).counts()
-    assert counts["episode"] == (3 if before == "none" else 4)  # the first run; with it, one
+    assert StudyStore(db).counts()["episode"] == 3  # the first run, stored whole
     run_study(small(policy_path), db, steps="none")
     assert_same_without_steps(db, serial_db)
 
