@@ -7,6 +7,7 @@ import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -172,3 +173,39 @@ def test_a_read_only_database_is_refused_before_anything_runs(
     err = capsys.readouterr().err
     assert f"the file '{read_only_database}' is read-only" in err and "Traceback" not in err
     assert read_only_database.read_bytes() == before
+
+
+def _dies_in_a_worker(spec: Any, *args: Any, **kwargs: Any) -> Any:
+    """``execute_run``, which ends its process at once when that is a worker (as the out of
+    memory killer or ``kill -9`` would)."""
+    if os.getpid() != _PARENT["pid"]:
+        os._exit(9)
+    return _EXECUTE_RUN["run"](spec, *args, **kwargs)
+
+
+_PARENT: dict[str, int] = {}
+_EXECUTE_RUN: dict[str, Any] = {}
+
+
+def test_a_worker_killed_from_outside_is_a_message_not_a_traceback(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from shared_autonomy.cli import main
+    from shared_autonomy.pool import START_METHOD_VARIABLE
+    from shared_autonomy.study import executors, run
+
+    if sys.platform != "linux":
+        pytest.skip("the forked worker inherits the patched run (Linux)")
+    monkeypatch.setenv(START_METHOD_VARIABLE, "fork")
+    _PARENT["pid"], _EXECUTE_RUN["run"] = os.getpid(), run.execute_run
+    # Picklable by reference: the worker looks the function up under the same name.
+    monkeypatch.setattr(_dies_in_a_worker, "__module__", run.__name__)
+    monkeypatch.setattr(_dies_in_a_worker, "__qualname__", "execute_run")
+    monkeypatch.setattr(run, "execute_run", _dies_in_a_worker)
+    monkeypatch.setattr(executors, "execute_run", _dies_in_a_worker)
+    argv = ["study", "--participants", "2", "--episodes", "1", "--experiments", "1,5"]
+    db = tmp_path / "study.sqlite"
+    code = main([*argv, "--workers", "2", "--db", str(db), "--quiet", "--no-analysis"])
+    err = capsys.readouterr().err
+    assert code == 1, err
+    assert "a worker process ended unexpectedly" in err and "Traceback" not in err

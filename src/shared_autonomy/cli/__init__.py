@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from concurrent.futures.process import BrokenProcessPool
 
 from shared_autonomy import __version__
 from shared_autonomy.cli import (
@@ -75,6 +76,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:  # Ctrl-C: the commands that keep work say what they kept
         print(f"shared-autonomy {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenProcessPool:  # a worker ended from outside: out of memory, or kill -9
+        print(
+            f"shared-autonomy {args.command}: error: a worker process ended unexpectedly "
+            "(out of memory, or killed?); rerun the same command: study and power continue "
+            "from what is stored",
+            file=sys.stderr,
+        )
+        return 1
     return code
 
 
