@@ -92,6 +92,10 @@ def test_analytic_power_matches_the_rejection_rate_of_our_rm_anova() -> None:
         ({"replicates": 0}, "--replicates 0 must be a whole number >= 1"),
         ({"hypotheses": ("H4",)}, "names H4"),
         ({"steps": "some"}, "--steps 'some' must be one of all, none"),
+        (
+            {"hypotheses": ("H1b",), "study": StudyConfig(episodes=2)},
+            "H1b compares the last LH step with the first, and --episodes 2 has one",
+        ),
     ],
 )
 def test_bad_settings_name_the_field(values: dict[str, object], message: str) -> None:
@@ -119,7 +123,10 @@ def test_power_files_hold_every_test_per_count(first_run: tuple[Path, PowerConfi
     assert all(r is not None for r in records)
     for setting in power["settings"]:
         n = str(setting["participants"])
-        assert {"H1a", "H1b", "H2", "anova/satisfaction/lh1"} <= set(setting["power"])
+        assert {"H1a", "H2", "anova/satisfaction/lh1"} <= set(setting["power"])
+        # Two episodes leave one LH step, where H1b (last against first) cannot be judged:
+        # it is left out, not reported at power 0.
+        assert "H1b" not in setting["power"]
         for test, share in setting["power"].items():
             hits = sum(r["significant"][n][test] for r in records if r is not None)
             assert share == hits / 2

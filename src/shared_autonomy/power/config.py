@@ -46,7 +46,8 @@ class PowerConfig:
     steps: str = "all"
     """Per-step records of each replicate: ``all`` or ``none`` (only what the tests read)."""
     hypotheses: tuple[str, ...] = HYPOTHESES
-    """The hypotheses drawn in the figure (every test's power is reported regardless)."""
+    """The hypotheses drawn in the figure (every test's power is reported regardless); those
+    the protocol cannot judge (:attr:`judged`) are left out."""
     pairs: Literal["paper", "all"] = "paper"
     """Post-hoc pairs, as ``analyze --pairs``: each experiment vs the reference, or all."""
     alpha: float = 0.05
@@ -87,6 +88,14 @@ class PowerConfig:
                 f"--episodes {self.study.episodes} leaves no LH step after the warm-up: the "
                 "tests compare the experiments at LH step 1 and the last; give at least 2"
             )
+        drawn = tuple(h for h in self.hypotheses if h in self.judged)
+        if not drawn:
+            raise ConfigError(
+                f"--hypotheses {','.join(self.hypotheses)!r}: H1b compares the last LH step "
+                f"with the first, and --episodes {self.study.episodes} has one: give --episodes "
+                "3 or more, or another hypothesis"
+            )
+        object.__setattr__(self, "hypotheses", drawn)
         self.analysis  # checks pairs and alpha  # noqa: B018
 
     @property
@@ -99,6 +108,17 @@ class PowerConfig:
         """The LH steps tested: 1 (after the warm-up) and the last (the paper's 1 and 9)."""
         last = self.study.episodes - 1
         return (1,) if last == 1 else (1, last)
+
+    @property
+    def judged(self) -> tuple[str, ...]:
+        """The hypotheses the protocol can judge. H1b compares the last LH step with the first:
+        with only one (``--episodes 2``) it is left out of the tests, and of the figure, rather
+        than reported at power 0 (every replicate "not testable").
+
+        >>> PowerConfig(StudyConfig(episodes=2)).judged
+        ('H1a', 'H2')
+        """
+        return tuple(h for h in HYPOTHESES if h != "H1b" or len(self.lh_steps) > 1)
 
     @property
     def analysis(self) -> AnalysisConfig:

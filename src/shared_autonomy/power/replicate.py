@@ -29,7 +29,7 @@ from shared_autonomy.analysis.numeric import complete_cases
 from shared_autonomy.analysis.results import StudyStats
 from shared_autonomy.analysis.stats import cell_table, compute_stats
 from shared_autonomy.errors import ConfigError
-from shared_autonomy.power.config import HYPOTHESES, PowerConfig
+from shared_autonomy.power.config import PowerConfig
 from shared_autonomy.study.config import StudyConfig
 
 REPLICATE_SCHEMA = 1
@@ -120,7 +120,7 @@ def replicate_record(config: PowerConfig, data: StudyData, index: int, seed: int
 def outcomes(stats: StudyStats, config: PowerConfig) -> dict[str, bool]:
     """Every test of one analysis, significant or not, by its power-analysis name."""
     verdicts = assess(stats)
-    out = {h: verdicts[h].verdict == "supported" for h in HYPOTHESES}
+    out = {h: verdicts[h].verdict == "supported" for h in config.judged}
     alpha = stats.settings.alpha
     pairs = pairs_for(stats.experiments, stats.reference, config.pairs)
     for step, by_metric in stats.results.items():
