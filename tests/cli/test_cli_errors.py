@@ -209,3 +209,24 @@ def test_a_worker_killed_from_outside_is_a_message_not_a_traceback(
     err = capsys.readouterr().err
     assert code == 1, err
     assert "a worker process ended unexpectedly" in err and "Traceback" not in err
+
+
+def test_another_programs_sqlite_file_is_refused_and_left_as_it_was(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The study's tables were added to it, and its journal switched to WAL."""
+    import sqlite3
+    from contextlib import closing
+
+    from shared_autonomy.cli import main
+
+    db = tmp_path / "notes.sqlite"
+    with closing(sqlite3.connect(db)) as con:
+        con.execute("CREATE TABLE notes (text TEXT)")
+        con.commit()
+    before = db.read_bytes()
+    argv = ["study", "--participants", "1", "--episodes", "1", "--experiments", "1"]
+    assert main([*argv, "--db", str(db), "--quiet", "--no-analysis"]) == 2
+    err = capsys.readouterr().err
+    assert "is a SQLite database of something else (its tables: notes)" in err
+    assert db.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == [db.name]

@@ -7,6 +7,8 @@
 from __future__ import annotations
 
 import os
+import sqlite3
+from contextlib import closing
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +28,27 @@ def _writable(text: str, path: Path) -> None:
                 "copy the database to a folder you can write (analyze and export read it as "
                 "it is)"
             )
+
+
+def _not_foreign(text: str, path: Path) -> None:
+    """Refuse a SQLite file that holds tables, none of them a study's: some other program's
+    database, which the study's tables would be added to (and its journal switched to WAL).
+    Looked at read-only, before anything connects to it."""
+    from shared_autonomy.store.schema import Base  # the tables; SQLAlchemy is loaded by then
+
+    if not path.is_file() or path.stat().st_size == 0:
+        return
+    try:
+        with closing(sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)) as con:
+            rows = con.execute("SELECT name FROM sqlite_master WHERE type = 'table'").fetchall()
+    except sqlite3.DatabaseError:
+        return  # not a database at all: opening it says so
+    tables = {name for (name,) in rows}
+    if tables and not tables & set(Base.metadata.tables):
+        raise ConfigError(
+            f"--db {text!r} is a SQLite database of something else (its tables: "
+            f"{', '.join(sorted(tables)[:5])}): give a new file, or a study's database"
+        )
 
 
 def database_url(target: str | Path, create: bool = True) -> URL:
@@ -49,6 +72,7 @@ def database_url(target: str | Path, create: bool = True) -> URL:
             ) from None
         if create:
             _writable(text, path)
+            _not_foreign(text, path)
         return URL.create("sqlite", database=str(path))
     try:
         url = make_url(text)
