@@ -24,7 +24,7 @@ def _lh_steps(text: str) -> tuple[int, ...]:
         raise argparse.ArgumentTypeError(
             f"--lh-steps {text!r} names an LH step twice: give each once, e.g. 1,9"
         )
-    return tuple(sorted(steps))
+    return steps  # AnalysisConfig keeps them in ascending order
 
 
 def add_parser(commands: Any) -> None:

@@ -179,14 +179,13 @@ def _policy(
             "state with it (StudyStore.last_state gives both)"
         )
     policy_header, policy_arrays = read_archive(beside, what)
-    policy = policy_from_parts(policy_header, policy_arrays, what)
     named = header.get("policy_beside")
     if policy_header.get("sha256") != named:
         raise CheckpointError(
             f"{what} is not the one the state names (weights {policy_header.get('sha256')!r}, "
             f"the state names {named!r}): give the policy file of the same checkpoint row"
         )
-    return policy
+    return policy_from_parts(policy_header, policy_arrays, what)
 
 
 def _buffer(header: Mapping[str, Any], arrays: Mapping[str, NDArray[Any]]) -> SharedRolloutBuffer:

@@ -16,6 +16,7 @@ from sqlalchemy.engine import URL, make_url
 from sqlalchemy.exc import ArgumentError
 
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.store.schema import Base
 
 
 def _writable(text: str, path: Path) -> None:
@@ -34,8 +35,6 @@ def _not_foreign(text: str, path: Path) -> None:
     """Refuse a SQLite file that holds tables, none of them a study's: some other program's
     database, which the study's tables would be added to (and its journal switched to WAL).
     Looked at read-only, before anything connects to it."""
-    from shared_autonomy.store.schema import Base  # the tables; SQLAlchemy is loaded by then
-
     if not path.is_file() or path.stat().st_size == 0:
         return
     try:
