@@ -77,24 +77,38 @@ def test_options_goals_beta_carried_and_codes(capsys: pytest.CaptureFixture[str]
     assert record["action"] == 1
 
 
-def test_policy_checkpoint_gives_the_prior(
+def test_policy_checkpoint_gives_the_prior_the_session_aligns(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    policy_module = pytest.importorskip("shared_autonomy.policy")
+    """The prior is π0 at the state with the human's action in it, as the session's decision
+    reads it at a plan start (the prompt's ``prior``), not π0 without it."""
+    from shared_autonomy.channels import EXPERIMENTS, Moment, Signals
+    from shared_autonomy.env import FellerBuncherEnv
+    from shared_autonomy.operators.scripted import ScriptedOperator
+    from shared_autonomy.session import Session
+
+    from shared_autonomy.policy import load_base_policy
+
     tables = WorldTables.of(load_layout("paper"))
-    encoder = get_encoder("paper")
-    policy = policy_module.Policy(encoder.size(tables), seed=3)
+    policy = load_base_policy("paper", variant="solved")  # trained with people's inputs
+    encoder = get_encoder(str(policy.encoder_name))
     path = tmp_path / "pi0.pt"
     policy.save(path)
-    state = WorldState.initial(
-        tables, n=1, start=np.array([load_layout("paper").cell_index((0, 1))])
-    )
-    expected = policy.probabilities(encoder.encode(tables, state), tables.masks[state.cell])[0]
-    command = ["explain", "--state", "0,1", "--human-action", "F", "--policy", str(path), "--json"]
+    operator = ScriptedOperator([Signals(direct_action=0)], moments=[Moment.PLAN_START])
+    session = Session(FellerBuncherEnv(), policy, operator, EXPERIMENTS["EXP-5"])
+    session.reset(seed=0)
+    assert session.env.cell == (0, 0)
+    session.step()
+    shown = operator.prompts[1]
+    assert shown.moment is Moment.PROPOSAL
+    state = WorldState.initial(tables, n=1, start=np.array([tables.layout.cell_index((0, 0))]))
+    without = policy.probabilities(encoder.encode(tables, state), tables.masks[state.cell])[0]
+    assert np.abs(np.asarray(shown.prior) - without).max() > 0.1  # the human action counts
+    command = ["explain", "--state", "0,0", "--human-action", "L", "--policy", str(path), "--json"]
     assert main(command) == 0
     record = json.loads(capsys.readouterr().out)
-    np.testing.assert_allclose(record["prior"], expected, rtol=1e-12)
-    assert record["goal"] == [1, 1]
+    np.testing.assert_allclose(record["prior"], shown.prior, rtol=1e-12)
+    np.testing.assert_allclose(record["posterior"], shown.probs, rtol=1e-12)
     code = main([*command, "--layout", "lab"])
     assert code == 2
     assert "--policy" in capsys.readouterr().err

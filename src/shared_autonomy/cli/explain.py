@@ -213,8 +213,12 @@ def _load_policy(path: str) -> Any:
         raise ConfigError(f"--policy {path!r}: {error}") from None
 
 
-def _policy_prior(policy: Any, path: str, tables: WorldTables, state: WorldState) -> list[float]:
-    """π0(a | s) of a checkpoint at ``state`` (no human action), encoded as it was trained."""
+def _policy_prior(
+    policy: Any, path: str, tables: WorldTables, state: WorldState, human_action: int
+) -> list[float]:
+    """π0(a | s) of a checkpoint at ``state`` with the human's action ``aH`` in it, encoded as
+    it was trained: the prior a session's decision reads at a plan start (paper §5.2.1, the
+    state includes ``aH``; :meth:`Session.decide` sets it before encoding)."""
     layout = tables.layout
     if str(policy.layout_name) != layout.name:
         raise ConfigError(
@@ -222,6 +226,8 @@ def _policy_prior(policy: Any, path: str, tables: WorldTables, state: WorldState
             f"{layout.name!r}: pass --layout {policy.layout_name} or another checkpoint"
         )
     encoder = get_encoder(str(policy.encoder_name))
+    state = state.copy()
+    state.human_action[0] = human_action
     obs = encoder.encode(tables, state)
     try:
         probs = policy.probabilities(obs, tables.masks[state.cell])
@@ -354,7 +360,7 @@ def run(args: argparse.Namespace) -> int:
             "give --goals"
         )
     if policy is not None:
-        prior = _policy_prior(policy, args.policy, tables, state)
+        prior = _policy_prior(policy, args.policy, tables, state, action)
     else:
         prior = _prior(args.prior)
         mask = tables.masks[layout.cell_index(cell)]
