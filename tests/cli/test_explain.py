@@ -85,9 +85,8 @@ def test_policy_checkpoint_gives_the_prior_the_session_aligns(
     from shared_autonomy.channels import EXPERIMENTS, Moment, Signals
     from shared_autonomy.env import FellerBuncherEnv
     from shared_autonomy.operators.scripted import ScriptedOperator
-    from shared_autonomy.session import Session
-
     from shared_autonomy.policy import load_base_policy
+    from shared_autonomy.session import Session
 
     tables = WorldTables.of(load_layout("paper"))
     policy = load_base_policy("paper", variant="solved")  # trained with people's inputs

@@ -1,7 +1,8 @@
 """Arbitration: how the autonomy's proposal is made from π0 and the human's inputs (Block VII and
 its alternatives).
 
-- :mod:`.base`: the interface (:class:`Situation` in, :class:`Arbitrated` out), ``none``;
+- :mod:`.base`: the interface (:class:`Situation` in, :class:`Arbitrated` out; :class:`Learns`
+  for a rule that learns across episodes), ``none``;
 - :mod:`.adapting`: the paper's policy adapting by SHFT (Eqs. 1–3);
 - :mod:`.blend`: policy blending (Dragan & Srinivasa, IJRR 2013);
 - :mod:`.hindsight`: hindsight optimisation (Javdani et al., RSS 2015 / IJRR 2018);
@@ -13,9 +14,12 @@ from shared_autonomy.arbitration.adapting import Adapting, AdaptingMarginal, Ada
 from shared_autonomy.arbitration.base import (
     Arbitrated,
     Arbitration,
+    Learns,
     NoArbitration,
     Situation,
+    learned_of,
     make_arbitration,
+    restore_learned,
 )
 from shared_autonomy.arbitration.blend import BlendConfig, PolicyBlending
 from shared_autonomy.arbitration.copilot import CopilotConfig, QThresholdCopilot
@@ -33,10 +37,13 @@ __all__ = [
     "CopilotConfig",
     "HindsightConfig",
     "HindsightOptimisation",
+    "Learns",
     "NoArbitration",
     "PolicyBlending",
     "QThresholdCopilot",
     "Situation",
+    "learned_of",
     "make_arbitration",
+    "restore_learned",
     "settings_of",
 ]

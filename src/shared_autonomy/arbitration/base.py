@@ -20,14 +20,15 @@ itself. Each implementation is a small class with a ``name`` and :meth:`Arbitrat
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
 from shared_autonomy.env.layout import Cell, Layout
+from shared_autonomy.errors import ConfigError
 from shared_autonomy.inference import InferenceConfig, ShortHorizonStep
 
 FloatArray = NDArray[np.float64]
@@ -58,7 +59,8 @@ class Situation:
     """The direct action the human gave at this step (a plan start), if any."""
     shft: ShortHorizonStep
     """The short-horizon step: the human's evidence ``g*`` and the goal belief
-    ``p(g | history)`` built from every direct action so far."""
+    ``p(g | history)``: Eq. 2 of the latest direct action, or of every one so far by recursive
+    Bayes with ``InferenceConfig(accumulate=True)``."""
 
     def belief(self) -> dict[Cell, float]:
         """``p(g | history)`` over the current goal space: the SH step's belief restricted to
@@ -101,6 +103,43 @@ class Arbitration(Protocol):
     inference: InferenceConfig | None
 
     def arbitrate(self, situation: Situation) -> Arbitrated: ...
+
+
+@runtime_checkable
+class Learns(Protocol):
+    """An arbitration that learns from the person across a run's episodes (``route``: their
+    route habit). What it has learned is part of the run's resume state
+    (:class:`~shared_autonomy.store.checkpoint.RunState`), so a resumed run continues from it,
+    and the session puts it back when it rolls a step back or an episode is replayed. The
+    other rules keep nothing between calls."""
+
+    def learned(self) -> dict[str, float]:
+        """What it has learned so far, as JSON-able numbers."""
+        ...
+
+    def restore(self, learned: Mapping[str, float]) -> None:
+        """Go back to what :meth:`learned` returned."""
+        ...
+
+
+def learned_of(arbitration: Arbitration) -> dict[str, float]:
+    """What ``arbitration`` has learned (``{}`` for a rule that learns nothing)."""
+    return arbitration.learned() if isinstance(arbitration, Learns) else {}
+
+
+def restore_learned(arbitration: Arbitration, learned: Mapping[str, float]) -> None:
+    """Put back what :func:`learned_of` returned. ``{}`` (a fresh run's, or a state written
+    before learning was kept) leaves the arbitration as it is."""
+    if not learned:
+        return
+    if isinstance(arbitration, Learns):
+        arbitration.restore(learned)
+    elif learned:
+        raise ConfigError(
+            f"arbitration {arbitration.name!r} learns nothing, but the state to restore holds "
+            f"{sorted(learned)}: it was learned by another arbitration; resume the run with "
+            "the method it began with"
+        )
 
 
 class NoArbitration:

@@ -9,7 +9,8 @@ prediction: ``a = α P + (1 − α) u``. Their arbitration function is a linear 
 Adapted to discrete task-level actions and this protocol:
 
 - the *prediction* ``ĝ`` is the most probable goal of ``p(g | history)``, the Boltzmann goal
-  inference of the direct actions so far (:mod:`shared_autonomy.inference`), and
+  inference (Eq. 2, :mod:`shared_autonomy.inference`) of the latest direct action (of every one
+  so far, by recursive Bayes, with ``[inference] accumulate = true``), and
   ``P(· | s)`` is the optimal action toward ``ĝ`` (:class:`~.values.GoalValues`; ties shared);
 - the *confidence* is ``p(ĝ | history)``;
 - the *user's input* ``u`` is a one-hot on the direct action the person gave at this step; at a

@@ -7,7 +7,8 @@ i.e. the action of best expected value under the goal posterior.
 
 Adapted to discrete task-level actions: ``Q_g`` is the planner's value of moving with ``a`` and
 then going straight to ``g`` (minus option times, :class:`~.values.GoalValues`); the posterior is
-the Boltzmann goal inference of the direct actions so far (:mod:`shared_autonomy.inference`),
+the Boltzmann goal inference (Eq. 2, :mod:`shared_autonomy.inference`) of the latest direct
+action — of every one so far, by recursive Bayes, with ``[inference] accumulate = true`` —
 uniform over the goal space before any. The proposal ranks actions by expected value through a
 softmax of temperature ``temperature`` (seconds) — its ``argmax`` is hindsight optimisation's
 action — floored by π0 (:func:`~.base.with_floor`) so that every action keeps a probability.

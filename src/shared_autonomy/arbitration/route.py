@@ -17,6 +17,8 @@ part by construction; on real people it is a hypothesis to test.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 from shared_autonomy.arbitration.base import (
     Arbitrated,
     Situation,
@@ -27,6 +29,7 @@ from shared_autonomy.arbitration.base import (
 from shared_autonomy.arbitration.hindsight import HindsightOptimisation
 from shared_autonomy.arbitration.values import GoalValues
 from shared_autonomy.env.geometry import manhattan, next_cell
+from shared_autonomy.errors import ConfigError
 from shared_autonomy.inference import InferenceConfig
 
 _SLEWS = (True, True, False, False)
@@ -43,6 +46,32 @@ class RouteAware:
         self.hindsight = HindsightOptimisation(values)
         self.slews = 1.0
         self.reaches = 1.0
+
+    def learned(self) -> dict[str, float]:
+        """The route habit's Beta counts (see :class:`~shared_autonomy.arbitration.base.Learns`).
+
+        >>> from shared_autonomy.arbitration import make_arbitration
+        >>> from shared_autonomy.env.layout import load_layout
+        >>> route = make_arbitration("route", load_layout("paper"))
+        >>> route.learned()
+        {'slews': 1.0, 'reaches': 1.0}
+        >>> route.restore({"slews": 3.0, "reaches": 1.0}); route.slews
+        3.0
+        """
+        return {"slews": self.slews, "reaches": self.reaches}
+
+    def restore(self, learned: Mapping[str, float]) -> None:
+        """Go back to the counts :meth:`learned` returned."""
+        if sorted(learned) != ["reaches", "slews"] or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 1.0
+            for v in learned.values()
+        ):
+            raise ConfigError(
+                f"route's learned state {dict(learned)!r} must be the counts "
+                "{'slews': n, 'reaches': m}, each a number >= 1 (a Beta(1, 1) start plus "
+                "what was counted)"
+            )
+        self.slews, self.reaches = float(learned["slews"]), float(learned["reaches"])
 
     def _toward(self, s: Situation, goal: tuple[int, int]) -> list[int]:
         here = manhattan(s.cell, goal)

@@ -44,7 +44,7 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import NDArray
 
-from shared_autonomy.arbitration import Arbitration, make_arbitration
+from shared_autonomy.arbitration import Arbitration, Learns, make_arbitration
 from shared_autonomy.channels import (
     Allowed,
     ExperimentConfig,
@@ -117,6 +117,9 @@ class Session:
         if arbitration is None:
             arbitration = make_arbitration(experiment.method, env.layout)
         self.arbitration = arbitration
+        self._learner = arbitration if isinstance(arbitration, Learns) else None
+        """The arbitration, where it learns across episodes (its learning is undone with a
+        step that is rolled back)."""
         self.shft = ShortHorizonStep(env.layout, arbitration.inference or inference)
         self.lh_step = 0
         self.transitions: list[Transition] = []
@@ -201,12 +204,14 @@ class Session:
 
         Raises:
             SignalRefused: the operator sent a signal the prompt did not allow; the world,
-                the robot, the SH step and the records are as before the step.
+                the robot, the SH step, what the arbitration learned and the records are as
+                before the step (so too on ``EpisodeInterrupted``).
         """
         if self._ended:
             raise SignalRefused("the episode has ended: call reset() for the next one")
         world = self.env.snapshot()
         saved = (dict(self.shft.__dict__), self._plan_start, self.n_direct)
+        learned = None if self._learner is None else self._learner.learned()
         pending: list[Transition] = []
         self._pending = pending
         self._times = []
@@ -221,6 +226,8 @@ class Session:
             self.shft.__dict__.clear()
             self.shft.__dict__.update(saved[0])
             self._plan_start, self.n_direct = saved[1], saved[2]
+            if self._learner is not None and learned is not None:
+                self._learner.restore(learned)
             for _ in range(self._robot_moves):
                 if self.backend is not None:
                     self.backend.undo()
@@ -340,9 +347,16 @@ class Session:
         aligned by the SH step while SHFT is live and open); ``human`` is the direct action
         given at this step, if any.
 
-        This is the per-step decision (encode, π0, arbitration); it changes nothing.
+        This is the per-step decision (encode, π0, arbitration); it changes nothing (what an
+        arbitration that learns takes from ``human`` is put back).
         """
-        return self._decide(human, self.world_view())
+        if self._learner is None:
+            return self._decide(human, self.world_view())
+        learned = self._learner.learned()
+        try:
+            return self._decide(human, self.world_view())
+        finally:
+            self._learner.restore(learned)
 
     def _decide(self, human: int | None, view: WorldView | None) -> Decision:
         env = self.env

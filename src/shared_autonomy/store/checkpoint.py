@@ -3,9 +3,11 @@
 After every episode the runner stores a :class:`RunState` in the episode's ``checkpoint``
 row: the policy (its checkpoint file, :mod:`shared_autonomy.policy.checkpoint`, as one
 ``uint8`` member ``policy``), the shared PPO (:meth:`SharedPPO.state`: settings and update
-count) and the shared rollout buffer (settings, insertion counter, the current episode and the
-retained samples with their targets, priorities and ages). It is one explicit archive
-(:mod:`shared_autonomy.policy.archive`): arrays plus a JSON header with
+count), the shared rollout buffer (settings, insertion counter, the current episode and the
+retained samples with their targets, priorities and ages) and, for an arbitration that learns
+across episodes (:class:`~shared_autonomy.arbitration.base.Learns`: ``route``), what it has
+learned (header ``arbitration``; absent for the others, whose states are as before). It is
+one explicit archive (:mod:`shared_autonomy.policy.archive`): arrays plus a JSON header with
 :data:`RUN_STATE_VERSION`, read with ``allow_pickle=False``, the embedded policy file too.
 Resuming a database someone else wrote therefore runs nothing it holds.
 :meth:`RunState.checkpoint` gives the whole ``checkpoint`` row, the policy hashed and written
@@ -33,7 +35,7 @@ True
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from enum import Enum
 from itertools import chain
 from operator import attrgetter
@@ -75,11 +77,15 @@ PICKLED_STATE = (
 
 @dataclass
 class RunState:
-    """The policy, shared PPO and buffer of a run after one of its episodes."""
+    """The policy, shared PPO and buffer of a run after one of its episodes, and what its
+    arbitration has learned."""
 
     policy: Policy
     sppo: SharedPPO
     buffer: SharedRolloutBuffer
+    learned: dict[str, float] = field(default_factory=dict)
+    """What the run's arbitration has learned (:func:`~shared_autonomy.arbitration.learned_of`;
+    ``{}`` for a rule that learns nothing, and in a state written before it was kept)."""
 
     def checkpoint(self) -> tuple[str, bytes, bytes]:
         """The ``checkpoint`` row's ``(sha256, policy, state)``: the policy's weights hash, its
@@ -127,6 +133,8 @@ class RunState:
                 "signals": signals,
             },
         }
+        if self.learned:
+            header["arbitration"] = dict(self.learned)
         if policy_beside is not None:
             header["policy_beside"] = policy_beside
         return write_archive(header, arrays)
@@ -152,6 +160,7 @@ class RunState:
                 _policy(header, arrays, f"{what}'s policy", policy),
                 SharedPPO.from_state(header["sppo"]),
                 _buffer(header["buffer"], arrays),
+                _learned(header.get("arbitration", {})),
             )
         except (KeyError, TypeError, ValueError, IndexError) as error:
             raise CheckpointError(
@@ -186,6 +195,15 @@ def _policy(
             f"the state names {named!r}): give the policy file of the same checkpoint row"
         )
     return policy_from_parts(policy_header, policy_arrays, what)
+
+
+def _learned(value: Any) -> dict[str, float]:
+    if not isinstance(value, dict) or not all(
+        isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool)
+        for k, v in value.items()
+    ):
+        raise ValueError(f"arbitration {value!r} is not a mapping of names to numbers")
+    return {k: float(v) for k, v in value.items()}
 
 
 def _buffer(header: Mapping[str, Any], arrays: Mapping[str, NDArray[Any]]) -> SharedRolloutBuffer:

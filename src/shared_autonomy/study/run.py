@@ -9,7 +9,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from shared_autonomy.arbitration import make_arbitration
+from shared_autonomy.arbitration import learned_of, make_arbitration, restore_learned
 from shared_autonomy.buffer import SharedRolloutBuffer
 from shared_autonomy.channels import ExperimentConfig, get_experiment
 from shared_autonomy.env.feller_buncher import FellerBuncherEnv
@@ -205,6 +205,8 @@ def _session(
     policy = start.policy
     env = FellerBuncherEnv(layout=config.layout, encoder=policy.encoder_name)
     method = experiment.method
+    arbitration = make_arbitration(method, env.layout, **config.arbitration.get(method, {}))
+    restore_learned(arbitration, start.learned)  # a resumed run continues what it learned
     return Session(
         env,
         policy,
@@ -212,7 +214,7 @@ def _session(
         experiment,
         inference=config.inference,
         backend=backend if backend is not None else make_backend(config.robot, env.layout),
-        arbitration=make_arbitration(method, env.layout, **config.arbitration.get(method, {})),
+        arbitration=arbitration,
     )
 
 
@@ -242,6 +244,7 @@ def _run_episode(
     dashboard), a replay discards what was recorded of it and plays it again with the same
     seed; an end keeps it up to its last executed step, marked ``ended_by``."""
     policy, sppo, buffer = state.policy, state.sppo, state.buffer
+    learned = learned_of(session.arbitration)
     while True:
         episode_id = store.begin_episode(run_id, lh_step, seed, deferred=not per_step)
         session.reset(seed=seed, lh_step=lh_step)
@@ -256,6 +259,7 @@ def _run_episode(
         except EpisodeInterrupted as interrupted:
             if interrupted.kind == "replay":  # nothing of it is kept: play it again
                 store.discard_episode(episode_id)
+                restore_learned(session.arbitration, learned)
                 continue
             session.stop()
             ended_by = "experimenter"
@@ -263,6 +267,7 @@ def _run_episode(
             session.operator.end_episode(result.success)
         break
     stats = sppo.update(policy, buffer, result.transitions).as_dict() if learns else None
+    state.learned = learned_of(session.arbitration)
     steps = () if per_step or not record_steps else result.transitions
     metrics = replace(metrics_of(result), ended_by=ended_by)
     return FinishedEpisode(episode_id, metrics, stats, steps)
