@@ -36,6 +36,10 @@ _SLEWS = (True, True, False, False)
 """Whether each action L, R, F, B slews along the ring (else it reaches in or out)."""
 
 
+def _count(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and value >= 1.0
+
+
 class RouteAware:
     """Hindsight's goal belief, and the person's route habit learned from their direct actions."""
 
@@ -62,16 +66,14 @@ class RouteAware:
 
     def restore(self, learned: Mapping[str, float]) -> None:
         """Go back to the counts :meth:`learned` returned."""
-        if sorted(learned) != ["reaches", "slews"] or not all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 1.0
-            for v in learned.values()
-        ):
+        slews, reaches = learned.get("slews"), learned.get("reaches")
+        if len(learned) != 2 or not (_count(slews) and _count(reaches)):
             raise ConfigError(
                 f"route's learned state {dict(learned)!r} must be the counts "
                 "{'slews': n, 'reaches': m}, each a number >= 1 (a Beta(1, 1) start plus "
                 "what was counted)"
             )
-        self.slews, self.reaches = float(learned["slews"]), float(learned["reaches"])
+        self.slews, self.reaches = float(slews), float(reaches)  # type: ignore[arg-type]
 
     def _toward(self, s: Situation, goal: tuple[int, int]) -> list[int]:
         here = manhattan(s.cell, goal)
