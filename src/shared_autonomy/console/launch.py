@@ -26,6 +26,7 @@ from shared_autonomy.study.config import StudyConfig
 from shared_autonomy.study.runner import RunSpec, prepare_human
 
 from .app import create_app
+from .lease import ParticipantLease, hold
 from .security import PARTICIPANT, ConsoleConfig
 from .server import ConsoleServer, bind
 from .web_operator import WebOperator
@@ -90,6 +91,9 @@ class Console:
     specs: list[RunSpec]
     done: dict[str, int]
     """Episodes already complete per experiment (a resumed participant)."""
+    lease: ParticipantLease
+    """Held until the console stops: no second console serves the same person
+    (:mod:`~shared_autonomy.console.lease`)."""
 
     @property
     def url(self) -> str:
@@ -102,6 +106,7 @@ class Console:
     def stop(self) -> None:
         self.operator.close()
         self.server.stop()
+        self.lease.release()
 
     def serve_forever(self) -> None:
         try:
@@ -109,6 +114,7 @@ class Console:
         finally:
             self.operator.close()
             self.server.sock.close()
+            self.lease.release()
 
 
 def build_console(
@@ -146,17 +152,23 @@ def build_console(
         done = {s.experiment: len(store.completed_lh_steps(s.run_id)) for s in specs}
     finally:
         store.close()
-    layout = load_layout(config.layout)
-    operator = WebOperator(layout, participant=participant.strip(), procedure=config.procedure)
-    report = report_dir if report_dir is not None else default_report_dir(db)
-    sock = bind(host, port)
-    settings = ConsoleConfig(host=host, port=int(sock.getsockname()[1]), report_dir=report)
-    if token is not None:
-        settings = replace(settings, token=token)
-    if experimenter_token is not None:
-        settings = replace(settings, experimenter_token=experimenter_token)
-    # The link appears when this console writes the report: one left by an earlier session
-    # (another participant's) is not offered.
-    worker = ParticipantWorker(specs, operator, report if write_report else None, backend)
-    app = create_app(operator, settings, worker)
-    return Console(settings, operator, worker, ConsoleServer(app, sock), specs, done)
+    # Before anything of theirs is replayed (the worker discards a half-written episode).
+    lease = hold(db, participant.strip())
+    try:
+        layout = load_layout(config.layout)
+        operator = WebOperator(layout, participant=participant.strip(), procedure=config.procedure)
+        report = report_dir if report_dir is not None else default_report_dir(db)
+        sock = bind(host, port)
+        settings = ConsoleConfig(host=host, port=int(sock.getsockname()[1]), report_dir=report)
+        if token is not None:
+            settings = replace(settings, token=token)
+        if experimenter_token is not None:
+            settings = replace(settings, experimenter_token=experimenter_token)
+        # The link appears when this console writes the report: one left by an earlier session
+        # (another participant's) is not offered.
+        worker = ParticipantWorker(specs, operator, report if write_report else None, backend)
+        app = create_app(operator, settings, worker)
+        return Console(settings, operator, worker, ConsoleServer(app, sock), specs, done, lease)
+    except BaseException:
+        lease.release()
+        raise

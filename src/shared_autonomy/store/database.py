@@ -191,12 +191,30 @@ class StudyStore:
     def participant(
         self, study_id: int, name: str, kind: str, seed: int, params: dict[str, Any]
     ) -> int:
-        """The id of the study's participant ``name``, created on first call."""
+        """The id of the study's participant ``name``, created on first call.
+
+        Raises:
+            ConfigError: the study has a participant of that name of the other kind (a real
+                person's name and a simulated participant's are never one row).
+        """
+        held = self.participant_kinds(study_id).get(name)
+        if held is not None and held != kind:
+            raise ConfigError(name_taken(name, kind, held))
         return self._id_of(
             schema.Participant,
             {"study_id": study_id, "name": name},
             {"kind": kind, "seed": seed, "params": params},
         )
+
+    def participant_kinds(self, study_id: int) -> dict[str, str]:
+        """The study's participants' names, each with its kind (``simulated`` or ``human``)."""
+        with self.session() as s:
+            rows = s.execute(
+                select(schema.Participant.name, schema.Participant.kind).where(
+                    schema.Participant.study_id == study_id
+                )
+            ).all()
+        return {str(name): str(kind) for name, kind in rows}
 
     def participant_rank(self, study_id: int, participant_id: int) -> int:
         """How many participants of the same kind joined the study before this one (its
@@ -457,3 +475,18 @@ def _first_difference(stored: Any, wanted: Any, path: str = "") -> str:
             if _canonical(a) != _canonical(b):
                 return _first_difference(a, b, f"{path}.{key}" if path else str(key))
     return f"{{{path}: {stored!r}}}, not {{{path}: {wanted!r}}}"
+
+
+def name_taken(name: str, kind: str, held: str) -> str:
+    """Why participant ``name`` of ``kind`` cannot join a study where ``name`` is ``held``'s."""
+    if kind == "human":
+        return (
+            f"participant {name!r} is a simulated participant of this study (its runs are the "
+            "simulator's): give the real person another name, e.g. --participant H01"
+        )
+    return (
+        f"the study's simulated participant {name!r} would share its name with a real person "
+        f"of this database (kind {held!r}), and the simulator would play that person's runs: "
+        "run the simulated study into another --db (or name the real participants other than "
+        "P01, P02, …)"
+    )

@@ -31,7 +31,7 @@ from shared_autonomy.policy.shipped import resolve_policy as resolve_policy
 from shared_autonomy.policy.shipped import ships_base_policy as ships_base_policy
 from shared_autonomy.policy.shipped import trained_base_policy as trained_base_policy
 from shared_autonomy.policy.shipped import with_base_policy as with_base_policy
-from shared_autonomy.store.database import StudyRecord, StudyStore
+from shared_autonomy.store.database import StudyRecord, StudyStore, name_taken
 from shared_autonomy.study import executors
 from shared_autonomy.study.config import StudyConfig
 from shared_autonomy.study.executors import Progress
@@ -98,6 +98,11 @@ def prepare_study(
     people = draw_population(
         config.participants, n_objects, seed=config.seed, config=config.population
     )
+    held = store.participant_kinds(study_id)
+    for person in people:
+        if held.get(person.name, "simulated") != "simulated":
+            store.close()
+            raise ConfigError(name_taken(person.name, "simulated", held[person.name]))
     specs = []
     for p_index, person in enumerate(people):
         params = {
@@ -140,7 +145,11 @@ def prepare_human(
     store, study_id, _ = _open_study(config, db)
     key = human_key(text)
     person = HumanParticipant(text, key)
-    participant_id = store.participant(study_id, text, "human", (key - HUMAN_KEY_BASE) >> 1, {})
+    try:
+        participant_id = store.participant(study_id, text, "human", (key - HUMAN_KEY_BASE) >> 1, {})
+    except ConfigError:
+        store.close()
+        raise
     rank = store.participant_rank(study_id, participant_id)  # enrolment order among people
     order = experiment_order(config.experiments, rank, config.procedure.order)
     practice = []
