@@ -5,16 +5,21 @@ from __future__ import annotations
 
 import threading
 import time
+from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 import pytest
-from console_kit import api_state, choose_press, open_console, page_state, press
+from console_kit import api_state, choose_press, lab_study, open_console, page_state, press
 
+from shared_autonomy.channels import Prompt, Signals
 from shared_autonomy.console import ConsoleClosed, WebOperator
 from shared_autonomy.env import load_layout
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.operators import ScriptedOperator
 from shared_autonomy.store import read_study_frames
 from shared_autonomy.study.procedure import ProcedureConfig
+from shared_autonomy.study.runner import execute_run, prepare_human
 
 GATED = ProcedureConfig(gate="participant")
 
@@ -91,3 +96,59 @@ def test_a_gated_console_holds_the_next_episode_until_continue(
     while state["phase"] == "prompt":
         state = press(page, choose_press(state))
     page.wait_for_function("() => window.saConsole.state.phase === 'questionnaire'")  # no gate
+
+
+class _Stop(Exception):
+    """The console stopping (a crash, Ctrl-C, a power cut)."""
+
+
+class _AnswersThenStops(ScriptedOperator):
+    def __init__(self, prompts: int) -> None:
+        super().__init__()
+        self.left = prompts
+
+    def respond(self, prompt: Prompt) -> Signals:
+        if self.left == 0:
+            raise _Stop
+        self.left -= 1
+        return super().respond(prompt)
+
+
+def _stop_on_episode(lh_step: int) -> None:
+    raise _Stop  # stopped at the gate after its first episode
+
+
+@pytest.mark.parametrize(
+    ("where", "message"),
+    [
+        ("mid-episode", "Episode 1 starts again from its first step. Press Continue when the"),
+        ("at the gate", "The study continues with episode 2. Press Continue when the scene"),
+    ],
+)
+def test_a_restarted_gated_console_waits_before_its_first_episode(
+    make_console: Any, policy_file: str, tmp_path: Path, where: str, message: str
+) -> None:
+    """The scene is not known to be reset after a restart, and the robot may move before the
+    first question: the first episode waits for Continue, as between two episodes."""
+    db = tmp_path / "lab" / "study.sqlite"
+    config = replace(lab_study(policy_file, ("EXP-1",), 2), procedure=GATED)
+    store, _, specs = prepare_human(config, db, "H01")
+    store.close()
+    with pytest.raises(_Stop):
+        if where == "mid-episode":
+            execute_run(specs[0], operator=_AnswersThenStops(3))
+        else:
+            execute_run(specs[0], operator=ScriptedOperator(), on_episode=_stop_on_episode)
+    console = make_console("EXP-1", episodes=2, db=db, procedure=GATED, report=False)
+    deadline = time.monotonic() + 60
+    while (state := api_state(console))["phase"] != "gate":
+        assert state["phase"] in {"starting", "running"} and time.monotonic() < deadline
+        time.sleep(0.02)
+    assert state["message"].startswith(message) and state["prompt"] is None
+    time.sleep(0.3)  # nothing moves on its own
+    assert api_state(console)["phase"] == "gate"
+    assert console.operator.proceed() is None
+    while (state := api_state(console))["prompt"] is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    assert state["lh_step"] == (0 if where == "mid-episode" else 1)

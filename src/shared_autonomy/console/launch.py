@@ -150,6 +150,7 @@ def build_console(
     store, _, specs = prepare_human(config, db, participant)
     try:
         done = {s.experiment: len(store.completed_lh_steps(s.run_id)) for s in specs}
+        resuming = any(done.values()) or any(store.incomplete_lh_steps(s.run_id) for s in specs)
     finally:
         store.close()
     # Before anything of theirs is replayed (the worker discards a half-written episode).
@@ -157,6 +158,8 @@ def build_console(
     try:
         layout = load_layout(config.layout)
         operator = WebOperator(layout, participant=participant.strip(), procedure=config.procedure)
+        if resuming:
+            operator.expect_resume()
         report = report_dir if report_dir is not None else default_report_dir(db)
         sock = bind(host, port)
         settings = ConsoleConfig(host=host, port=int(sock.getsockname()[1]), report_dir=report)

@@ -152,6 +152,9 @@ class WebOperator:
         """``replay`` or ``end``: what the experimenter asked of the episode under way."""
         self._restarted: set[int] = set()
         """LH steps the experimenter replays (the page says so when each begins again)."""
+        self._resuming = False
+        """The console serves a participant who has episodes already (it was restarted): with
+        a gate, the first episode it begins waits for Continue (:meth:`expect_resume`)."""
         self._paused_since: float | None = None
         self._paused_total = 0.0
 
@@ -179,9 +182,18 @@ class WebOperator:
         with self._lock:
             restarted = start.lh_step in self._restarted
             self._restarted.discard(start.lh_step)
-        if restarted and self.procedure.gate != "none":  # the scene is reset before the replay
+            resuming, self._resuming = self._resuming, False
+            replayed = start.lh_step in self._replays
+        # The scene is reset before a replay, and before the first episode after a restart
+        # (the robot may move before the first question).
+        if (restarted or resuming) and self.procedure.gate != "none":
+            episode = f"Episode {start.lh_step + 1}"
+            if restarted or replayed:
+                what = f"{episode} starts again from its first step. "
+            else:
+                what = f"The study continues with {episode.lower()}. "
             self._await_gate(
-                f"Episode {start.lh_step + 1} starts again from its first step. "
+                what
                 + (
                     "Press Continue when the scene is reset."
                     if self.procedure.gate == "participant"
@@ -556,6 +568,13 @@ class WebOperator:
             if scores is None:
                 raise ConsoleClosed("the console was shut down while the questionnaire was open")
             return scores
+
+    def expect_resume(self) -> None:
+        """The console was started for a participant who has episodes already: with a gate
+        (``[procedure] gate``), the first episode it begins waits for Continue, as between
+        two episodes, since the scene is not known to be reset."""
+        with self._lock:
+            self._resuming = True
 
     def expect_replay(self, lh_steps: Iterable[int]) -> None:
         """The next run replays these half-written episodes: the page will say so when each
