@@ -56,7 +56,9 @@ def test_buttons_encode_to_signals() -> None:
         (Signals(direct_action=9), Allowed(direct=True), "outside 0..3"),
         (Signals(override=True), Allowed(direct=True), "override is not allowed"),
         (Signals(rating=1), Allowed(direct=True), "a rating is not allowed"),
-        (Signals(rating=2), Allowed(rating=True), "must be -1, 0 or +1"),
+        (Signals(rating=2), Allowed(rating=True), "must be the integer -1, 0 or +1"),
+        (Signals(rating=True), Allowed(rating=True), "rating True must be the integer"),  # type: ignore[arg-type]
+        (Signals(rating=1.0), Allowed(rating=True), "rating 1.0 must be the integer"),  # type: ignore[arg-type]
     ],
 )
 def test_refusals_name_the_reason(signals: Signals, allowed: Allowed, reason: str) -> None:

@@ -157,8 +157,13 @@ def overridden_reason(action: int) -> str:
 
 def check_signals(signals: Signals, allowed: Allowed) -> str | None:
     """The reason ``signals`` are refused at a prompt that allows ``allowed``, or ``None``."""
-    if signals.rating not in (-1, 0, 1):
-        return f"rating {signals.rating} must be -1, 0 or +1"
+    rating = signals.rating
+    if (
+        isinstance(rating, bool)
+        or not isinstance(rating, int | np.integer)
+        or rating not in (-1, 0, 1)
+    ):
+        return f"rating {rating!r} must be the integer -1, 0 or +1"
     if signals.direct_action is not None:
         code = signals.direct_action
         if not (isinstance(code, int | np.integer) and 0 <= int(code) < N_ACTIONS):

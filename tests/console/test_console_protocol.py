@@ -59,7 +59,19 @@ def test_valid_messages_parse_to_their_models() -> None:
         ),
         (
             '{"type": "signals", "prompt": 1, "rating": 2}',
-            "field 'rating' = 2: must be -1, 0 or 1 (Bad = -1, none = 0, Good = +1)",
+            "field 'rating' = 2: must be the integer -1, 0 or 1 (Bad = -1, none = 0, Good = +1)",
+        ),
+        (
+            '{"type": "signals", "prompt": 1, "rating": true}',
+            "field 'rating' = true: must be the integer -1, 0 or 1 (Bad = -1, none = 0, Good",
+        ),
+        (
+            '{"type": "signals", "prompt": 1, "rating": 1.0}',
+            "field 'rating' = 1.0: must be the integer -1, 0 or 1",
+        ),
+        (
+            '{"type": "signals", "prompt": 1, "override": true, "rating": 1}',
+            "an override rated +1 contradicts itself",
         ),
         (
             '{"type": "signals", "prompt": 1, "override": 1}',

@@ -59,7 +59,8 @@ class SignalsMessage(_Message):
     prompt: int = Field(ge=0)
     """Id of the prompt answered; an answer to any other prompt is refused."""
     override: bool = False
-    rating: Literal[-1, 0, 1] = 0
+    rating: int = Field(default=0, ge=-1, le=1)
+    """−1, 0 or +1, an integer (``true`` and ``1.0`` are refused, as for the other fields)."""
     direct_action: int | None = Field(default=None, ge=0, le=3)
 
 
@@ -154,9 +155,16 @@ def parse_message(raw: str | bytes) -> ClientMessage | str:
     if kind not in _TYPES:
         return f"unknown message type {kind!r}; expected one of: {', '.join(_TYPES)}"
     try:
-        return _ADAPTER.validate_python(data)
+        message = _ADAPTER.validate_python(data)
     except ValidationError as error:
         return _reason(error, data)
+    if isinstance(message, SignalsMessage) and message.override and message.rating == 1:
+        # The page's Override is one press rated -1 (or unrated where ratings are off).
+        return (
+            'an override rated +1 contradicts itself: an override says "not this" (the page '
+            "sends it rated -1, or unrated); to keep the action, rate it Good instead"
+        )
+    return message
 
 
 def _depth(raw: str | bytes) -> int:
@@ -200,6 +208,8 @@ def _reason(error: ValidationError, data: dict[str, Any]) -> str:
     message = message.replace("less than or equal to", "at most").replace(
         "greater than or equal to", "at least"
     )
+    if field == "rating" and len(location) == 1:  # out of range, a bool or a float alike
+        message = "must be the integer -1, 0 or 1"
     return f"field {field!r} = {json.dumps(value)}: {message}{_FIXES.get(field, '')}"
 
 
