@@ -5,7 +5,8 @@ The hub lives on the server's event loop. The operator's thread hands it every n
 sends is rate-limited, parsed against the schema (:mod:`shared_autonomy.console.protocol`),
 checked against who holds control and handed to the operator, which checks it against the
 open prompt. A refusal comes back with its reason and changes nothing. One tab holds control
-(the first to say hello, kept across its reloads); other tabs watch.
+(the first to say hello, kept across its reloads), and one socket of it operates: its newest
+(a reload's, or a duplicated tab's copy, which has the same tab id); the others watch.
 
 A socket has a role (:data:`~shared_autonomy.console.security.PARTICIPANT` on ``/ws``,
 :data:`~shared_autonomy.console.security.EXPERIMENTER` on ``/ws/experimenter``). The
@@ -88,7 +89,10 @@ class Hub:
     def __init__(self, operator: WebOperator) -> None:
         self.operator = operator
         self.connections: list[Connection] = []
-        self.holder: str | None = None
+        self.holding: Connection | None = None
+        """The one connection that operates: the newest of the tab that holds control (a
+        reloaded tab's new socket takes it from its old one; so does a duplicated tab, whose
+        copy has the same tab id: the other one then watches)."""
         self.latest: Snapshot = operator.snapshot()
         self.latest_blind: Snapshot = blinded(self.latest)
         self.loop: asyncio.AbstractEventLoop | None = None
@@ -129,10 +133,10 @@ class Hub:
     def control(self) -> dict[str, Any]:
         """Whether a participant's tab holds control, and how many are open."""
         tabs = sum(1 for c in self.connections if c.role == PARTICIPANT)
-        return {"held": self.holder is not None, "tabs": tabs}
+        return {"held": self.holding is not None, "tabs": tabs}
 
     def _holds(self, conn: Connection) -> bool:
-        return conn.client is not None and conn.client == self.holder
+        return conn is self.holding
 
     def _why_not(self, conn: Connection) -> str:
         """Why ``conn`` cannot operate ("" when it holds control)."""
@@ -140,7 +144,7 @@ class Hub:
             return ""
         if conn.client is None:
             return "connecting: this tab has not said hello yet"
-        if self.holder is None:
+        if self.holding is None:
             return "no tab holds control: press Take control to operate from this tab"
         return "another tab holds control: this tab only watches"
 
@@ -155,25 +159,26 @@ class Hub:
         if conn.client is not None and conn.client != client:
             return "this connection already said hello as another tab"
         conn.client = client
-        if self.holder is None:
-            self.holder = client
+        if self.holding is None or self.holding.client == client:
+            self.holding = conn
         self.broadcast()
         return None
 
     def take_control(self, conn: Connection) -> str | None:
-        if conn.client == self.holder:
+        if self._holds(conn):
             return None
-        if self.holder is not None:
+        if self.holding is not None:
             return "another tab holds control: close it (or let it disconnect) first"
-        self.holder = conn.client
+        self.holding = conn
         self.broadcast()
         return None
 
     def leave(self, conn: Connection) -> None:
         if conn in self.connections:
             self.connections.remove(conn)
-        if self.holder is not None and all(c.client != self.holder for c in self.connections):
-            self.holder = None  # a reload of the same tab takes it back on its hello
+        if conn is self.holding:  # another socket of the same tab operates on, if one is open
+            same = [c for c in self.connections if c.client == conn.client]
+            self.holding = same[-1] if same else None  # else a reload takes it on its hello
         self.broadcast()
 
     # ------------------------------------------------------------------ from the pages
@@ -208,7 +213,7 @@ class Hub:
             return "send hello first: the console does not know this tab yet"
         if message.type == "take_control":
             return self.take_control(conn)
-        if conn.client != self.holder:
+        if not self._holds(conn):
             return self._why_not(conn)
         if isinstance(message, SignalsMessage):
             signals = Signals(message.override, message.rating, message.direct_action)
