@@ -613,7 +613,33 @@ def test_postgresql_store_equals_sqlite(
         ("[sppo]\nlearning_rate = inf\n", r"learning_rate = inf must be a finite positive"),
         ("[sppo]\nplateau_tol = inf\n", r"plateau_tol = inf must be finite"),
         ("[inference]\naccumulate = 'no'\n", r"'inference\.accumulate' = 'no' must be true or"),
-        ("[buffer]\ncapacity = 1.5\n", r"capacity = 1\.5 must be an integer"),
+        ("[buffer]\ncapacity = 1.5\n", r"field 'buffer\.capacity' = 1\.5 must be an integer"),
+        (
+            "[sppo]\nlearning_rate = '1e-3'\n",
+            r"'sppo\.learning_rate' = '1e-3' must be a number \(wr",
+        ),
+        ("[sppo]\nlearning_rate = true\n", r"'sppo\.learning_rate' = True must be a number"),
+        (
+            "[buffer]\npriority_exponent = '0.6'\n",
+            r"'buffer\.priority_exponent' = '0\.6' must be a",
+        ),
+        ("[sppo]\nseed = 3\n", r"'sppo\.seed' = 3 is not a setting of a study: .* \[study\] seed"),
+        (
+            "[population]\nrationality = [0.0, inf]\n",
+            r"'rationality' = \[0\.0, inf\]: give \[low, high\] with 0 <= low <= high, a finite",
+        ),
+        (
+            "[arbitration.blend]\nconfidence_low = '0.4'\n",
+            r"arbitration 'blend': field 'confidence_low' = '0\.4' must be a number",
+        ),
+        (
+            "[arbitration.adapting-marginal]\nhazard = 5.0\n",
+            r"arbitration 'adapting-marginal': hazard = 5\.0 must be a probability",
+        ),
+        (
+            "[arbitration.adapting-marginal]\nbeta = nan\n",
+            r"arbitration 'adapting-marginal': beta = nan must be a finite number",
+        ),
         ("[extra]\n", r"unknown section \[extra\]"),
         ("[study]\nseed = 'x'\n", r"field 'study\.seed' = 'x' must be int"),
         ("[study\n", r"not valid TOML"),

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from shared_autonomy.arbitration.base import Arbitrated, Situation
+from shared_autonomy.errors import ConfigError
 from shared_autonomy.inference import InferenceConfig
 
 
@@ -48,6 +49,16 @@ class AdaptingMarginalConfig:
     hazard: float = 0.1
     """Chance the person switched goal between two direct actions."""
 
+    def __post_init__(self) -> None:
+        try:
+            self.inference()
+        except ConfigError as error:
+            raise ConfigError(f"arbitration 'adapting-marginal': {error}") from None
+
+    def inference(self) -> InferenceConfig:
+        """The SH step's settings these make (checked as the study's ``[inference]`` is)."""
+        return InferenceConfig(beta=self.beta, mode="marginal", accumulate=True, hazard=self.hazard)
+
 
 class AdaptingMarginal(Adapting):
     """Policy adapting with the goal belief of *every* direct action so far: the SH step keeps
@@ -60,7 +71,4 @@ class AdaptingMarginal(Adapting):
     name = "adapting-marginal"
 
     def __init__(self, config: AdaptingMarginalConfig | None = None) -> None:
-        config = config or AdaptingMarginalConfig()
-        self.inference = InferenceConfig(
-            beta=config.beta, mode="marginal", accumulate=True, hazard=config.hazard
-        )
+        self.inference = (config or AdaptingMarginalConfig()).inference()

@@ -15,6 +15,7 @@ from shared_autonomy.arbitration.route import RouteAware
 from shared_autonomy.arbitration.values import goal_values, task_values
 from shared_autonomy.env.layout import Layout
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.settings import check_types
 
 SETTINGS: dict[str, type[Any] | None] = {
     "none": None,
@@ -58,6 +59,7 @@ def settings_of(name: str, values: Mapping[str, object] | None = None) -> Any:
             f"arbitration {name!r}: unknown setting {unknown[0]!r}; allowed: "
             + ", ".join(sorted(known))
         )
+    check_types(cls, values, f"arbitration {name!r}:")
     return cls(**values)
 
 

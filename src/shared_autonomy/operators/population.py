@@ -79,12 +79,14 @@ _UPPER = {"rationality": math.inf}
 
 
 def _check_range(name: str, value: object) -> None:
-    fix = f"give [low, high] with 0 <= low <= high <= {_UPPER.get(name, 1.0)}"
+    upper = _UPPER.get(name, 1.0)
+    bound = "a finite high" if math.isinf(upper) else f"high <= {upper}"
+    fix = f"give [low, high] with 0 <= low <= high, {bound}"
     if not (isinstance(value, tuple | list) and len(value) == 2):
         raise ConfigError(f"population field '{name}' = {value!r} is not a range: {fix}")
     low, high = value
     numbers = all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
-    if not numbers or not (0.0 <= low <= high <= _UPPER.get(name, 1.0)) or math.isnan(high):
+    if not numbers or not (0.0 <= low <= high <= upper) or not math.isfinite(high):
         raise ConfigError(f"population field '{name}' = {list(value)!r}: {fix}")
 
 

@@ -69,7 +69,8 @@ class SPPOConfig(PPOConfig):
     reuse_weight_cap: float = 1.0
     """Truncation c̄ of the importance weight of re-used samples."""
     seed: int = 0
-    """Seed of the minibatch shuffling (combined with the update count)."""
+    """Seed of the minibatch shuffling (combined with the update count). A study derives each
+    run's from its own seed (a study file's ``[sppo]`` cannot set it)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()

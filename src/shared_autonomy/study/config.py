@@ -58,6 +58,7 @@ from shared_autonomy.errors import ConfigError, SharedAutonomyError
 from shared_autonomy.inference import InferenceConfig
 from shared_autonomy.operators.population import PopulationConfig
 from shared_autonomy.ros.config import RosConfig
+from shared_autonomy.settings import check_types
 from shared_autonomy.sppo import SPPOConfig
 from shared_autonomy.study.procedure import ProcedureConfig
 
@@ -166,12 +167,12 @@ def _section(name: str, raw: Any, source: str) -> Any:
                 f"study file {source}: unknown field '{name}.{key}'; allowed: "
                 + ", ".join(sorted(allowed))
             )
-    types = {f.name: str(f.type) for f in fields(cls)}
-    for key, value in raw.items():
-        if types[key] == "bool" and not isinstance(value, bool):
-            raise ConfigError(
-                f"study file {source}: field '{name}.{key}' = {value!r} must be true or false"
-            )
+    if name == "sppo" and "seed" in raw:  # each run's is derived from the study's seed
+        raise ConfigError(
+            f"study file {source}: field 'sppo.seed' = {raw['seed']!r} is not a setting of a "
+            "study: each run's shuffling seed is derived from [study] seed; set that instead"
+        )
+    check_types(cls, raw, f"study file {source}:", prefix=f"{name}.")
     values = {
         k: tuple(v) if isinstance(v, list) else (dict(v) if isinstance(v, Mapping) else v)
         for k, v in raw.items()
