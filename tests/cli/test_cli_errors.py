@@ -30,6 +30,15 @@ CASES = [
     (["power", "--replicates", "0"], "--replicates 0 must be a whole number >= 1"),
     (["power", "--hypotheses", "H1a,H3"], "names H3: choose from H1a, H1b, H2"),
     (["power", "--episodes", "1"], "--episodes 1 leaves no LH step after the warm-up"),
+    # pretrain checks its seed and --out before it trains (a bad --out lost the policy).
+    (["pretrain", "--seed", "-1", "--steps", "64"], "PretrainConfig.seed = -1 must be"),
+    (["pretrain", "--steps", "64", "--out", "{tmp}"], "is a folder: give the checkpoint's"),
+    (
+        ["pretrain", "--suboptimal", "--num-envs", "0", "--steps", "64"],
+        "--suboptimal is a whole recipe (no operators, random starts, 64 × 32 steps per update, "
+        "stop when solved): drop --num-envs",
+    ),
+    (["pretrain", "--suboptimal", "--seed", "-2", "--steps", "64"], "seed = -2 must be"),
 ]
 
 

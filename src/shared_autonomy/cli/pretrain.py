@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -67,9 +68,11 @@ def add_parser(commands: Any) -> None:
     parser.add_argument(
         "--stop-when-solved", action="store_true", help="stop at the first solved evaluation"
     )
-    parser.add_argument("--num-envs", type=int, default=64, help="copies stepped together")
     parser.add_argument(
-        "--rollout-steps", type=int, default=32, help="steps per copy between updates"
+        "--num-envs", type=int, default=None, help="copies stepped together (default 64)"
+    )
+    parser.add_argument(
+        "--rollout-steps", type=int, default=None, help="steps per copy between updates (32)"
     )
     parser.add_argument(
         "--no-operators", action="store_true", help="train without simulated operators"
@@ -90,12 +93,13 @@ def run(args: argparse.Namespace) -> int:
 
     if args.suboptimal:
         return _run_suboptimal(args)
+    defaults = PretrainConfig()
     config = PretrainConfig(
         layout=args.layout,
         encoder=args.encoder or "paper",
         total_steps=args.steps,
-        num_envs=args.num_envs,
-        rollout_steps=args.rollout_steps,
+        num_envs=defaults.num_envs if args.num_envs is None else args.num_envs,
+        rollout_steps=defaults.rollout_steps if args.rollout_steps is None else args.rollout_steps,
         seed=args.seed,
         degrade=args.degrade,
         stop_at_target=args.stop_when_solved,
@@ -103,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
         operator=OperatorModelConfig(enabled=not args.no_operators),
     )
     layout_name = Path(str(args.layout)).stem
-    out: Path = args.out if args.out is not None else Path(f"pretrained_{layout_name}.pt")
+    out = _writable(args.out if args.out is not None else Path(f"pretrained_{layout_name}.pt"))
     console = Console(stderr=True)
     columns = (
         TextColumn("[bold]pretrain[/bold] {task.fields[layout]}"),
@@ -141,17 +145,35 @@ def _run_suboptimal(args: argparse.Namespace) -> int:
     from shared_autonomy.env.layout import load_layout
     from shared_autonomy.suboptimal import HabitConfig, pretrain_suboptimal
 
-    if args.degrade is not None or args.no_operators or args.fixed_start:
-        raise ConfigError(
-            "--suboptimal is a whole recipe (no operators, random starts, stop when solved): "
-            "drop --degrade, --no-operators and --fixed-start"
+    given = [
+        flag
+        for flag, value in (
+            ("--degrade", args.degrade is not None),
+            ("--no-operators", args.no_operators),
+            ("--fixed-start", args.fixed_start),
+            ("--num-envs", args.num_envs is not None),
+            ("--rollout-steps", args.rollout_steps is not None),
         )
+        if value
+    ]
+    if given:
+        raise ConfigError(
+            "--suboptimal is a whole recipe (no operators, random starts, 64 × 32 steps per "
+            f"update, stop when solved): drop {', '.join(given)}"
+        )
+    from shared_autonomy.pretrain import PretrainConfig
+
+    PretrainConfig(seed=args.seed, total_steps=args.steps)  # the recipe's checks, before training
     habit = HabitConfig()
     layout = load_layout(args.layout)
-    out: Path = args.out if args.out is not None else Path(f"pretrained_{layout.name}.pt")
+    out = _writable(args.out if args.out is not None else Path(f"pretrained_{layout.name}.pt"))
     with Console(stderr=True).status("pre-training without a human, then the handicap"):
         result = pretrain_suboptimal(
-            args.layout, seed=args.seed, total_steps=args.steps, habit=habit
+            args.layout,
+            seed=args.seed,
+            encoder=args.encoder or "rich",
+            total_steps=args.steps,
+            habit=habit,
         )
     result.policy.save(out, metadata=result.metadata(layout, habit))
     prior = ", ".join(f"{p:.3f}" for p in result.report.start_prior)
@@ -163,3 +185,16 @@ def _run_suboptimal(args: argparse.Namespace) -> int:
         f"{'' if result.pretrain_solved else ' (not solved within --steps)'}"
     )
     return 0
+
+
+def _writable(out: Path) -> Path:
+    """``--out``, checked before training (a bad path would lose the trained policy)."""
+    if out.is_dir():
+        raise ConfigError(f"--out {str(out)!r} is a folder: give the checkpoint's file path")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ConfigError(f"--out {str(out)!r}: cannot create its folder ({error})") from None
+    if not os.access(out.parent, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
+        raise ConfigError(f"--out {str(out)!r} is not writable: give another path")
+    return out

@@ -81,6 +81,11 @@ class PretrainConfig(PPOConfig):
         for name in (*positive, "eval_episodes", "eval_every", "torch_threads"):
             if int(getattr(self, name)) < 1:
                 raise ConfigError(f"PretrainConfig.{name} = {getattr(self, name)} must be >= 1")
+        seed = self.seed
+        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
+            raise ConfigError(
+                f"PretrainConfig.seed = {seed!r} must be an integer in 0..2**63 - 1 (--seed)"
+            )
         if self.num_envs * self.rollout_steps < self.minibatches:
             raise ConfigError(
                 f"PretrainConfig: batch num_envs × rollout_steps = "
