@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import json
 import pickle
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -355,3 +356,19 @@ def test_from_sb3_checks_the_observation_width() -> None:
     model = MaskablePPO("MlpPolicy", FellerBuncherEnv(encoder="rich"), n_steps=64, device="cpu")
     with pytest.raises(ConfigError, match="width"):
         Policy.from_sb3(model, layout="paper", encoder="paper")
+
+
+def test_the_readmes_stable_baselines3_example_runs_as_written(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The README's block under "Your own policy", run verbatim: a plain PPO needs the
+    wrapper, and the model it saves loads as a policy a study takes."""
+    pytest.importorskip("stable_baselines3")
+    readme = (Path(__file__).parents[1] / "README.md").read_text(encoding="utf-8")
+    start = "  import gymnasium as gym\n  from stable_baselines3 import PPO\n"
+    code = textwrap.dedent(start + readme.split(start, 1)[1].split("```", 1)[0])
+    assert "NoopOnInvalidAction(gym.make(" in code
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code, "README.md", "exec"), {})
+    policy = Policy.load(tmp_path / "pi0.pt")
+    assert policy.metadata["source"] == "sb3:PPO" and policy.obs_dim == 47

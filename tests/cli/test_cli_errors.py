@@ -239,3 +239,22 @@ def test_another_programs_sqlite_file_is_refused_and_left_as_it_was(
     err = capsys.readouterr().err
     assert "is a SQLite database of something else (its tables: notes)" in err
     assert db.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == [db.name]
+
+
+def test_reading_commands_leave_an_empty_file_as_it_was(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """SQLite would turn a 0-byte file into a database (4096 bytes) before refusing it."""
+    from shared_autonomy.cli import main
+
+    empty = tmp_path / "empty.sqlite"
+    empty.touch()
+    assert main(["export", str(empty), "--out", str(tmp_path / "x")]) == 2
+    assert "is empty (0 bytes)" in capsys.readouterr().err
+    assert empty.stat().st_size == 0
+    assert main(["export", "foo://x", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "study database 'foo://x'" in err and "--db" not in err  # export has no --db
+    plot = ["explain", "--state", "0,0", "--human-action", "L", "--prior", "0.25,0.25,0.25,0.25"]
+    assert main([*plot, "--plot", str(tmp_path)]) == 2
+    assert "is a folder: give the figure's file" in capsys.readouterr().err

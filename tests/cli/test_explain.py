@@ -221,3 +221,17 @@ def test_bad_input_exit_code_from_the_installed_command() -> None:
     assert result.returncode == 2
     assert "--human-action B is impermissible at --state [0, 0]" in result.stderr
     assert result.stdout == ""
+
+
+def test_a_policy_of_ones_own_layout_file_asks_for_that_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from shared_autonomy.policy import Policy
+
+    path = tmp_path / "site.pt"
+    Policy(47, seed=0, layout_name="site").save(path)
+    code = main(["explain", "--state", "0,0", "--human-action", "L", "--policy", str(path)])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "trained on layout 'site', which is not a shipped layout" in err
+    assert "--layout site.toml" in err

@@ -319,6 +319,8 @@ def _plot(step: Explanation, path: Path, config: InferenceConfig) -> None:
 
 def _plot_path(text: str) -> Path:
     path = Path(text)
+    if path.is_dir():
+        raise ConfigError(f"--plot {text!r} is a folder: give the figure's file, e.g. fig9.png")
     if not path.parent.is_dir():
         raise ConfigError(f"--plot {text!r}: directory {str(path.parent)!r} does not exist")
     if path.suffix.lower() not in (".png", ".pdf", ".svg"):
@@ -347,6 +349,12 @@ def run(args: argparse.Namespace) -> int:
     try:
         layout = load_layout(layout_name)
     except SharedAutonomyError as error:
+        if args.layout is None:  # the checkpoint's layout, a file of the user's own
+            raise ConfigError(
+                f"--policy {args.policy!r} was trained on layout {layout_name!r}, which is not "
+                f"a shipped layout: give its file with --layout (e.g. --layout "
+                f"{layout_name}.toml)"
+            ) from None
         raise ConfigError(f"--layout: {error}") from None
     cell = _cell(args.state, "--state", layout)
     action = _action(args.human_action, cell, layout)

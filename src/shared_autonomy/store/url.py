@@ -63,6 +63,11 @@ def database_url(target: str | Path, create: bool = True) -> URL:
                 f"study database {text!r} does not exist: give the path of a database that "
                 "`shared-autonomy study` wrote (or a database URL)"
             )
+        if not create and path.stat().st_size == 0:  # SQLite would make it a database
+            raise ConfigError(
+                f"study database {text!r} is empty (0 bytes): give the path of a database "
+                "that `shared-autonomy study` wrote"
+            )
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as error:
@@ -77,14 +82,14 @@ def database_url(target: str | Path, create: bool = True) -> URL:
         url = make_url(text)
     except ArgumentError:
         raise ConfigError(
-            f"--db {text!r} is neither a file path nor a database URL "
+            f"study database {text!r} is neither a file path nor a database URL "
             "(sqlite:///study.sqlite, postgresql://user@host/db)"
         ) from None
     if url.drivername in {"postgresql", "postgres"}:
         url = url.set(drivername="postgresql+psycopg")
     if not url.drivername.startswith(("sqlite", "postgresql")):
         raise ConfigError(
-            f"--db {text!r}: database {url.drivername!r} is not supported; use a SQLite path "
+            f"study database {text!r}: {url.drivername!r} is not supported; use a SQLite path "
             "or a postgresql:// URL"
         )
     return url
