@@ -1,10 +1,12 @@
-"""The type check every typed settings dataclass gets from a study file, before it is built.
+"""The type check every typed settings dataclass gets from a study file.
 
 A study file's tables become the settings dataclasses (``SPPOConfig``, ``BufferConfig``, the
 arbitrations' configs, …) by keyword. Their own checks compare values; a value of the wrong
 type (``learning_rate = "1e-3"``, ``confidence_low = true``) would reach those comparisons and
-fail there with Python's words, or pass as a number (``True`` is 1). :func:`check_types` refuses
-it first, naming the field, the value and the type it must be.
+fail there with Python's words, or pass as a number (``True`` is 1). :func:`check_types` names
+the field, the value and the type it must be; the study file's reader calls it where building
+the class failed with Python's words, and after it was built (a bool it let through). A class's
+own :class:`ConfigError` is kept: it names the field already.
 
 >>> from dataclasses import dataclass
 >>> @dataclass

@@ -613,7 +613,7 @@ def test_postgresql_store_equals_sqlite(
         ("[sppo]\nlearning_rate = inf\n", r"learning_rate = inf must be a finite positive"),
         ("[sppo]\nplateau_tol = inf\n", r"plateau_tol = inf must be finite"),
         ("[inference]\naccumulate = 'no'\n", r"'inference\.accumulate' = 'no' must be true or"),
-        ("[buffer]\ncapacity = 1.5\n", r"field 'buffer\.capacity' = 1\.5 must be an integer"),
+        ("[buffer]\ncapacity = 1.5\n", r"BufferConfig\.capacity = 1\.5 must be an integer"),
         (
             "[sppo]\nlearning_rate = '1e-3'\n",
             r"'sppo\.learning_rate' = '1e-3' must be a number \(wr",
@@ -758,8 +758,9 @@ def test_reading_a_missing_or_empty_database_is_refused_and_creates_nothing(tmp_
     assert not missing.parent.exists()
     empty = tmp_path / "empty.sqlite"
     empty.touch()
-    with pytest.raises(ConfigError, match="holds no study"):
+    with pytest.raises(ConfigError, match=r"is empty \(0 bytes\)"):
         export_study(str(empty), tmp_path / "out")
+    assert empty.stat().st_size == 0
     result = subprocess.run(
         [sys.executable, "-m", "shared_autonomy", "export", str(missing), "--out", str(tmp_path)],
         capture_output=True,

@@ -59,8 +59,16 @@ def settings_of(name: str, values: Mapping[str, object] | None = None) -> Any:
             f"arbitration {name!r}: unknown setting {unknown[0]!r}; allowed: "
             + ", ".join(sorted(known))
         )
-    check_types(cls, values, f"arbitration {name!r}:")
-    return cls(**values)
+    where = f"arbitration {name!r}:"
+    try:
+        built = cls(**values)
+    except ConfigError:  # its own message names the field
+        raise
+    except (TypeError, ValueError):
+        check_types(cls, values, where)  # a wrong type, named
+        raise
+    check_types(cls, values, where)  # one the class let through (a bool as a number)
+    return built
 
 
 def make(name: str, layout: Layout, **values: object) -> Arbitration:

@@ -172,15 +172,20 @@ def _section(name: str, raw: Any, source: str) -> Any:
             f"study file {source}: field 'sppo.seed' = {raw['seed']!r} is not a setting of a "
             "study: each run's shuffling seed is derived from [study] seed; set that instead"
         )
-    check_types(cls, raw, f"study file {source}:", prefix=f"{name}.")
     values = {
         k: tuple(v) if isinstance(v, list) else (dict(v) if isinstance(v, Mapping) else v)
         for k, v in raw.items()
     }
+    where = f"study file {source}:"
     try:
-        return cls(**values)
+        built = cls(**values)
+    except ConfigError as error:  # the class's own message names the field
+        raise ConfigError(f"{where} in [{name}]: {error}") from None
     except (SharedAutonomyError, TypeError, ValueError) as error:
-        raise ConfigError(f"study file {source}: in [{name}]: {error}") from None
+        check_types(cls, raw, where, prefix=f"{name}.")  # a wrong type, named
+        raise ConfigError(f"{where} in [{name}]: {error}") from None
+    check_types(cls, raw, where, prefix=f"{name}.")  # one the class let through (a bool)
+    return built
 
 
 def _arbitration_section(raw: Any, source: str) -> dict[str, dict[str, Any]]:
