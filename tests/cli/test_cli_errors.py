@@ -32,7 +32,7 @@ CASES = [
     (["power", "--episodes", "1"], "--episodes 1 leaves no LH step after the warm-up"),
     # pretrain checks its seed and --out before it trains (a bad --out lost the policy).
     (["pretrain", "--seed", "-1", "--steps", "64"], "PretrainConfig.seed = -1 must be"),
-    (["pretrain", "--steps", "64", "--out", "{tmp}"], "is a folder: give the checkpoint's"),
+    (["pretrain", "--steps", "64", "--out", "{tmp}"], "is a folder: give a file name, e.g. pi0.pt"),
     (
         ["pretrain", "--suboptimal", "--num-envs", "0", "--steps", "64"],
         "--suboptimal is a whole recipe (no operators, random starts, 64 × 32 steps per update, "

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from shared_autonomy import __version__
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.files import check_out
 from shared_autonomy.operators.population import PopulationConfig
 from shared_autonomy.study.config import load_study_config
 
@@ -47,24 +48,6 @@ def python_defaults(population: PopulationConfig, names: Sequence[str]) -> list[
         else f"{name}: float = {getattr(population, name)!r}"
         for name in names
     ]
-
-
-def check_out(path: str | Path) -> Path:
-    """``path`` as an output file, refused before any work if it cannot be one.
-
-    Raises:
-        ConfigError: ``path`` is a folder, or its folder cannot be created.
-    """
-    out = Path(path)
-    if out.is_dir():
-        raise ConfigError(f"--out {str(out)!r} is a folder: give a file name, e.g. population.toml")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise ConfigError(f"--out {str(out)!r}: cannot create its folder ({error})") from None
-    if not os.access(out.parent, os.W_OK):
-        raise ConfigError(f"--out {str(out)!r}: its folder is not writable")
-    return out
 
 
 def write_fragment(path: str | Path, header: Sequence[str], population: PopulationConfig) -> str:

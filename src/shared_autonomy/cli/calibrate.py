@@ -128,7 +128,7 @@ def search_command(args: argparse.Namespace, settings: SearchConfig) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from shared_autonomy.calibration.fragment import check_out
+    from shared_autonomy.files import check_out
 
     if args.workers < 1:
         raise ConfigError(f"--workers {args.workers} must be at least 1")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -11,6 +10,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.files import check_out
 
 if TYPE_CHECKING:  # imported where used: torch is not needed to build the parser
     from shared_autonomy.pretrain import Evaluation
@@ -107,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
         operator=OperatorModelConfig(enabled=not args.no_operators),
     )
     layout_name = Path(str(args.layout)).stem
-    out = _writable(args.out if args.out is not None else Path(f"pretrained_{layout_name}.pt"))
+    out = check_out(args.out or Path(f"pretrained_{layout_name}.pt"), example="pi0.pt")
     console = Console(stderr=True)
     columns = (
         TextColumn("[bold]pretrain[/bold] {task.fields[layout]}"),
@@ -166,7 +166,7 @@ def _run_suboptimal(args: argparse.Namespace) -> int:
     PretrainConfig(seed=args.seed, total_steps=args.steps)  # the recipe's checks, before training
     habit = HabitConfig()
     layout = load_layout(args.layout)
-    out = _writable(args.out if args.out is not None else Path(f"pretrained_{layout.name}.pt"))
+    out = check_out(args.out or Path(f"pretrained_{layout.name}.pt"), example="pi0.pt")
     with Console(stderr=True).status("pre-training without a human, then the handicap"):
         result = pretrain_suboptimal(
             args.layout,
@@ -185,16 +185,3 @@ def _run_suboptimal(args: argparse.Namespace) -> int:
         f"{'' if result.pretrain_solved else ' (not solved within --steps)'}"
     )
     return 0
-
-
-def _writable(out: Path) -> Path:
-    """``--out``, checked before training (a bad path would lose the trained policy)."""
-    if out.is_dir():
-        raise ConfigError(f"--out {str(out)!r} is a folder: give the checkpoint's file path")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise ConfigError(f"--out {str(out)!r}: cannot create its folder ({error})") from None
-    if not os.access(out.parent, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
-        raise ConfigError(f"--out {str(out)!r} is not writable: give another path")
-    return out
