@@ -7,7 +7,9 @@ from typing import Any
 
 import httpx
 
+from shared_autonomy.channels import Prompt, Signals
 from shared_autonomy.console import Console
+from shared_autonomy.operators import ScriptedOperator
 from shared_autonomy.study import StudyConfig
 
 CHROMIUM = "/usr/bin/chromium"
@@ -177,3 +179,22 @@ def step_rows(db: str) -> list[dict[str, Any]]:
             ]
     finally:
         store.close()
+
+
+class Interrupted(Exception):
+    """The console stopping (a crash, Ctrl-C, a power cut)."""
+
+
+class StopsAfter(ScriptedOperator):
+    """Answers ``prompts`` prompts as a scripted person (each committed), then the console
+    stops: :class:`Interrupted` from the next one."""
+
+    def __init__(self, prompts: int) -> None:
+        super().__init__()
+        self.left = prompts
+
+    def respond(self, prompt: Prompt) -> Signals:
+        if self.left == 0:
+            raise Interrupted
+        self.left -= 1
+        return super().respond(prompt)

@@ -10,9 +10,17 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from console_kit import api_state, choose_press, lab_study, open_console, page_state, press
+from console_kit import (
+    Interrupted,
+    StopsAfter,
+    api_state,
+    choose_press,
+    lab_study,
+    open_console,
+    page_state,
+    press,
+)
 
-from shared_autonomy.channels import Prompt, Signals
 from shared_autonomy.console import ConsoleClosed, WebOperator
 from shared_autonomy.env import load_layout
 from shared_autonomy.errors import ConfigError
@@ -98,24 +106,8 @@ def test_a_gated_console_holds_the_next_episode_until_continue(
     page.wait_for_function("() => window.saConsole.state.phase === 'questionnaire'")  # no gate
 
 
-class _Stop(Exception):
-    """The console stopping (a crash, Ctrl-C, a power cut)."""
-
-
-class _AnswersThenStops(ScriptedOperator):
-    def __init__(self, prompts: int) -> None:
-        super().__init__()
-        self.left = prompts
-
-    def respond(self, prompt: Prompt) -> Signals:
-        if self.left == 0:
-            raise _Stop
-        self.left -= 1
-        return super().respond(prompt)
-
-
 def _stop_on_episode(lh_step: int) -> None:
-    raise _Stop  # stopped at the gate after its first episode
+    raise Interrupted  # stopped at the gate after its first episode
 
 
 @pytest.mark.parametrize(
@@ -134,9 +126,9 @@ def test_a_restarted_gated_console_waits_before_its_first_episode(
     config = replace(lab_study(policy_file, ("EXP-1",), 2), procedure=GATED)
     store, _, specs = prepare_human(config, db, "H01")
     store.close()
-    with pytest.raises(_Stop):
+    with pytest.raises(Interrupted):
         if where == "mid-episode":
-            execute_run(specs[0], operator=_AnswersThenStops(3))
+            execute_run(specs[0], operator=StopsAfter(3))
         else:
             execute_run(specs[0], operator=ScriptedOperator(), on_episode=_stop_on_episode)
     console = make_console("EXP-1", episodes=2, db=db, procedure=GATED, report=False)

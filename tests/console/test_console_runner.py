@@ -8,9 +8,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from console_kit import api_state, lab_study
+from console_kit import Interrupted, StopsAfter, api_state, lab_study
 
-from shared_autonomy.channels import Moment, Prompt, Signals
+from shared_autonomy.channels import Moment, Signals
 from shared_autonomy.console import Console
 from shared_autonomy.console.launch import stored_token, token_file
 from shared_autonomy.errors import ConfigError
@@ -103,22 +103,6 @@ def test_a_report_left_by_an_earlier_session_is_not_offered(
     assert api_state(console)["report"] is None
 
 
-class _Interrupted(Exception):
-    """The console stopping mid-episode (a crash, Ctrl-C, a power cut)."""
-
-
-class _StopsAfter(ScriptedOperator):
-    def __init__(self, prompts: int) -> None:
-        super().__init__()
-        self.left = prompts
-
-    def respond(self, prompt: Prompt) -> Signals:
-        if self.left == 0:
-            raise _Interrupted
-        self.left -= 1
-        return super().respond(prompt)
-
-
 def test_a_replayed_episode_is_announced_on_the_page(
     make_console: Callable[..., Console], policy_file: str, tmp_path: Path
 ) -> None:
@@ -126,8 +110,8 @@ def test_a_replayed_episode_is_announced_on_the_page(
     db.parent.mkdir()
     store, _, specs = prepare_human(lab_study(policy_file, ("EXP-5",), 1), db, "H01")
     store.close()
-    with pytest.raises(_Interrupted):  # three prompts answered, committed, then the stop
-        execute_run(specs[0], operator=_StopsAfter(3), questionnaire=lambda _: {})
+    with pytest.raises(Interrupted):  # three prompts answered, committed, then the stop
+        execute_run(specs[0], operator=StopsAfter(3), questionnaire=lambda _: {})
     store = StudyStore(db)
     assert store.incomplete_lh_steps(specs[0].run_id) == [0]
     store.close()
