@@ -101,6 +101,34 @@ def test_an_output_folder_is_refused_before_any_work(
     assert "is a folder: give a file name" in capsys.readouterr().err
 
 
+def test_an_output_that_is_not_a_calibrations_is_never_replaced(
+    simulated_db: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--out`` naming the database read (or a study file) used to be overwritten by the
+    section: a database of real people became a 1 KB TOML file."""
+    before = simulated_db.read_bytes()
+    assert main(["calibrate", "--from-db", str(simulated_db), "--out", str(simulated_db)]) == 2
+    assert "exists and is not a calibration's output" in capsys.readouterr().err
+    assert simulated_db.read_bytes() == before
+    study = tmp_path / "my_study.toml"
+    study.write_text('[study]\nname = "mine"\n[inference]\nbeta = -2.0\n', encoding="utf-8")
+    command = ["calibrate", "--study", str(study), "--out", str(study), "--maxfev", "1"]
+    assert main(command) == 2
+    assert "never a study file or a database" in capsys.readouterr().err
+    assert study.read_text(encoding="utf-8").startswith("[study]")
+
+
+def test_a_calibrations_own_earlier_output_is_replaced(tmp_path: Path) -> None:
+    from shared_autonomy.calibration.fragment import write_fragment
+    from shared_autonomy.operators.population import PopulationConfig
+
+    out = tmp_path / "population.toml"
+    header = ["Simulated participants calibrated on target figures (a test)."]
+    write_fragment(out, header, PopulationConfig())
+    text = write_fragment(out, header, PopulationConfig(leniency=(0.2, 0.4)))
+    assert out.read_text(encoding="utf-8") == text and "leniency = [0.2, 0.4]" in text
+
+
 def test_targets_parse_into_experiment_metric_and_value() -> None:
     assert parse_target(" exp-5 : override_rate_per_length = 0.007") == Target(
         "EXP-5", "override_rate_per_length", 0.007

@@ -138,3 +138,23 @@ def test_the_command_writes_the_population_around_the_people(
     assert population.goal_change_rate == StudyConfig().population.goal_change_rate
     printed = capsys.readouterr().out
     assert "H01: order [" in printed and f"wrote {out}" in printed
+
+
+def test_a_fitted_direct_rate_reaches_the_population_and_its_people() -> None:
+    """People who never gave a direct action in their windows: the population used to drop
+    their fitted ``direct_rate``, and its people steered at every window."""
+    from types import SimpleNamespace
+
+    from shared_autonomy.calibration.people import population_around
+    from shared_autonomy.operators.population import PopulationConfig, draw_population
+
+    values = {"leniency": 0.1, "override_propensity": 0.05, "feedback_noise": 0.0}
+    values |= {"rationality": 4.0, "mistake_rate": 0.0, "direct_rate": 0.0}
+    people = [SimpleNamespace(**values, arc_first=True)]
+    population, kept = population_around(people)  # type: ignore[arg-type]
+    assert population.direct_rate == (0.0, 0.02) and "direct_rate" not in kept
+    assert all(p.params.direct_rate <= 0.02 for p in draw_population(5, 3, 0, population))
+    assert "direct_rate" in population.settings()  # kept with the study's settings
+    default = PopulationConfig()
+    assert "direct_rate" not in default.settings()  # a study stored before it resumes
+    assert {p.params.direct_rate for p in draw_population(5, 3, 0, default)} == {1.0}

@@ -50,13 +50,41 @@ def python_defaults(population: PopulationConfig, names: Sequence[str]) -> list[
     ]
 
 
+MARK = "# Simulated participants "
+"""How the file :func:`write_fragment` writes begins (both headers' first line)."""
+
+
+def check_replaceable(path: str | Path) -> Path:
+    """``path`` as the calibration's output, refused before any work if it is some other file:
+    a calibration replaces only its own earlier output (never a study file, a database, …).
+
+    Raises:
+        ConfigError: ``path`` cannot be written, or it holds something else.
+    """
+    out = check_out(path)
+    if out.exists():
+        try:
+            with out.open("rb") as handle:
+                start = handle.read(len(MARK.encode()))
+        except OSError as error:
+            raise ConfigError(f"--out {str(out)!r}: cannot read it ({error})") from None
+        if start != MARK.encode():
+            raise ConfigError(
+                f"--out {str(out)!r} exists and is not a calibration's output (it does not "
+                f"begin {MARK.strip()!r}): give a new file name; calibrate replaces only its "
+                "own earlier output, never a study file or a database"
+            )
+    return out
+
+
 def write_fragment(path: str | Path, header: Sequence[str], population: PopulationConfig) -> str:
     """Write the commented section to ``path`` (atomically) and check it loads; return the text.
 
     Raises:
-        ConfigError: ``path`` cannot be written.
+        ConfigError: ``path`` cannot be written, or holds something other than a calibration's
+            output (:func:`check_replaceable`).
     """
-    out = check_out(path)
+    out = check_replaceable(path)
     text = "".join(f"# {line}".rstrip() + "\n" for line in header)
     text += population_section(population)
     temporary = out.with_name(f".{out.name}.{os.getpid()}.tmp")  # open() keeps the umask's mode

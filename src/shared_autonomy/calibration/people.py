@@ -48,6 +48,7 @@ POPULATION_FIELDS = {
     "feedback_noise": (0.0, 1.0),
     "rationality": RATIONALITY_BOUNDS,
     "mistake_rate": (0.0, 1.0),
+    "direct_rate": (0.0, 1.0),
 }
 
 

@@ -128,7 +128,7 @@ def search_command(args: argparse.Namespace, settings: SearchConfig) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from shared_autonomy.files import check_out
+    from shared_autonomy.calibration.fragment import check_replaceable
 
     if args.workers < 1:
         raise ConfigError(f"--workers {args.workers} must be at least 1")
@@ -139,14 +139,14 @@ def run(args: argparse.Namespace) -> int:
                 f"{given[0]} belongs to the search on target figures; --from-db fits the "
                 "recorded people instead: give one of the two"
             )
-        check_out(args.out)
+        check_replaceable(args.out)
         return _from_db(args)
     if args.layout is not None:
         raise ConfigError(
             "--layout belongs to --from-db; a search on targets takes its layout from --study"
         )
     settings = settings_from_args(args)
-    check_out(args.out)
+    check_replaceable(args.out)
     return _search(args, settings)
 
 

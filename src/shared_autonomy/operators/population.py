@@ -20,7 +20,7 @@ True
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
@@ -56,6 +56,11 @@ class PopulationConfig:
     """Rating flip rate: slips of the thumb, up to 6 %."""
     mistake_rate: Range = (0.0, 0.04)
     goal_change_rate: Range = (0.0, 0.2)
+    direct_rate: Range = (1.0, 1.0)
+    """Chance of giving a direct action in a window the protocol opens (1: at every one, as
+    the paper's people steered at each plan start). ``calibrate --from-db`` fits it from the
+    people's windows. A range of one value draws nothing (the default's people are those
+    drawn before it existed)."""
 
     def __post_init__(self) -> None:
         for item in fields(self):
@@ -67,6 +72,14 @@ class PopulationConfig:
                     )
                 continue
             _check_range(item.name, value)
+
+    def settings(self) -> dict[str, object]:
+        """The fields as a study's settings keep them: ``direct_rate`` only when it is not the
+        default, so that studies stored before it existed resume (their people had 1)."""
+        kept = asdict(self)
+        if self.direct_rate == PopulationConfig.direct_rate:
+            del kept["direct_rate"]
+        return kept
 
     def ranges(self) -> dict[str, Range]:
         """The ``(low, high)`` fields by name."""
@@ -129,5 +142,7 @@ def draw_population(
             goal_change_rate=between(config.goal_change_rate),
             order=tuple(int(k) for k in rng.permutation(n_objects)),
         )
+        low, high = config.direct_rate  # drawn last: a range of one value draws nothing
+        params = replace(params, direct_rate=low if low == high else between((low, high)))
         people.append(Participant(f"P{index + 1:02d}", int(rng.integers(0, 2**31 - 1)), params))
     return people

@@ -135,7 +135,7 @@ class StudyConfig:
             "sppo": asdict(self.sppo),
             "buffer": buffer,
             "inference": asdict(self.inference),
-            "population": asdict(self.population),
+            "population": self.population.settings(),
             **({"arbitration": {k: dict(v) for k, v in self.arbitration.items()}}
                if self.arbitration else {}),
             **({"order": self.procedure.order} if self.procedure.order != "fixed" else {}),
