@@ -306,3 +306,22 @@ def test_report_opens_in_headless_chromium_without_console_messages(
     dom, lines = chromium_console(out / "report.html")
     assert lines == []
     assert dom.count("<img ") == 7 and "Hypotheses: what the data say" in dom
+
+
+def test_the_papers_lh_9_figures_beside_an_earlier_last_step_say_so() -> None:
+    """With LH steps 1 and 5 analysed, step 5 plays Table 5's role; the paper's figures there
+    are its LH 9's, and the table says so instead of labelling them step 5's."""
+    from shared_autonomy.analysis.tables import reference_table
+
+    rng = np.random.default_rng(0)
+    rows = [
+        {
+            "participant": f"P{p}", "experiment": f"EXP-{e}", "lh_step": step,
+            "satisfaction": rng.uniform(0.3, 0.9), "override_rate": rng.uniform(0, 0.1),
+            "task_return": rng.uniform(2, 4), "episode_length": rng.uniform(20, 40),
+        }
+        for p in range(4) for e in range(1, 6) for step in (1, 5)
+    ]  # fmt: skip
+    stats = compute_stats(StudyData.from_frames(pd.DataFrame(rows)), AnalysisConfig((1, 5)))
+    steps = set(reference_table(stats)["LH step"])
+    assert steps == {"1", "5 (paper: 9)"}

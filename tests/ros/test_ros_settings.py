@@ -56,6 +56,10 @@ def test_the_study_file_sets_the_mapping_and_the_default_is_the_consoles_gamepad
         ("dpad_axes = [6, 6]", "[ros] field 'dpad_axes' = [6, 6] repeats an axis"),
         ("arrival_timeout_s = 0", "'arrival_timeout_s' = 0 must be a number above 0"),
         ("arrival_timeout_s = inf", "'arrival_timeout_s' = inf must be a number above 0"),
+        (
+            "master_check_s = 1e10",  # past threading.TIMEOUT_MAX a wait raised OverflowError
+            "'master_check_s' = 10000000000.0 must be a number above 0 and at most 31536000 s",
+        ),
         ("axis_threshold = 1.5", "'axis_threshold' = 1.5 must be a number above 0 and at most 1"),
         ('joy_topic = "my joy"', "[ros] field 'joy_topic' = 'my joy' is not a ROS name"),
         ("speed = 2", "unknown field 'ros.speed'; allowed: arrival_timeout_s, axis_threshold"),

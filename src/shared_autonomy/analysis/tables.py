@@ -178,10 +178,12 @@ def reference_table(stats: StudyStats) -> pd.DataFrame:
     if not set(PAPER_EXPERIMENTS) <= set(stats.experiments):
         return pd.DataFrame(rows, columns=["LH step", "metric", "comparison", "paper", "ours"])
     for step, metrics in stats.results.items():
-        step_text = str(step)
         label = paper_step_label(stats, step)
         if label is None:
             continue
+        # The last analysed step plays Table 5's role; the paper's figures are its LH 9.
+        paper_step = PAPER_LH_STEPS[label]
+        step_text = str(step) if step == paper_step else f"{step} (paper: {paper_step})"
         for metric in METRICS:
             entry = metrics[metric]
             paper_p = PAPER_ANOVA_P.get((label, metric))

@@ -125,10 +125,17 @@ def _indices(name: str, value: object, length: int) -> tuple[int, ...]:
     return tuple(_index(f"{name}[{k}]", v) for k, v in enumerate(value))
 
 
-def _number(name: str, value: object, upper: float = math.inf) -> None:
+_LONGEST_S = 86_400.0 * 365
+"""A year: the longest wait a time setting may ask (Python's own limit, ``threading
+.TIMEOUT_MAX``, is some 292 years, past which a sleep or a wait raises)."""
+
+
+def _number(name: str, value: object, upper: float = _LONGEST_S) -> None:
     number = float(value) if isinstance(value, int | float) and not isinstance(value, bool) else 0.0
     if not (0 < number <= upper and math.isfinite(number)):
-        bound = f" and at most {upper}" if math.isfinite(upper) else ""
+        bound = (
+            " and at most 31536000 s (a year)" if upper == _LONGEST_S else f" and at most {upper:g}"
+        )
         raise ConfigError(f"[ros] field {name!r} = {value!r} must be a number above 0{bound}")
 
 
