@@ -41,8 +41,8 @@ def ros_env(uri: str) -> dict[str, str]:
 class Master:
     """``rosmaster --core`` on a free port of 127.0.0.1, until :meth:`stop`."""
 
-    def __init__(self, log: Path) -> None:
-        self.port = free_port()
+    def __init__(self, log: Path, port: int | None = None) -> None:
+        self.port = free_port() if port is None else port
         self.uri = f"http://127.0.0.1:{self.port}/"
         self.env = ros_env(self.uri)
         self._log = log.open("w")

@@ -245,6 +245,40 @@ def test_a_lost_master_stops_the_study_with_a_clear_message(
         master.stop()
 
 
+def test_a_master_restarted_in_between_two_checks_stops_the_study_too(
+    policy_file: str, tmp_path: Path
+) -> None:
+    """A master back within one check answered as if nothing happened, but rospy does not
+    register its nodes with the new one: a controller or arm joining after never reaches
+    the study. Its new process id gives it away."""
+    master = Master(tmp_path / "master.log")
+    study = write_study(tmp_path / "study.toml", policy_file, ("EXP-2",), master_check_s=1.0)
+    arm = start_arm(master.env, study)
+    serve = Process(
+        ["serve", "--transport", "ros", "--study", str(study), "--db", str(tmp_path / "db.sqlite"),
+         "--port", "0"],
+        master.env,
+    )  # fmt: skip
+    again = None
+    try:
+        url = serve.wait_for("open: ").removeprefix("open: ")
+        deadline = time.monotonic() + 60
+        while api_state(url)["phase"] != "prompt":
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        master.stop()
+        again = Master(tmp_path / "master2.log", port=master.port)  # back at once
+        assert serve.wait(30) == 1
+        assert f"the ROS master at {master.uri} was restarted (pid" in "\n".join(serve.lines)
+        assert arm.wait(30) == 1
+        assert "was restarted" in arm.lines[-1]
+    finally:
+        serve.stop()
+        arm.stop()
+        if again is not None:
+            again.stop()
+
+
 def test_the_mujoco_arm_executes_the_commands_and_publishes_its_joints(
     ros_master: Master, policy_file: str, tmp_path: Path
 ) -> None:

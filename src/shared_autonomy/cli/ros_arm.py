@@ -31,7 +31,12 @@ def add_parser(commands: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from shared_autonomy.ros.arm import make_arm
-    from shared_autonomy.ros.node import MasterUnavailable, check_master, load_rospy, master_uri
+    from shared_autonomy.ros.node import (
+        MasterUnavailable,
+        check_registered_master,
+        load_rospy,
+        master_uri,
+    )
     from shared_autonomy.study.config import StudyConfig, load_study_config
 
     config = load_study_config(args.study) if args.study else StudyConfig()
@@ -49,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
         while not rospy.is_shutdown():
             time.sleep(c.master_check_s)
             try:
-                check_master(max(c.master_check_s, 1.0))
+                check_registered_master(max(c.master_check_s, 1.0))
             except MasterUnavailable as error:
                 lost = str(error)
                 break

@@ -82,7 +82,7 @@ def init_node(name: str) -> str:
     binds to 127.0.0.1 only. ROS's own signal handlers are not installed: the caller stops
     the node. Raises :class:`MasterUnavailable` if the master does not answer.
     """
-    global _node
+    global _node, _master_pid
     with _lock:
         if _node is not None:
             return _node
@@ -91,15 +91,31 @@ def init_node(name: str) -> str:
         local = host in ("localhost", "::1") or host.startswith("127.")
         if local and not (os.environ.get("ROS_IP") or os.environ.get("ROS_HOSTNAME")):
             os.environ["ROS_IP"] = "127.0.0.1"
-        check_master(3.0)
+        _master_pid = check_master(3.0)
         rospy.init_node(name, disable_signals=True, disable_rosout=True)
         _node = rospy.get_name()
         return _node
 
 
-def check_master(timeout_s: float = 1.0, uri: str | None = None) -> None:
-    """Raise :class:`MasterUnavailable`, naming the URI and the fix, unless the master at
-    ``uri`` (default ``ROS_MASTER_URI``) answers within ``timeout_s``."""
+_master_pid: int | None = None
+"""The process id of the master this process's node registered with (:func:`init_node`)."""
+
+
+def check_registered_master(timeout_s: float = 1.0) -> None:
+    """:func:`check_master` of the master this process's node registered with: refused when
+    it does not answer, or when another (restarted) master answers in its place."""
+    global _master_pid
+    _master_pid = check_master(timeout_s, expected_pid=_master_pid)
+
+
+def check_master(
+    timeout_s: float = 1.0, uri: str | None = None, expected_pid: int | None = None
+) -> int:
+    """The process id of the master at ``uri`` (default ``ROS_MASTER_URI``); raise
+    :class:`MasterUnavailable`, naming the URI and the fix, unless it answers within
+    ``timeout_s`` — or, with ``expected_pid``, when another master answers there (the first
+    was restarted: rospy does not register its nodes again, so no node that joins after can
+    reach them)."""
     uri = uri or master_uri()
     try:
         proxy = xmlrpc.client.ServerProxy(uri, transport=_Transport(timeout_s))
@@ -112,6 +128,13 @@ def check_master(timeout_s: float = 1.0, uri: str | None = None) -> None:
         ) from None
     if code != 1:
         raise MasterUnavailable(f"the ROS master at {uri} answered with an error (code {code!r})")
+    pid = int(answer[2])
+    if expected_pid is not None and pid != expected_pid:
+        raise MasterUnavailable(
+            f"the ROS master at {uri} was restarted (pid {expected_pid}, now {pid}): this "
+            "node is not registered with the new one; start it again (committed steps are kept)"
+        )
+    return pid
 
 
 def wait_for_master(timeout_s: float, uri: str | None = None) -> None:

@@ -23,7 +23,7 @@ from shared_autonomy.errors import SharedAutonomyError
 from shared_autonomy.study.config import StudyConfig
 
 from .backend import RosBackend
-from .node import check_master, init_node, shutdown
+from .node import check_registered_master, init_node, shutdown
 from .operator import RosOperator
 
 NODE = "shared_autonomy_study"
@@ -82,7 +82,7 @@ class RosConsole:
                     self._stop(f"{type(worker.error).__name__}: {worker.error}")
                 return
             try:
-                check_master(timeout_s=max(period, 1.0))
+                check_registered_master(timeout_s=max(period, 1.0))
             except SharedAutonomyError as error:
                 operator.set_phase("error", f"the study stopped: {error}")
                 operator.close()  # a waiting prompt ends; committed steps stay
