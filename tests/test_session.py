@@ -348,3 +348,49 @@ def test_every_decision_reads_the_observation_of_the_world_it_is_in(encoder: str
         for seed in range(3):
             session.run_episode(seed=seed)
         assert len(policy.fresh) > 20 and all(policy.fresh)
+
+
+def test_a_robot_that_fails_mid_step_leaves_the_session_as_before_the_step() -> None:
+    """The world advances before the robot grabs: a grab that raised left the world moved and
+    the object carried while the robot held nothing, and the next step failed on it."""
+    from shared_autonomy.robot import GridBackend
+
+    class GripperFault(RuntimeError):
+        pass
+
+    class FailsOnce(GridBackend):
+        failed = False
+
+        def _grab(self, cell, objects):  # type: ignore[no-untyped-def]
+            if not self.failed:
+                self.failed = True
+                raise GripperFault("the gripper did not close (a test)")
+            return super()._grab(cell, objects)
+
+    def play(backend: GridBackend) -> tuple[list[tuple[int, str]], int]:
+        env = FellerBuncherEnv(layout="paper")
+
+        class Greedy:
+            def probabilities(self, obs: NDArray[np.float64], mask: NDArray[np.bool_]) -> NDArray:
+                p = np.full(4, 0.01) * mask
+                p[int(greedy_actions(env.tables, env.state)[0])] = 1.0
+                return p / p.sum()
+
+        session = Session(env, Greedy(), ScriptedOperator(), EXPERIMENTS["EXP-1"], backend=backend)
+        session.reset(seed=0)
+        records, failures = [], 0
+        while not session.done:
+            before = (env.cell, int(env.state.carried[0]), int(env.state.steps[0]))
+            robot = (backend.cell, backend.carried)
+            try:
+                records += session.step()
+            except GripperFault:
+                failures += 1
+                assert (env.cell, int(env.state.carried[0]), int(env.state.steps[0])) == before
+                assert (backend.cell, backend.carried) == robot
+        return [(t.action, t.source.value) for t in records], failures
+
+    layout = FellerBuncherEnv(layout="paper").layout
+    clean, none = play(GridBackend(layout))
+    retried, once = play(FailsOnce(layout))
+    assert (none, once) == (0, 1) and retried == clean

@@ -38,6 +38,7 @@ and the whole protocol step is rolled back: world, robot and records are as befo
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 from dataclasses import replace
 
@@ -58,6 +59,7 @@ from shared_autonomy.channels import (
 from shared_autonomy.env.actions import N_ACTIONS
 from shared_autonomy.env.feller_buncher import FellerBuncherEnv
 from shared_autonomy.env.geometry import next_cell
+from shared_autonomy.errors import RobotLost
 from shared_autonomy.inference import InferenceConfig, ShortHorizonStep
 from shared_autonomy.operators.base import EpisodeInterrupted, EpisodeStart, Operator, Pausable
 from shared_autonomy.robot.backend import RobotBackend
@@ -205,7 +207,11 @@ class Session:
         Raises:
             SignalRefused: the operator sent a signal the prompt did not allow; the world,
                 the robot, the SH step, what the arbitration learned and the records are as
-                before the step (so too on ``EpisodeInterrupted``).
+                before the step (so too on ``EpisodeInterrupted``, and on any error of the
+                robot, the operator or the policy, which is raised again: the robot's moves
+                of the step are then undone as far as it still can; after
+                :class:`~shared_autonomy.errors.RobotLost` they are not, and its pose is
+                unknown until it is homed, as the next episode does).
         """
         if self._ended:
             raise SignalRefused("the episode has ended: call reset() for the next one")
@@ -221,16 +227,26 @@ class Session:
         self._view = world_view_of(self.env)
         try:
             self._protocol_step()
-        except (SignalRefused, EpisodeInterrupted):
+        except BaseException as error:
+            # A refused signal, an interruption, or a robot, operator or policy that failed:
+            # the step is undone, and the caller may retry it or stop.
             self.env.restore(world)
             self.shft.__dict__.clear()
             self.shft.__dict__.update(saved[0])
             self._plan_start, self.n_direct = saved[1], saved[2]
             if self._learner is not None and learned is not None:
                 self._learner.restore(learned)
-            for _ in range(self._robot_moves):
+            expected = isinstance(error, SignalRefused | EpisodeInterrupted)
+            # A robot that is lost cannot take its moves back (each would wait out the arrival
+            # limit): its pose is unknown, and the next episode homes it.
+            lost = isinstance(error, RobotLost)
+            for _ in range(0 if lost else self._robot_moves):
                 if self.backend is not None:
-                    self.backend.undo()
+                    if expected:
+                        self.backend.undo()
+                    else:  # the robot may be what failed: the first error is the one to see
+                        with contextlib.suppress(Exception):
+                            self.backend.undo()
             raise
         finally:
             self._view = None
