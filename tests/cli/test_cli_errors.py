@@ -39,6 +39,11 @@ CASES = [
         "stop when solved): drop --num-envs",
     ),
     (["pretrain", "--suboptimal", "--seed", "-2", "--steps", "64"], "seed = -2 must be"),
+    # The arm stacked wide's six objects on the one spot of its storage cell, and said 6/6.
+    (
+        ["robot-demo", "--scripted", "--layout", "wide", "--out", "{tmp}/demo"],
+        "its storage cell [0, -5] holds 1 object(s) side by side",
+    ),
 ]
 
 

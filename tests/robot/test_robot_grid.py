@@ -182,3 +182,12 @@ def test_missing_jaco_model_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> 
     with pytest.raises(DependencyNotInstalled, match="dm-control") as caught:
         kinova_assets()
     assert caught.value.extra == "robot"
+
+
+def test_a_study_on_the_arm_refuses_a_layout_its_storage_cannot_hold() -> None:
+    from shared_autonomy.errors import LayoutError
+    from shared_autonomy.study import StudyConfig
+
+    with pytest.raises(LayoutError, match=r"layout 'wide': its storage cell \[0, -5\] holds 1"):
+        StudyConfig(layout="wide", robot="mujoco")
+    assert StudyConfig(layout="wide").robot == "grid"  # the cell world has no such limit

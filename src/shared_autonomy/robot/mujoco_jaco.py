@@ -52,7 +52,7 @@ from shared_autonomy.robot.gl import OffscreenRenderer, choose_gl
 from shared_autonomy.robot.grasp import WeldGrasp
 from shared_autonomy.robot.ik import ArmKinematics
 from shared_autonomy.robot.jaco_config import JacoConfig
-from shared_autonomy.robot.poses import CellPoses, Workspace
+from shared_autonomy.robot.poses import CellPoses, Workspace, check_storage
 from shared_autonomy.robot.scene import (
     ARM_JOINTS,
     CLEARANCE_BODIES,
@@ -112,11 +112,12 @@ class MujocoJacoBackend(CellBackend):
         frame_period: float = 0.25,
     ) -> None:
         super().__init__(layout)
+        self.poses = CellPoses(self.layout, workspace or Workspace())
+        check_storage(self.layout, self.poses.workspace)
         choose_gl()
         self._mj = require("mujoco")
         require("ruckig")
         self.settings = settings or JacoConfig()
-        self.poses = CellPoses(self.layout, workspace or Workspace())
         self.spec = build_scene(self.poses, self.settings)
         self.model = self.spec.compile()
         self.data = self._mj.MjData(self.model)

@@ -224,18 +224,31 @@ class CellPoses:
         >>> {poses.cell_of(s) for s in spots}
         {(0, -2)}
         """
+        spots = self._spots(cell)
+        row, col = spots[k % len(spots)]
+        spacing, radius = self.workspace.slot_spacing, self.radius(cell[0])
+        angle = self.angle(cell[1]) + col * spacing / radius
+        return self.point(radius + row * spacing, angle, height)
+
+    def spots(self, cell: Cell) -> int:
+        """How many objects ``cell`` holds side by side (:meth:`slot`'s spots).
+
+        >>> from shared_autonomy.env import load_layout
+        >>> CellPoses(load_layout("paper")).spots((0, -2))
+        3
+        """
+        return len(self._spots(cell))
+
+    def _spots(self, cell: Cell) -> list[tuple[int, int]]:
         self._check(cell)
         spacing = self.workspace.slot_spacing
         radius = self.radius(cell[0])
         across = int(0.5 * radius * self.sector_width / spacing - 1e-9)
         deep = int(0.5 * self.ring_width / spacing - 1e-9)
-        spots = sorted(
+        return sorted(
             ((row, col) for row in range(-deep, deep + 1) for col in range(-across, across + 1)),
             key=lambda rc: (rc[0] ** 2 + rc[1] ** 2, abs(rc[0]), -rc[1], -rc[0]),
         )
-        row, col = spots[k % len(spots)]
-        angle = self.angle(cell[1]) + col * spacing / radius
-        return self.point(radius + row * spacing, angle, height)
 
     def _check(self, cell: Cell) -> None:
         if not self.layout.contains(cell):
@@ -244,3 +257,27 @@ class CellPoses:
                 f"0..{self.layout.rings - 1} and θ in {self.layout.sectors[0]}.."
                 f"{self.layout.sectors[1]}"
             )
+
+
+def check_storage(layout: Layout, workspace: Workspace | None = None) -> None:
+    """Refuse a layout whose storage cell cannot hold all its objects side by side (the
+    simulated arm would drop them on one another, and its count of stored objects diverge from
+    the cell world's).
+
+    >>> from shared_autonomy.env import load_layout
+    >>> check_storage(load_layout("paper"))
+    >>> check_storage(load_layout("wide"))
+    Traceback (most recent call last):
+    ...
+    shared_autonomy.errors.LayoutError: layout 'wide': its storage cell [0, -5] holds 1 ...
+    """
+    poses = CellPoses(layout, workspace or Workspace())
+    held = poses.spots(layout.storage)
+    if held < len(layout.objects):
+        raise LayoutError(
+            f"layout {layout.name!r}: its storage cell {list(layout.storage)} holds {held} "
+            f"object(s) side by side at the arm's slot spacing {poses.workspace.slot_spacing} m, "
+            f"and the layout has {len(layout.objects)}: the simulated arm would drop them on one "
+            "another. Use robot = 'grid' for this layout, put the storage on a further ring, or "
+            "give a smaller Workspace.slot_spacing"
+        )
