@@ -39,6 +39,9 @@ CASES = [
         "stop when solved): drop --num-envs",
     ),
     (["pretrain", "--suboptimal", "--seed", "-2", "--steps", "64"], "seed = -2 must be"),
+    (["robot-demo", "--scripted", "--seed", "-1"], "--seed -1 must be an integer >= 0"),
+    (["robot-demo", "--scripted", "--frame-period", "inf"], "--frame-period inf must be 0"),
+    (["robot-demo", "--policy", "{tmp}"], "is a folder: give a checkpoint file"),
     # The arm stacked wide's six objects on the one spot of its storage cell, and said 6/6.
     (
         ["robot-demo", "--scripted", "--layout", "wide", "--out", "{tmp}/demo"],

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -107,7 +108,15 @@ def _autonomy(args: argparse.Namespace) -> tuple[Decide, str, str]:
         why = "--scripted" if args.scripted else f"no base policy ships for {layout_name!r}"
         return scripted, f"scripted nearest-goal autonomy (env.greedy; {why})", "paper"
     if args.policy is not None:
+        if Path(args.policy).is_dir():
+            raise ConfigError(f"--policy {str(args.policy)!r} is a folder: give a checkpoint file")
         policy = Policy.load(args.policy)
+        if str(policy.layout_name) != layout_name:
+            raise ConfigError(
+                f"--policy {str(args.policy)!r} was trained on layout {policy.layout_name!r}, "
+                f"not {layout_name!r}: pass --layout {policy.layout_name} (its file, for a "
+                "layout of your own) or another checkpoint"
+            )
         described = f"policy {str(args.policy)!r} (argmax of π0)"
     else:
         policy = load_base_policy(layout_name)
@@ -124,8 +133,16 @@ def run(args: argparse.Namespace) -> int:
     from shared_autonomy.robot.mujoco_jaco import JacoConfig, MujocoJacoBackend
 
     width, height = _size(args.size)
-    if args.frame_period < 0:
-        raise ConfigError(f"--frame-period {args.frame_period} must be 0 (no GIF) or positive")
+    period = args.frame_period
+    if not (math.isfinite(period) and 0 <= period <= 60):
+        raise ConfigError(
+            f"--frame-period {period} must be 0 (no GIF) or a period in seconds up to 60"
+        )
+    if args.seed < 0:
+        raise ConfigError(f"--seed {args.seed} must be an integer >= 0")
+    out: Path = args.out
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {str(out)!r} is a file: give a folder for the frames")
     decide, described, encoder = _autonomy(args)
     env = FellerBuncherEnv(layout=args.layout, encoder=encoder, max_steps=args.max_steps)
     env.reset(seed=args.seed)
@@ -137,8 +154,12 @@ def run(args: argparse.Namespace) -> int:
         on_frame=frames.append if args.frame_period > 0 else None,
         frame_period=args.frame_period or 1.0,
     )
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ConfigError(f"--out {str(out)!r}: cannot create the folder ({error})") from None
+    for stale in [*out.glob("frame_*.png"), out / "episode.gif", out / "moves.csv"]:
+        stale.unlink(missing_ok=True)  # an earlier run's frames would read as this one's
     print(f"layout {env.layout.name!r} on the simulated Kinova Jaco (MuJoCo)")
     print(f"autonomy: {described}")
     try:

@@ -14,6 +14,7 @@ A real arm's adapter node does the same with the target pose of
 from __future__ import annotations
 
 import logging
+import sys
 import threading
 from collections.abc import Callable
 from typing import Any
@@ -94,6 +95,8 @@ class ArmNode:
                 self.executed += 1
             except (SharedAutonomyError, ConfigError) as error:
                 log.error("command %r refused: %s", message.data, error)
+                # rospy takes over logging: its log file is not where a user looks.
+                print(f"ros-arm: command {message.data!r} refused: {error}", file=sys.stderr)
                 ok = False
         self._arrived.publish(self._bool(data=ok))
         self._publish_joints()

@@ -144,7 +144,8 @@ class RosBackend(CellBackend):
         if not self._report:
             raise RobotLost(
                 f"the arm reported that command {self._seq} ({op} to {list(cell)}) failed: "
-                "the episode stops here, its step under way not recorded"
+                "the episode stops here, its step under way not recorded (the arm's own output "
+                "says why; `ros-arm` must play the study's layout: its --layout or --study)"
             )
         return arrived(motion, cell, time.monotonic() - began)
 
