@@ -325,3 +325,20 @@ def test_the_papers_lh_9_figures_beside_an_earlier_last_step_say_so() -> None:
     stats = compute_stats(StudyData.from_frames(pd.DataFrame(rows)), AnalysisConfig((1, 5)))
     steps = set(reference_table(stats)["LH step"])
     assert steps == {"1", "5 (paper: 9)"}
+
+
+def test_answers_of_real_and_simulated_people_are_not_called_synthetic() -> None:
+    """A database holding both kinds labelled every answer synthetic (any one was) and pooled
+    them silently; a mix is now not "synthetic", and a message says the tests pool both."""
+    study = effect_study(+1.0)
+    rows = [
+        {"participant": f"P{p}", "experiment": e, "item": str(i), "score": 4 + (p + i) % 3,
+         "synthetic": p < 4}
+        for p in range(8) for e in ("A", "B", "R") for i in range(1, 6)
+    ]  # fmt: skip
+    mixed = StudyData.from_frames(study.episodes, pd.DataFrame(rows))
+    stats = compute_stats(mixed)
+    assert stats.likert is not None and stats.likert.synthetic is False
+    assert any("mixes 60 synthetic answers" in m and "60 real" in m for m in stats.messages)
+    every = StudyData.from_frames(study.episodes, pd.DataFrame(rows).assign(synthetic=True))
+    assert compute_stats(every).likert.synthetic is True  # type: ignore[union-attr]

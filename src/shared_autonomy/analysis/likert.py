@@ -123,6 +123,16 @@ def likert_stats(
         )
         return None
     experiments = [e for e in data.experiments if e in set(answers["experiment"])]
+    flags = answers["synthetic"] if "synthetic" in answers.columns else None
+    synthetic = flags is not None and bool(flags.all())
+    if flags is not None and bool(flags.any()) and not synthetic:
+        n_synthetic = int(flags.sum())
+        messages.append(
+            f"the questionnaire mixes {n_synthetic} synthetic answers (simulated participants) "
+            f"with {len(flags) - n_synthetic} real ones, and the tests pool the participants of "
+            "both kinds: analyse them apart (export the study and keep one kind's "
+            "participants)"
+        )
     alphas = _alphas(answers, experiments, settings.reliability_threshold, messages)
     composite = answers.pivot_table(
         index="participant", columns="experiment", values="score", aggfunc="mean"
@@ -136,7 +146,7 @@ def likert_stats(
             matrix[a][b] = 0.0 if a == b else cohen_d(both[a].to_numpy(), both[b].to_numpy())
     return LikertResult(
         items=tuple(sorted(set(answers["item"]), key=natural_key)),
-        synthetic=bool(answers["synthetic"].any()) if "synthetic" in answers.columns else False,
+        synthetic=synthetic,
         threshold=settings.reliability_threshold,
         cronbach_alpha=alphas,
         composite_means={e: finite(composite[e].mean()) for e in experiments},

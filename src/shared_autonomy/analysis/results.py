@@ -134,7 +134,8 @@ class LikertResult:
 
     items: tuple[str, ...]
     synthetic: bool
-    """The answers come from simulated participants."""
+    """Every answer comes from a simulated participant (a mix of kinds is not synthetic, and
+    says so in the messages)."""
     threshold: float
     cronbach_alpha: Mapping[str, AlphaResult]
     composite_means: Mapping[str, float | None]
