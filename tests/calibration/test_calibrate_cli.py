@@ -210,3 +210,34 @@ def test_the_workers_fork_though_the_progress_bar_is_drawn(
     assert "evaluations" in capsys.readouterr().out  # the bar was drawn
     assert pool_births.threads_after() == before  # the bar's thread stopped
     assert out.exists()
+
+
+def test_ctrl_c_with_workers_leaves_no_temporary_database_behind(tmp_path: Path) -> None:
+    """The pool's processes are ended at once on Ctrl-C, before their own temporary folders
+    were removed: each interruption left two study databases in the temporary folder."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    temporary = tmp_path / "tmp"
+    temporary.mkdir()
+    command = [sys.executable, "-m", "shared_autonomy", "calibrate", "--out",
+               str(tmp_path / "x.toml"), "--participants", "8", "--seeds", "0,1",
+               "--maxfev", "30", "--workers", "2", "--quiet"]  # fmt: skip
+    process = subprocess.Popen(
+        command,
+        env={**os.environ, "TMPDIR": str(temporary)},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    assert process.stdout is not None
+    assert process.stdout.readline().startswith("calibrating")
+    deadline = time.monotonic() + 60  # until a worker's study database exists
+    while not list(temporary.rglob("study.sqlite*")) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    process.send_signal(signal.SIGINT)
+    assert process.wait(60) == 130
+    assert list(temporary.iterdir()) == []

@@ -327,11 +327,15 @@ def episode_means(db: str | Path, lh_step: int) -> dict[tuple[str, str], float]:
     }
 
 
-def simulate_seed(settings: SearchConfig, population: PopulationConfig, seed: int) -> list[float]:
-    """The targets' figures in one simulated study (a temporary database, removed after)."""
+def simulate_seed(
+    settings: SearchConfig, population: PopulationConfig, seed: int, under: str | None = None
+) -> list[float]:
+    """The targets' figures in one simulated study (a temporary database, removed after;
+    inside the folder ``under`` when given, which the caller removes even when a worker was
+    ended before it could clean up)."""
     from shared_autonomy.study.runner import run_study
 
-    with tempfile.TemporaryDirectory(prefix="shared-autonomy-calibrate-") as folder:
+    with tempfile.TemporaryDirectory(prefix="shared-autonomy-calibrate-", dir=under) as folder:
         db = Path(folder) / "study.sqlite"
         run_study(settings.study(population, seed), db, workers=1)
         means = episode_means(db, settings.lh_step)
@@ -354,16 +358,22 @@ def calibrate_to_targets(
     settings.study(settings.base.population, settings.seeds[0])  # a bad base fails before work
     workers = min(settings.workers, len(settings.seeds))
     # Leaving the pool on an exception (Ctrl-C, a failed simulation) ends its processes at once.
-    with WorkerPool(workers) if workers > 1 else nullcontext() as pool:
+    # The workers' databases go in one folder of this process's, removed here even when the
+    # pool's processes are ended mid-study (Ctrl-C), before their own clean-up could run.
+    with (
+        tempfile.TemporaryDirectory(prefix="shared-autonomy-calibrate-") as under,
+        WorkerPool(workers) if workers > 1 else nullcontext() as pool,
+    ):
         if on_start is not None:
             on_start()
-        return _search(settings, pool, on_evaluation)
+        return _search(settings, pool, on_evaluation, under)
 
 
 def _search(
     settings: SearchConfig,
     pool: WorkerPool | None,
     on_evaluation: Callable[[Evaluation], None] | None,
+    under: str | None = None,
 ) -> SearchResult:
     evaluations: list[Evaluation] = []
     seen: dict[PopulationConfig, Evaluation] = {}
@@ -375,9 +385,11 @@ def _search(
         if len(evaluations) >= settings.max_evaluations:
             raise _BudgetSpent
         if pool is None:
-            runs = [simulate_seed(settings, population, s) for s in settings.seeds]
+            runs = [simulate_seed(settings, population, s, under) for s in settings.seeds]
         else:
-            futures = [pool.submit(simulate_seed, settings, population, s) for s in settings.seeds]
+            futures = [
+                pool.submit(simulate_seed, settings, population, s, under) for s in settings.seeds
+            ]
             runs = [f.result() for f in futures]
         simulated = tuple(float(v) for v in np.mean(runs, axis=0))
         value = sum((s - t.value) ** 2 for s, t in zip(simulated, settings.targets, strict=True))
