@@ -394,3 +394,31 @@ def test_a_robot_that_fails_mid_step_leaves_the_session_as_before_the_step() -> 
     clean, none = play(GridBackend(layout))
     retried, once = play(FailsOnce(layout))
     assert (none, once) == (0, 1) and retried == clean
+
+
+def test_a_run_that_stops_mid_step_leaves_the_robot_where_it_is() -> None:
+    """The operator gone (the console shut down): the records and the world are as before the
+    step, and the robot is not sent back (its next episode homes it; a lost arm would wait
+    out its arrival limit for every move taken back)."""
+    from shared_autonomy.operators import OperatorGone
+    from shared_autonomy.robot import GridBackend
+
+    class Gone(ScriptedOperator):
+        def respond(self, prompt):  # type: ignore[no-untyped-def]
+            raise OperatorGone("the console was shut down (a test)")
+
+    class Counting(GridBackend):
+        undone = 0
+
+        def undo(self) -> None:
+            self.undone += 1
+            super().undo()
+
+    env = FellerBuncherEnv(layout="paper")
+    backend = Counting(env.layout)
+    session = Session(env, UniformPolicy(), Gone(), EXPERIMENTS["EXP-1"], backend=backend)
+    session.reset(seed=0)
+    with pytest.raises(OperatorGone):
+        session.step()  # EXP-1 moves the arm to show the proposal, then asks
+    assert backend.undone == 0 and backend.cell != env.cell == (0, 0)
+    assert session.transitions == [] and int(env.state.steps[0]) == 0

@@ -134,7 +134,7 @@ def restore_learned(arbitration: Arbitration, learned: Mapping[str, float]) -> N
         return
     if isinstance(arbitration, Learns):
         arbitration.restore(learned)
-    elif learned:
+    else:
         raise ConfigError(
             f"arbitration {arbitration.name!r} learns nothing, but the state to restore holds "
             f"{sorted(learned)}: it was learned by another arbitration; resume the run with "

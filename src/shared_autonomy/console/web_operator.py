@@ -42,8 +42,7 @@ from shared_autonomy.channels import (
     require,
 )
 from shared_autonomy.env.layout import Layout
-from shared_autonomy.errors import SharedAutonomyError
-from shared_autonomy.operators.base import EpisodeInterrupted, EpisodeStart
+from shared_autonomy.operators.base import EpisodeInterrupted, EpisodeStart, OperatorGone
 from shared_autonomy.study.procedure import ProcedureConfig
 from shared_autonomy.study.questionnaire import ITEMS, SCALE
 from shared_autonomy.study.workload import TLX_SCALES, Answers, check_comment, check_tlx
@@ -101,7 +100,7 @@ def _interrupted(kind: str) -> EpisodeInterrupted:
     return EpisodeInterrupted("end", "the experimenter ended the episode")
 
 
-class ConsoleClosed(SharedAutonomyError):
+class ConsoleClosed(OperatorGone):
     """The console was shut down while the runner waited for the participant."""
 
 

@@ -6,7 +6,13 @@
 - :func:`draw_population` — N participants from one seed.
 """
 
-from shared_autonomy.operators.base import EpisodeInterrupted, EpisodeStart, Operator, Pausable
+from shared_autonomy.operators.base import (
+    EpisodeInterrupted,
+    EpisodeStart,
+    Operator,
+    OperatorGone,
+    Pausable,
+)
 from shared_autonomy.operators.population import (
     Participant,
     PopulationConfig,
@@ -19,6 +25,7 @@ __all__ = [
     "EpisodeInterrupted",
     "EpisodeStart",
     "Operator",
+    "OperatorGone",
     "OperatorParams",
     "Participant",
     "Pausable",

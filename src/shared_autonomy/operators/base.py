@@ -29,6 +29,12 @@ class EpisodeStart:
     storage: tuple[int, int]
 
 
+class OperatorGone(SharedAutonomyError):
+    """Raised by an operator's ``respond`` when it can no longer answer (the console was shut
+    down): the run stops where it is. The step that asked is undone in the records; the robot
+    is left where it is (the next episode homes it)."""
+
+
 @runtime_checkable
 class Operator(Protocol):
     """A human (or a model of one) at the controller."""

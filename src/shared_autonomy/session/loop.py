@@ -61,7 +61,13 @@ from shared_autonomy.env.feller_buncher import FellerBuncherEnv
 from shared_autonomy.env.geometry import next_cell
 from shared_autonomy.errors import RobotLost
 from shared_autonomy.inference import InferenceConfig, ShortHorizonStep
-from shared_autonomy.operators.base import EpisodeInterrupted, EpisodeStart, Operator, Pausable
+from shared_autonomy.operators.base import (
+    EpisodeInterrupted,
+    EpisodeStart,
+    Operator,
+    OperatorGone,
+    Pausable,
+)
 from shared_autonomy.robot.backend import RobotBackend
 from shared_autonomy.session.decision import Decision, PolicyLike, behaviour_prob
 from shared_autonomy.session.records import (
@@ -210,8 +216,9 @@ class Session:
                 before the step (so too on ``EpisodeInterrupted``, and on any error of the
                 robot, the operator or the policy, which is raised again: the robot's moves
                 of the step are then undone as far as it still can; after
-                :class:`~shared_autonomy.errors.RobotLost` they are not, and its pose is
-                unknown until it is homed, as the next episode does).
+                :class:`~shared_autonomy.errors.RobotLost`,
+                :class:`~shared_autonomy.operators.base.OperatorGone` or Ctrl-C they are not,
+                and its pose is unknown until it is homed, as the next episode does).
         """
         if self._ended:
             raise SignalRefused("the episode has ended: call reset() for the next one")
@@ -238,9 +245,10 @@ class Session:
                 self._learner.restore(learned)
             expected = isinstance(error, SignalRefused | EpisodeInterrupted)
             # A robot that is lost cannot take its moves back (each would wait out the arrival
-            # limit): its pose is unknown, and the next episode homes it.
-            lost = isinstance(error, RobotLost)
-            for _ in range(0 if lost else self._robot_moves):
+            # limit), and a run that stops (the operator gone, Ctrl-C) leaves it where it is:
+            # its pose is unknown until the next episode homes it.
+            stops = isinstance(error, RobotLost | OperatorGone) or not isinstance(error, Exception)
+            for _ in range(0 if stops else self._robot_moves):
                 if self.backend is not None:
                     if expected:
                         self.backend.undo()
