@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from dataclasses import asdict
 from pathlib import Path
 
 from shared_autonomy import __version__
@@ -33,9 +32,10 @@ def _toml(value: object) -> str:
 
 
 def population_section(population: PopulationConfig) -> str:
-    """``[population]`` with every field of ``population``."""
+    """``[population]`` with every field of ``population`` (``direct_rate`` only when it is not
+    the default: :meth:`PopulationConfig.settings`, so the file reads in earlier versions)."""
     lines = ["[population]"]
-    lines += [f"{name} = {_toml(value)}" for name, value in asdict(population).items()]
+    lines += [f"{name} = {_toml(value)}" for name, value in population.settings().items()]
     return "\n".join(lines) + "\n"
 
 
