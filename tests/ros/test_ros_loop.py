@@ -215,44 +215,17 @@ def test_a_lost_arm_stops_the_episode_and_serving_again_resumes_it(
         pd.testing.assert_frame_equal(ros[name], local[name], check_dtype=False, obj=name)
 
 
-def test_a_lost_master_stops_the_study_with_a_clear_message(
-    policy_file: str, tmp_path: Path
-) -> None:
-    master = Master(tmp_path / "master.log")  # its own: this one is stopped
-    study = write_study(tmp_path / "study.toml", policy_file, ("EXP-2",), master_check_s=0.2)
-    arm = start_arm(master.env, study)
-    serve = Process(
-        ["serve", "--transport", "ros", "--study", str(study), "--db", str(tmp_path / "db.sqlite"),
-         "--port", "0"],
-        master.env,
-    )  # fmt: skip
-    try:
-        url = serve.wait_for("open: ").removeprefix("open: ")
-        deadline = time.monotonic() + 60
-        while api_state(url)["phase"] != "prompt":
-            assert time.monotonic() < deadline
-            time.sleep(0.05)
-        master.stop()
-        assert serve.wait(30) == 1
-        text = "\n".join(serve.lines)
-        assert f"the ROS master at {master.uri} does not answer" in text
-        assert "Committed steps are kept; serve again" in text
-        assert arm.wait(30) == 1  # the stand-in arm stops too, saying why
-        assert f"ros-arm: the ROS master at {master.uri} does not answer" in arm.lines[-1]
-    finally:
-        serve.stop()
-        arm.stop()
-        master.stop()
-
-
-def test_a_master_restarted_in_between_two_checks_stops_the_study_too(
-    policy_file: str, tmp_path: Path
+@pytest.mark.parametrize("restarted", [False, True], ids=["lost", "restarted"])
+def test_a_lost_or_restarted_master_stops_the_study_with_a_clear_message(
+    policy_file: str, tmp_path: Path, restarted: bool
 ) -> None:
     """A master back within one check answered as if nothing happened, but rospy does not
-    register its nodes with the new one: a controller or arm joining after never reaches
-    the study. Its new process id gives it away."""
-    master = Master(tmp_path / "master.log")
-    study = write_study(tmp_path / "study.toml", policy_file, ("EXP-2",), master_check_s=1.0)
+    register its nodes with the new one: a controller or arm joining after never reaches the
+    study. Its new process id gives it away."""
+    master = Master(tmp_path / "master.log")  # its own: this one is stopped
+    study = write_study(
+        tmp_path / "study.toml", policy_file, ("EXP-2",), master_check_s=1.0 if restarted else 0.2
+    )
     arm = start_arm(master.env, study)
     serve = Process(
         ["serve", "--transport", "ros", "--study", str(study), "--db", str(tmp_path / "db.sqlite"),
@@ -267,14 +240,19 @@ def test_a_master_restarted_in_between_two_checks_stops_the_study_too(
             assert time.monotonic() < deadline
             time.sleep(0.05)
         master.stop()
-        again = Master(tmp_path / "master2.log", port=master.port)  # back at once
+        if restarted:
+            again = Master(tmp_path / "master2.log", port=master.port)  # back at once
+        why = "was restarted (pid" if restarted else "does not answer"
         assert serve.wait(30) == 1
-        assert f"the ROS master at {master.uri} was restarted (pid" in "\n".join(serve.lines)
-        assert arm.wait(30) == 1
-        assert "was restarted" in arm.lines[-1]
+        text = "\n".join(serve.lines)
+        assert f"the ROS master at {master.uri} {why}" in text
+        assert "Committed steps are kept; serve again" in text
+        assert arm.wait(30) == 1  # the stand-in arm stops too, saying why
+        assert f"ros-arm: the ROS master at {master.uri} {why}" in arm.lines[-1]
     finally:
         serve.stop()
         arm.stop()
+        master.stop()
         if again is not None:
             again.stop()
 
