@@ -218,3 +218,23 @@ def test_the_display_topic_carries_the_participants_blinded_view() -> None:
         assert data["episode"] == 4 and data["proposal"] == {"action": 1, "name": "Right"}
         assert (data["prior"] is not None) is bars and (data["posterior"] is not None) is bars
         op.close()
+
+
+def test_an_arm_of_another_layout_refuses_the_episodes_home_before_any_move() -> None:
+    """A stand-in arm started for `paper` beside a `lab` study refused the first grab, with
+    the episode's steps already committed; the home command now names the study's layout."""
+    from shared_autonomy.robot import GridBackend
+    from shared_autonomy.ros.arm import execute
+    from shared_autonomy.ros.messages import layout_identity
+
+    lab = layout_identity(load_layout("lab"))
+    text = command_text(1, "home", (0, 0), layout=lab)
+    assert json.loads(text)["layout"] == {"name": "lab", "sha256": lab[1]}
+    command = parse_command(text)
+    assert command.layout == lab
+    with pytest.raises(ConfigError, match=r"the study plays layout 'lab', this arm 'paper'"):
+        execute(GridBackend(load_layout("paper")), command)
+    execute(GridBackend(load_layout("lab")), command)  # the same layout goes home
+    execute(GridBackend(load_layout("paper")), parse_command(command_text(1, "home", (0, 0))))
+    with pytest.raises(ConfigError, match="field 'layout'"):
+        parse_command('{"op": "home", "seq": 1, "cell": [0, 0], "layout": "lab"}')

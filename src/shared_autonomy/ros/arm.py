@@ -23,7 +23,7 @@ from shared_autonomy.errors import ConfigError, SharedAutonomyError
 from shared_autonomy.robot.backend import RobotBackend
 
 from .config import RosConfig
-from .messages import Command, parse_command
+from .messages import Command, layout_identity, parse_command
 from .node import init_node, load_rospy
 
 log = logging.getLogger(__name__)
@@ -35,6 +35,15 @@ Joints = Callable[[], tuple[tuple[str, ...], list[float]]]
 def execute(robot: RobotBackend, command: Command) -> None:
     """Carry out one command on ``robot`` (raises what the backend raises if it cannot)."""
     if command.op == "home":
+        if command.layout is not None and command.layout != layout_identity(robot.layout):
+            name, _ = command.layout
+            same = name == robot.layout.name
+            raise ConfigError(
+                f"the study plays layout {name!r}"
+                + (" (another file of that name)" if same else "")
+                + f", this arm {robot.layout.name!r}: start `ros-arm` with the study's "
+                "layout (--study with the study's file, or --layout)"
+            )
         robot.home()
     elif command.op == "move":
         robot.move(robot.cell if command.start is None else command.start, command.cell)

@@ -30,7 +30,7 @@ from shared_autonomy.robot.backend import CellBackend, Motion, MoveOutcome, Spot
 from shared_autonomy.robot.poses import CellPoses, Workspace
 
 from .config import RosConfig
-from .messages import Pose, command_text, pose_json, target_pose
+from .messages import Pose, command_text, layout_identity, pose_json, target_pose
 from .node import init_node, load_rospy
 
 
@@ -127,7 +127,10 @@ class RosBackend(CellBackend):
         o.x, o.y, o.z, o.w = orientation
         reverse = tuple(self._reversed) if motion is Motion.UNDO else ()
         at = pose_json(self.config.frame_id, position, orientation)
-        text = command_text(self._seq, op, cell, start, carrying, at, reverse)
+        # A home (each episode's first command) names the study's layout: an arm that plays
+        # another one refuses it before the episode's first move.
+        layout = layout_identity(self.layout) if motion is Motion.HOME else None
+        text = command_text(self._seq, op, cell, start, carrying, at, reverse, layout)
         self._event.clear()
         began = time.monotonic()
         self._pose_out.publish(pose)

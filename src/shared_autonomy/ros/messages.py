@@ -6,7 +6,7 @@ same content; this module makes and reads their content without importing ROS.
 
 >>> text = command_text(7, "move", (1, 0), start=(0, 0), carrying=False)
 >>> parse_command(text)
-Command(seq=7, op='move', cell=(1, 0), start=(0, 0), carrying=False)
+Command(seq=7, op='move', cell=(1, 0), start=(0, 0), carrying=False, layout=None)
 >>> from shared_autonomy.robot.poses import CellPoses
 >>> from shared_autonomy.env import load_layout
 >>> position, orientation = target_pose(CellPoses(load_layout("paper")), "grab", (1, 0), False)
@@ -16,6 +16,7 @@ Command(seq=7, op='move', cell=(1, 0), start=(0, 0), carrying=False)
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from dataclasses import dataclass
@@ -24,7 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from shared_autonomy.env.layout import Cell
+from shared_autonomy.env.layout import Cell, Layout
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.robot.poses import CellPoses
 
@@ -44,6 +45,14 @@ class Command:
     start: Cell | None = None
     carrying: bool = False
     """The hand carries objects during the motion (a move or undo travels at carry height)."""
+    layout: tuple[str, str] | None = None
+    """On ``home``: the study's layout, ``(name, sha256)`` (:func:`layout_identity`), which an
+    arm playing another layout refuses before the episode's first move."""
+
+
+def layout_identity(layout: Layout) -> tuple[str, str]:
+    """A layout's name and the sha256 of its contents (what a study's settings keep)."""
+    return layout.name, hashlib.sha256(repr(layout).encode()).hexdigest()
 
 
 Pose = dict[str, Any]
@@ -58,6 +67,7 @@ def command_text(
     carrying: bool = False,
     pose: Pose | None = None,
     reverse: tuple[tuple[str, Pose], ...] = (),
+    layout: tuple[str, str] | None = None,
 ) -> str:
     """The JSON of one command (``std_msgs/String`` on ``/shared_autonomy/command``).
 
@@ -76,6 +86,8 @@ def command_text(
         data["pose"] = pose
     if reverse:
         data["reverse"] = [{"op": name, "pose": at} for name, at in reverse]
+    if layout is not None:
+        data["layout"] = {"name": layout[0], "sha256": layout[1]}
     return json.dumps(data, separators=(",", ":"))
 
 
@@ -108,7 +120,21 @@ def parse_command(text: str) -> Command:
         cell=_cell(data, "cell"),
         start=_cell(data, "start") if data.get("start") is not None else None,
         carrying=bool(data.get("carrying", False)),
+        layout=_layout(data),
     )
+
+
+def _layout(data: dict[str, Any]) -> tuple[str, str] | None:
+    value = data.get("layout")
+    if value is None:
+        return None
+    if not (
+        isinstance(value, dict)
+        and isinstance(value.get("name"), str)
+        and isinstance(value.get("sha256"), str)
+    ):
+        raise ConfigError(f"command field 'layout' = {value!r} must be {{name, sha256}}")
+    return value["name"], value["sha256"]
 
 
 def _integer(data: dict[str, Any], key: str) -> int:
