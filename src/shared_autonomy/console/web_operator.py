@@ -215,7 +215,7 @@ class WebOperator:
                     f"Episode {start.lh_step + 1} starts again from its first step "
                     "(the experimenter restarted it)."
                 )
-            elif start.lh_step in self._replays:
+            elif replayed:
                 self._replays.discard(start.lh_step)
                 self._notice = (
                     f"Episode {start.lh_step + 1} was interrupted when the console stopped: it "

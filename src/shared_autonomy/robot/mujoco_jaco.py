@@ -52,7 +52,7 @@ from shared_autonomy.robot.gl import OffscreenRenderer, choose_gl
 from shared_autonomy.robot.grasp import WeldGrasp
 from shared_autonomy.robot.ik import ArmKinematics
 from shared_autonomy.robot.jaco_config import JacoConfig
-from shared_autonomy.robot.poses import CellPoses, Workspace, check_storage
+from shared_autonomy.robot.poses import CellPoses, Workspace
 from shared_autonomy.robot.scene import (
     ARM_JOINTS,
     CLEARANCE_BODIES,
@@ -113,7 +113,7 @@ class MujocoJacoBackend(CellBackend):
     ) -> None:
         super().__init__(layout)
         self.poses = CellPoses(self.layout, workspace or Workspace())
-        check_storage(self.layout, self.poses.workspace)
+        self.poses.check_storage()
         choose_gl()
         self._mj = require("mujoco")
         require("ruckig")

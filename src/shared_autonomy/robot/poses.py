@@ -239,6 +239,29 @@ class CellPoses:
         """
         return len(self._spots(cell))
 
+    def check_storage(self) -> None:
+        """Refuse a layout whose storage cell cannot hold all its objects side by side (the
+        simulated arm would drop them on one another, and its count of stored objects diverge
+        from the cell world's).
+
+        >>> from shared_autonomy.env import load_layout
+        >>> CellPoses(load_layout("paper")).check_storage()
+        >>> CellPoses(load_layout("wide")).check_storage()
+        Traceback (most recent call last):
+        ...
+        shared_autonomy.errors.LayoutError: layout 'wide': its storage cell [0, -5] holds 1 ...
+        """
+        layout = self.layout
+        held = self.spots(layout.storage)
+        if held < len(layout.objects):
+            raise LayoutError(
+                f"layout {layout.name!r}: its storage cell {list(layout.storage)} holds {held} "
+                f"object(s) side by side at the arm's slot spacing {self.workspace.slot_spacing} "
+                f"m, and the layout has {len(layout.objects)}: the simulated arm would drop them "
+                "on one another. Use robot = 'grid' for this layout, put the storage on a "
+                "further ring, or give a smaller Workspace.slot_spacing"
+            )
+
     def _spots(self, cell: Cell) -> list[tuple[int, int]]:
         self._check(cell)
         spacing = self.workspace.slot_spacing
@@ -257,27 +280,3 @@ class CellPoses:
                 f"0..{self.layout.rings - 1} and θ in {self.layout.sectors[0]}.."
                 f"{self.layout.sectors[1]}"
             )
-
-
-def check_storage(layout: Layout, workspace: Workspace | None = None) -> None:
-    """Refuse a layout whose storage cell cannot hold all its objects side by side (the
-    simulated arm would drop them on one another, and its count of stored objects diverge from
-    the cell world's).
-
-    >>> from shared_autonomy.env import load_layout
-    >>> check_storage(load_layout("paper"))
-    >>> check_storage(load_layout("wide"))
-    Traceback (most recent call last):
-    ...
-    shared_autonomy.errors.LayoutError: layout 'wide': its storage cell [0, -5] holds 1 ...
-    """
-    poses = CellPoses(layout, workspace or Workspace())
-    held = poses.spots(layout.storage)
-    if held < len(layout.objects):
-        raise LayoutError(
-            f"layout {layout.name!r}: its storage cell {list(layout.storage)} holds {held} "
-            f"object(s) side by side at the arm's slot spacing {poses.workspace.slot_spacing} m, "
-            f"and the layout has {len(layout.objects)}: the simulated arm would drop them on one "
-            "another. Use robot = 'grid' for this layout, put the storage on a further ring, or "
-            "give a smaller Workspace.slot_spacing"
-        )

@@ -17,7 +17,7 @@ True
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
@@ -197,13 +197,15 @@ class StudyStore:
             ConfigError: the study has a participant of that name of the other kind (a real
                 person's name and a simulated participant's are never one row).
         """
-        held = self.participant_kinds(study_id).get(name)
-        if held is not None and held != kind:
-            raise ConfigError(name_taken(name, kind, held))
+
+        def other_kind(found: Any) -> str | None:
+            return None if found.kind == kind else name_taken(name, kind, str(found.kind))
+
         return self._id_of(
             schema.Participant,
             {"study_id": study_id, "name": name},
             {"kind": kind, "seed": seed, "params": params},
+            refuse=other_kind,
         )
 
     def participant_kinds(self, study_id: int) -> dict[str, str]:
@@ -236,11 +238,21 @@ class StudyStore:
             {"study_id": study_id, "position": position},
         )
 
-    def _id_of(self, model: Any, key: dict[str, Any], values: dict[str, Any]) -> int:
-        """The id of the row matching ``key``, inserting it with ``values`` if there is none."""
+    def _id_of(
+        self,
+        model: Any,
+        key: dict[str, Any],
+        values: dict[str, Any],
+        refuse: Callable[[Any], str | None] | None = None,
+    ) -> int:
+        """The id of the row matching ``key``, inserting it with ``values`` if there is none;
+        ``refuse`` gives the reason an existing row is not the one asked for (a
+        :class:`ConfigError`), or ``None``."""
         with self.session() as s:
             found = s.scalars(select(model).filter_by(**key)).first()
             if found is not None:
+                if refuse is not None and (reason := refuse(found)) is not None:
+                    raise ConfigError(reason)
                 return int(found.id)
             row = model(**key, **values)
             s.add(row)

@@ -115,9 +115,9 @@ class StudyConfig:
         if self.robot not in ("grid", "mujoco"):
             raise ConfigError(f"study field 'robot' = {self.robot!r} must be 'grid' or 'mujoco'")
         if self.robot == "mujoco":  # before a database is made: the arm must fit the layout
-            from shared_autonomy.robot.poses import check_storage
+            from shared_autonomy.robot.poses import CellPoses
 
-            check_storage(load_layout(self.layout))
+            CellPoses(load_layout(self.layout)).check_storage()
         seed = self.seed
         if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed < SEED_LIMIT:
             raise ConfigError(
