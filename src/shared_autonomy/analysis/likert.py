@@ -130,8 +130,8 @@ def likert_stats(
         messages.append(
             f"the questionnaire mixes {n_synthetic} synthetic answers (simulated participants) "
             f"with {len(flags) - n_synthetic} real ones, and the tests pool the participants of "
-            "both kinds: analyse them apart (export the study and keep one kind's "
-            "participants)"
+            "both kinds: analyse them apart (`shared-autonomy analyze --kind human`, or "
+            "`--kind simulated`)"
         )
     alphas = _alphas(answers, experiments, settings.reliability_threshold, messages)
     composite = answers.pivot_table(

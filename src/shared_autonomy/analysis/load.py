@@ -53,6 +53,7 @@ __all__ = [
     "ACTIONS",
     "DATABASE_SUFFIXES",
     "EPISODE_COLUMNS",
+    "KINDS",
     "METRICS",
     "PER_LENGTH_METRICS",
     "QUESTIONNAIRE_COLUMNS",
@@ -65,24 +66,37 @@ __all__ = [
 ]
 
 DATABASE_SUFFIXES = (".sqlite", ".sqlite3", ".db")
+KINDS = ("human", "simulated")
+"""The participants' kinds a study records (``participant.kind``), which ``kind`` selects."""
 
 
-def load_study(input: str | Path, questionnaire_csv: str | Path | None = None) -> StudyData:
+def load_study(
+    input: str | Path, questionnaire_csv: str | Path | None = None, kind: str | None = None
+) -> StudyData:
     """Load a study from a CSV of episode metrics, an export directory or a study database.
 
-    ``questionnaire_csv``, when given, replaces the source's questionnaire answers.
+    ``questionnaire_csv``, when given, replaces the source's questionnaire answers. ``kind``
+    (one of :data:`KINDS`) keeps only the participants of that kind — the real people
+    (``human``, recorded through the console) or the simulated ones — in every frame; the
+    study's settings then say which (``participants analysed``). It needs to know each
+    participant's kind: a database, an export directory (its ``participants.csv``) or an
+    episode CSV with a ``participant_kind`` column.
     Raises :class:`~shared_autonomy.errors.ConfigError` naming the input and the fix.
     """
     text = str(input)
+    if kind is not None and kind not in KINDS:
+        raise ConfigError(f"--kind {kind!r} is not one of {', '.join(KINDS)}: pick one")
     if "://" in text or text.lower().endswith(DATABASE_SUFFIXES):
-        data = _from_database(text)
+        data = _from_database(text, kind)
     else:
         path = Path(text)
         if path.is_dir():
-            data = _from_directory(path)
+            data = _from_directory(path, kind)
         elif path.is_file() and path.suffix.lower() == ".csv":
-            episodes = without_practice({"episodes": _read_csv(path)})["episodes"]
-            data = StudyData.from_frames(episodes, source=str(path))
+            frames = {"episodes": _read_csv(path)}
+            if kind is not None:
+                frames = _of_kind(frames, _kinds_in_column(frames["episodes"], text), kind, text)
+            data = study_from_frames(frames, str(path))
         elif not path.exists():
             raise ConfigError(
                 f"INPUT {text!r} does not exist: give a CSV of episode metrics, a directory "
@@ -98,6 +112,8 @@ def load_study(input: str | Path, questionnaire_csv: str | Path | None = None) -
         answers = normalise_questionnaire(
             _read_csv(Path(questionnaire_csv)), str(questionnaire_csv)
         )
+        if kind is not None:  # the answers of the participants of that kind
+            answers = answers[answers["participant"].isin(set(data.episodes["participant"]))]
         data = StudyData.from_frames(
             data.episodes,
             answers,
@@ -122,7 +138,64 @@ def _read_csv(path: Path) -> pd.DataFrame:
         raise ConfigError(f"CSV file {str(path)!r} cannot be read ({error}): fix it") from None
 
 
-def _from_directory(path: Path) -> StudyData:
+def _kinds_in_column(episodes: pd.DataFrame, source: str) -> dict[str, str]:
+    if "participant_kind" not in episodes.columns:
+        raise ConfigError(
+            f"--kind needs each participant's kind, and the episode CSV {source!r} has no "
+            "'participant_kind' column: add one (human or simulated), or pass the study "
+            "database or the directory `shared-autonomy export` wrote"
+        )
+    pairs = episodes[["participant", "participant_kind"]].drop_duplicates()
+    return {
+        str(p): str(k) for p, k in zip(pairs["participant"], pairs["participant_kind"], strict=True)
+    }
+
+
+def _kinds_of(participants: Any, source: str) -> dict[str, str]:
+    """Each participant's kind from a ``participants`` frame (the database's table)."""
+    if not isinstance(participants, pd.DataFrame) or not {"name", "kind"} <= set(
+        participants.columns
+    ):
+        raise ConfigError(
+            f"--kind needs each participant's kind, and {source!r} does not list the "
+            "participants (participants.csv with columns name and kind): export the study "
+            "again with `shared-autonomy export`, or analyse the database itself"
+        )
+    return {str(n): str(k) for n, k in zip(participants["name"], participants["kind"], strict=True)}
+
+
+def _of_kind(
+    frames: Mapping[str, Any], kinds: Mapping[str, str], kind: str, source: str
+) -> dict[str, Any]:
+    """``frames`` with only the rows of the participants of ``kind``, and the study's
+    settings saying so."""
+    keep = {name for name, k in kinds.items() if k == kind}
+    if not keep:
+        present = sorted(set(kinds.values())) or ["none"]
+        raise ConfigError(
+            f"--kind {kind}: {source!r} has no {kind} participant (its participants' kinds: "
+            f"{', '.join(present)}): pick another --kind, or leave it out to analyse everyone"
+        )
+    out = dict(frames)
+    for name in ("episodes", "steps", "questionnaire", "workload", "comments"):
+        frame = out.get(name)
+        if isinstance(frame, pd.DataFrame) and "participant" in frame.columns:
+            out[name] = frame[frame["participant"].astype(str).isin(keep)]
+    study = dict(out.get("study") or {})
+    settings = study.get("settings")
+    if settings is None:  # every other top-level key is a setting (study_from_frames)
+        settings = {k: v for k, v in study.items() if k not in {"experiments", "reference"}}
+    analysed = "real people (human)" if kind == "human" else "simulated"
+    n_out = len(set(kinds) - keep)
+    study["settings"] = {
+        **settings,
+        "participants analysed": f"{analysed} only: {len(keep)}, {n_out} left out",
+    }
+    out["study"] = study
+    return out
+
+
+def _from_directory(path: Path, kind: str | None = None) -> StudyData:
     episodes = path / "episodes.csv"
     if not episodes.is_file():
         raise ConfigError(
@@ -139,10 +212,14 @@ def _from_directory(path: Path) -> StudyData:
             frames["study"] = json_values.loads(study.read_text(encoding="utf-8"))
         except json.JSONDecodeError as error:
             raise ConfigError(f"{str(study)!r} is not valid JSON ({error}): fix it") from None
+    if kind is not None:
+        listed = path / "participants.csv"
+        participants = _read_csv(listed) if listed.is_file() else None
+        frames = _of_kind(frames, _kinds_of(participants, str(path)), kind, str(path))
     return study_from_frames(frames, str(path))
 
 
-def _from_database(url: str) -> StudyData:
+def _from_database(url: str, kind: str | None = None) -> StudyData:
     """Read a study database through ``shared_autonomy.store.read_study_frames(url)``."""
     if "://" not in url and not Path(url).is_file():
         # Opening a missing SQLite file would create an empty database instead of failing.
@@ -168,6 +245,8 @@ def _from_database(url: str) -> StudyData:
         raise ConfigError(
             f"shared_autonomy.store.read_study_frames({url!r}) returned no 'episodes' frame"
         )
+    if kind is not None:
+        frames = _of_kind(frames, _kinds_of(frames.get("participants"), url), kind, url)
     return study_from_frames(frames, url)
 
 

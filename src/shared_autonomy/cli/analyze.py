@@ -66,6 +66,14 @@ def add_parser(commands: Any) -> None:
         "--reference", metavar="EXP", help="experiment compared with all others (default: last)"
     )
     parser.add_argument(
+        "--kind",
+        choices=("human", "simulated"),
+        help=(
+            "analyse only the real people (human, recorded through `serve`) or only the "
+            "simulated participants of a study that has both (default: everyone)"
+        ),
+    )
+    parser.add_argument(
         "--alpha", type=float, default=0.05, help="significance threshold (default 0.05)"
     )
     parser.add_argument(
@@ -82,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
 
     if not 0.0 < args.alpha < 1.0:
         raise ConfigError(f"--alpha {args.alpha} must lie in (0, 1), e.g. 0.05")
-    data = load_study(args.input, args.questionnaire)
+    data = load_study(args.input, args.questionnaire, args.kind)
     if args.reference:
         data = data.with_reference(args.reference)
     settings = AnalysisConfig(
