@@ -57,6 +57,7 @@ def run_sb3(algo: str, seed: int, budget: int) -> tuple[float, int, bool]:
     from sb3_contrib import MaskablePPO
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import Logger
 
     threshold = SOLVED * optimal_return("paper")
 
@@ -82,6 +83,7 @@ def run_sb3(algo: str, seed: int, budget: int) -> tuple[float, int, bool]:
         model = PPO("MlpPolicy", NoopOnInvalidAction(env), seed=seed, device="cpu", verbose=0)
     else:
         model = MaskablePPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0)
+    model.set_logger(Logger(None, []))  # SB3's own would leave an empty /tmp/SB3-<time> per run
     callback = Solved()
     start = time.perf_counter()
     model.learn(total_timesteps=budget, callback=callback)

@@ -307,8 +307,11 @@ def test_shipped_base_policies_load() -> None:
 
 
 @pytest.mark.parametrize("algo", ["PPO", "MaskablePPO"])
-def test_from_sb3_reproduces_sb3_probabilities(algo: str, tmp_path) -> None:
+def test_from_sb3_reproduces_sb3_probabilities(
+    algo: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     sb3 = pytest.importorskip("stable_baselines3")
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path / "sb3"))  # not an empty /tmp/SB3-<time>
     from shared_autonomy.pretrain import NoopOnInvalidAction
 
     if algo == "PPO":
@@ -369,6 +372,7 @@ def test_the_readmes_stable_baselines3_example_runs_as_written(
     code = textwrap.dedent(start + readme.split(start, 1)[1].split("```", 1)[0])
     assert "NoopOnInvalidAction(gym.make(" in code
     monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path / "sb3"))  # not an empty /tmp/SB3-<time>
     exec(compile(code, "README.md", "exec"), {})
     policy = Policy.load(tmp_path / "pi0.pt")
     assert policy.metadata["source"] == "sb3:PPO" and policy.obs_dim == 47
