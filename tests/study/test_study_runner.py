@@ -25,6 +25,7 @@ from shared_autonomy.cli import main
 from shared_autonomy.env import WorldTables, get_encoder, load_layout
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.policy import Policy
+from shared_autonomy.sppo import SPPOConfig
 from shared_autonomy.store import StudyStore, export_study, read_study_frames
 from shared_autonomy.study import (
     StudyConfig,
@@ -654,6 +655,13 @@ def test_bad_study_file_names_the_field(tmp_path: Path, text: str, message: str)
     path.write_text(text)
     with pytest.raises(ConfigError, match=message):
         load_study_config(path)
+
+
+def test_an_sppo_seed_given_in_code_is_refused_as_in_a_study_file() -> None:
+    """It was ignored without a word (each run's seed is derived from the study's)."""
+    with pytest.raises(ConfigError, match=r"'sppo\.seed' = 7 is not a setting .* study's 'seed'"):
+        StudyConfig(sppo=SPPOConfig(seed=7))
+    assert StudyConfig(sppo=SPPOConfig(seed=0, learning_rate=1e-3)).sppo.learning_rate == 1e-3
 
 
 def test_a_study_file_that_is_a_folder_or_not_utf8_is_named(tmp_path: Path) -> None:

@@ -70,7 +70,8 @@ class SPPOConfig(PPOConfig):
     """Truncation c̄ of the importance weight of re-used samples."""
     seed: int = 0
     """Seed of the minibatch shuffling (combined with the update count). A study derives each
-    run's from its own seed (a study file's ``[sppo]`` cannot set it)."""
+    run's from its own seed (a study refuses another: ``[sppo] seed`` in a study file, or
+    ``StudyConfig(sppo=SPPOConfig(seed=...))`` in code)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()

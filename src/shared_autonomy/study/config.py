@@ -124,6 +124,11 @@ class StudyConfig:
                 f"study field 'seed' = {seed!r} must be an integer from 0 to 2**63 - 1 (the "
                 "database stores it as a signed 64-bit integer), e.g. 0"
             )
+        if self.sppo.seed != SPPOConfig.seed:  # a study file's [sppo] seed is refused on load
+            raise ConfigError(
+                f"study field 'sppo.seed' = {self.sppo.seed!r} is not a setting of a study: "
+                "each run's shuffling seed is derived from the study's 'seed'; set that instead"
+            )
         for method, values in self.arbitration.items():
             settings_of(method, values)  # names the method and the setting that is wrong
 
