@@ -24,8 +24,10 @@ the sub-optimality is put in by a documented handicap after PPO, the same for ev
    At every task state it ranks the permissible actions by its cost-to-go; π0's target is
    the paper's prior sorted, ``(0.673, 0.142, 0.098, 0.087)``, given by rank and
    renormalised over the permissible actions. At the start state the rank is the paper's
-   own: the action that leads farthest from every object first (on the ``paper`` layout:
-   R, L, F → ``[0.156, 0.737, 0.107, 0]``, the paper's prior renormalised within 0.011).
+   own: the action that leads farthest from every object first, and the weights are the
+   paper's prior's for the actions permissible there (``HabitConfig.start_prior``; on the
+   ``paper`` layout R, L, F get 0.673, 0.142, 0.087 → ``[0.157, 0.746, 0.096, 0]``, the
+   paper's prior renormalised over L, R, F).
 3. **Imitation**: π0's actor is fitted to those targets by cross-entropy (full batch,
    Adam, a fixed number of steps; deterministic), each task state weighted by how often the
    target policy visits it from the start (its discounted occupancy, computed exactly on the
@@ -44,7 +46,7 @@ Nothing here is fitted to a study figure: the habits, the ring and the penalty a
 >>> from shared_autonomy.env.layout import load_layout
 >>> targets = demonstrator_targets(load_layout("paper"), HabitConfig())
 >>> targets.probs[targets.start].round(3).tolist()
-[0.156, 0.737, 0.107, 0.0]
+[0.157, 0.746, 0.096, 0.0]
 """
 
 from __future__ import annotations
@@ -66,7 +68,9 @@ from shared_autonomy.policy import Policy
 
 F64 = NDArray[np.float64]
 
-#: The paper's §7.1 prior at ``[0, 0]``, sorted: the rank weights of the demonstrator's actions.
+#: The paper's §7.1 prior at ``[0, 0]`` of its layout, by action (L, R, F, B; B is impermissible).
+PAPER_PRIOR = (0.142, 0.673, 0.087, 0.098)
+#: The same, sorted: the rank weights of the demonstrator's actions.
 PAPER_PRIOR_SORTED = (0.673, 0.142, 0.098, 0.087)
 
 _ANGULAR = (Action.L, Action.R)
@@ -82,6 +86,11 @@ class HabitConfig:
     """Extra cost, in steps, of an angular move off the habit ring."""
     rank_weights: tuple[float, float, float, float] = PAPER_PRIOR_SORTED
     """Target probability of the demonstrator's 1st..4th choice (paper §7.1, sorted)."""
+    start_prior: tuple[float, float, float, float] = PAPER_PRIOR
+    """The target at the start, by action (L, R, F, B): its weights of the actions
+    permissible at the layout's start, sorted, go to them by rank, farthest from every
+    object first. On the ``paper`` layout (B impermissible) that is the paper's prior itself,
+    renormalised over L, R, F."""
     coverage: float = 0.02
     """Share of the imitation weight spread uniformly over all task states."""
     steps: int = 3000
@@ -95,6 +104,11 @@ class HabitConfig:
         if len(weights) != N_ACTIONS or min(weights) <= 0 or list(weights) != sorted(weights)[::-1]:
             raise ConfigError(
                 f"HabitConfig.rank_weights = {weights!r} must be 4 positive numbers, largest first"
+            )
+        start = self.start_prior
+        if len(start) != N_ACTIONS or not all(math.isfinite(w) and w > 0 for w in start):
+            raise ConfigError(
+                f"HabitConfig.start_prior = {start!r} must be 4 positive numbers (L, R, F, B)"
             )
         if not (math.isfinite(self.swing_penalty) and self.swing_penalty >= 0):
             raise ConfigError(f"HabitConfig.swing_penalty = {self.swing_penalty} must be >= 0")
@@ -178,7 +192,9 @@ def demonstrator_targets(layout: Layout, config: HabitConfig) -> DemonstratorTar
     away = np.array(
         [np.abs(tables.cells[c] - objects).sum(axis=1).min() if c >= 0 else -np.inf for c in after]
     )
-    probs[start] = _by_rank(away[None, :], mask[start : start + 1], config.rank_weights)[0]
+    permissible = mask[start]
+    weights = sorted((w for w, ok in zip(config.start_prior, permissible, strict=True) if ok))
+    probs[start] = _by_rank(away[None, :], mask[start : start + 1], tuple(weights[::-1]))[0]
     return DemonstratorTargets(states, probs, mask, start)
 
 
