@@ -8,6 +8,7 @@ import pickle
 import textwrap
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -138,6 +139,15 @@ def test_one_state_shapes_are_checked() -> None:
         policy.probabilities(np.zeros(47, np.float32), np.ones(5, bool))
 
 
+def test_batch_shapes_are_checked() -> None:
+    """A policy of another layout met a numpy matmul error in the batched path."""
+    policy = Policy(47, seed=0)
+    with pytest.raises(ConfigError, match=r"obs has shape \(3, 28\).*reads a batch \(N, 47\)"):
+        policy.probabilities(np.zeros((3, 28), np.float32), np.ones((3, 4), bool))
+    with pytest.raises(ConfigError, match=r"mask \(2, 4\)"):
+        policy.probabilities(np.zeros((3, 47), np.float32), np.ones((2, 4), bool))
+
+
 def test_config_validation_names_the_field() -> None:
     with pytest.raises(ConfigError, match="temperature"):
         PolicyConfig(temperature=0.0)
@@ -181,6 +191,28 @@ def test_checkpoint_hash_and_version_failures(tmp_path) -> None:
     (tmp_path / "future.pt").write_bytes(write_archive(header, arrays))
     with pytest.raises(CheckpointError, match="format_version"):
         Policy.load(tmp_path / "future.pt")
+    for field, value in (("config.temperature", 1.0), ("config.activation", "relu"),
+                         ("layout", "lab"), ("obs_dim", "abc")):  # fmt: skip
+        header, arrays = read_archive(path.read_bytes(), "test")
+        *parents, key = field.split(".")
+        (header[parents[0]] if parents else header)[key] = value
+        (tmp_path / "edited.pt").write_bytes(write_archive(header, arrays))
+        with pytest.raises(CheckpointError, match=r"architecture fields .* corrupt or was edited"):
+            Policy.load(tmp_path / "edited.pt")  # loaded silently, computing something else
+    header, arrays = read_archive(path.read_bytes(), "test")
+    header["metadata"] = [1, 2]
+    (tmp_path / "edited.pt").write_bytes(write_archive(header, arrays))
+    with pytest.raises(CheckpointError, match=r"field 'metadata' = \[1, 2\] must be an object"):
+        Policy.load(tmp_path / "edited.pt")
+    header["metadata"] = {"note": "edited"}  # free notes stay editable
+    (tmp_path / "edited.pt").write_bytes(write_archive(header, arrays))
+    assert Policy.load(tmp_path / "edited.pt").metadata == {"note": "edited"}
+    damaged = bytearray(Policy(47, seed=0).to_bytes())
+    entry = damaged.rfind(b"PK\x01\x02")  # the last central-directory entry
+    damaged[entry + 6] = 0xEB  # its "version needed to extract": zipfile raises NotImplemented
+    (tmp_path / "damaged.pt").write_bytes(bytes(damaged))
+    with pytest.raises(CheckpointError):
+        Policy.load(tmp_path / "damaged.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(CheckpointError, match="not readable"):
         Policy.load(tmp_path / "junk.pt")
@@ -350,6 +382,24 @@ def test_from_sb3_reproduces_sb3_probabilities(
     expected /= expected.sum(axis=1, keepdims=True)
     np.testing.assert_allclose(policy.probabilities(obs, mask), expected, atol=1e-6)
     np.testing.assert_allclose(policy.value(obs), sb3_values, atol=1e-5)
+
+
+def test_from_sb3_checks_the_action_space() -> None:
+    """A model of another action space met a tensor error (Discrete(2)) or loaded as a
+    meaningless policy (a continuous Box(4): its Gaussian means taken as the logits)."""
+    pytest.importorskip("stable_baselines3")
+    from gymnasium import spaces
+    from stable_baselines3 import PPO
+
+    class Other(gym.Wrapper):  # type: ignore[type-arg]
+        def __init__(self, space: spaces.Space) -> None:  # type: ignore[type-arg]
+            super().__init__(FellerBuncherEnv())
+            self.action_space = space
+
+    for space in (spaces.Discrete(2), spaces.Box(-1.0, 1.0, (4,))):
+        model = PPO("MlpPolicy", Other(space), n_steps=64, device="cpu")
+        with pytest.raises(ConfigError, match=r"acts in .*Discrete\(4\) action space"):
+            Policy.from_sb3(model, layout="paper", encoder="paper")
 
 
 def test_from_sb3_checks_the_observation_width() -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -76,6 +77,24 @@ def test_config_errors_name_the_field() -> None:
         PretrainConfig(degrade=0.99)
     with pytest.raises(ConfigError, match="plan_start_prob"):
         OperatorModelConfig(plan_start_prob=1.5)
+    # A minibatch of one sample has no spread to normalise its advantages by: the policy
+    # became NaN and the greedy evaluation then walked off the band.
+    with pytest.raises(ConfigError, match=r"batch num_envs × rollout_steps = 4 .* 2 × minibat"):
+        PretrainConfig(num_envs=1, rollout_steps=4, minibatches=4)
+
+
+def test_a_layout_whose_optimum_is_not_positive_is_refused(tmp_path: Path) -> None:
+    """Progress is a share of the planner's optimal return: 0 divided by zero, and a
+    negative optimum read a worse policy as 189 % of it."""
+    layout = tmp_path / "costly.toml"
+    layout.write_text(
+        'name = "costly"\n[grid]\nrings = 4\nsectors = [-3, 6]\n'
+        "[task]\nstart = [0, 0]\nobjects = [[1, 1], [1, 0], [1, 4]]\nstorage = [0, -2]\n"
+        "[reward]\ngrab_bonus = 0.0\nunload_bonus = 0.0\n",
+        encoding="utf-8",
+    )
+    with pytest.raises(ConfigError, match=r"optimal return is -0\.\d+, .* needs it positive"):
+        pretrain(PretrainConfig(layout=str(layout), total_steps=64, num_envs=4, rollout_steps=16))
 
 
 def test_noop_wrapper_keeps_the_state_and_counts_the_step() -> None:
@@ -85,6 +104,21 @@ def test_noop_wrapper_keeps_the_state_and_counts_the_step() -> None:
     assert (reward, terminated, truncated, info["cell"]) == (-0.03, False, False, (0, 0))
     _, _, _, truncated, info = env.step(3)
     assert truncated and info["step"] == 2
+
+
+def test_a_noop_repeats_no_event_of_the_step_before() -> None:
+    """An invalid action after an unloading step reported that unload (and its option and
+    duration) again: anything summing info["unloaded"] counted it twice."""
+    env = NoopOnInvalidAction(FellerBuncherEnv())
+    env.reset(seed=0)
+    for action in (2, 3, 1, 1):  # out to the tree at [1, 0], back, round to storage [0, -2]
+        *_, info = env.step(action)
+    assert info["unloaded"] == 1 and info["cell"] == (0, -2)
+    *_, info = env.step(3)  # B at ring 0: impermissible
+    assert info["invalid_action"] and info["cell"] == (0, -2) and info["stored"] == 1
+    assert (info["unloaded"], info["grabbed"], info["option"], info["duration"]) == (
+        0, False, "", 0.0,
+    )  # fmt: skip
 
 
 def test_cli_smoke_run_writes_a_loadable_checkpoint(tmp_path) -> None:

@@ -32,7 +32,21 @@ def _start_prior(policy: Policy, human_action: int = -1) -> np.ndarray:
 
 
 def test_the_shipped_pi0_has_the_papers_prior_at_the_start() -> None:
-    np.testing.assert_allclose(_start_prior(load_base_policy("paper")), PAPER_PRIOR, atol=0.03)
+    """SPEC §5: the paper's prior renormalised over L, R, F (≈ [0.157, 0.746, 0.096, 0]); the
+    target is exactly that (it gave F the masked B's weight, 0.107, before), and the imitation
+    fits it to a thousandth."""
+    targets = demonstrator_targets(load_layout("paper"), HabitConfig())
+    np.testing.assert_allclose(targets.probs[targets.start], PAPER_PRIOR, atol=1e-12)
+    np.testing.assert_allclose(_start_prior(load_base_policy("paper")), PAPER_PRIOR, atol=0.002)
+
+
+def test_the_shipped_pi0_gives_the_worked_example_of_7_1() -> None:
+    """§7.1 with the shipped π0's own prior: aH = L at [0, 0] → the paper's posterior digits."""
+    from shared_autonomy.inference.one_state import explain_step
+
+    prior = _start_prior(load_base_policy("paper")).tolist()
+    step = explain_step(load_layout("paper"), (0, 0), "L", [(1, 1), (1, 0), (1, 4)], prior=prior)
+    np.testing.assert_allclose(step.posterior, [0.588, 0.051, 0.36, 0.0], atol=0.005)
 
 
 def test_the_shipped_pi0_succeeds_greedily_but_clearly_above_the_optimum() -> None:
@@ -86,6 +100,8 @@ def test_shaping_is_deterministic() -> None:
 def test_bad_habit_settings_name_the_field() -> None:
     with pytest.raises(ConfigError, match="rank_weights"):
         HabitConfig(rank_weights=(0.1, 0.2, 0.3, 0.4))
+    with pytest.raises(ConfigError, match=r"start_prior = \(0\.5, 0\.5, 0\.0, 0\.1\)"):
+        HabitConfig(start_prior=(0.5, 0.5, 0.0, 0.1))
     with pytest.raises(ConfigError, match="swing_ring"):
         HabitConfig(swing_ring=9).ring(load_layout("paper"))
     with pytest.raises(ConfigError, match="swing_penalty"):

@@ -78,7 +78,8 @@ BAD_CASES = [
     ("task.objects", [[7, 1]], r"'task\.objects\[0\]' = \[7, 1\] is outside the band"),
     ("task.objects", [], r"'task\.objects' is empty"),
     ("task.objects", [[1.5, 2]], r"'task\.objects\[0\]' = \[1\.5, 2\] must be a cell"),
-    ("task.capacity", 0, r"'task\.capacity' = 0 must be at least 1"),
+    ("task.capacity", 0, r"'task\.capacity' = 0 must be in 1\.\.2 \(the number of objects\)"),
+    ("task.capacity", 10**9, r"'task\.capacity' = 1000000000 must be in 1\.\.2"),
     ("task.capacity", "two", r"'task\.capacity' = 'two' must be an integer"),
     ("task.max_steps", 0, r"'task\.max_steps' = 0 must be in 1\.\.10000"),
     ("task.colour", "red", r"unknown field 'task\.colour'"),
@@ -95,6 +96,19 @@ BAD_CASES = [
 def test_bad_layout_names_field_value_and_range(path: str, value: Any, message: str) -> None:
     with pytest.raises(LayoutError, match=message):
         layout_from_dict(_with(path, value), source="bad.toml")
+
+
+def test_a_band_with_no_free_cell_to_start_from_is_refused() -> None:
+    """Pre-training starts from random free cells; with none, `reset()` failed in numpy."""
+    full = {
+        "name": "t",
+        "grid": {"rings": 1, "sectors": [0, 1]},
+        "task": {"start": [0, 0], "objects": [[0, 1]], "storage": [0, 0]},
+    }
+    with pytest.raises(LayoutError, match=r"no cell is free to start from .* widen 'grid'"):
+        layout_from_dict(full, source="bad.toml")
+    full["grid"] = {"rings": 1, "sectors": [0, 2]}
+    assert layout_from_dict(full, source="ok.toml").n_cells == 3
 
 
 def test_too_many_objects_and_a_non_utf8_file_are_named(tmp_path: Path) -> None:

@@ -92,3 +92,20 @@ def test_seed_list_and_bad_arguments() -> None:
         FellerBuncherVectorEnv(num_envs=0)
     with pytest.raises(ValueError, match="DISABLED"):
         FellerBuncherVectorEnv(num_envs=1, autoreset_mode="Disabled")
+
+
+@pytest.mark.parametrize("mode", ["vector_entry_point", None])
+def test_random_agents_draw_permissible_actions_in_every_copy(mode: str | None) -> None:
+    """The batch space was a plain MultiDiscrete: its sample() met a masked action at once."""
+    env = (
+        gym.make_vec(ENV_ID, num_envs=4, vectorization_mode=mode)
+        if mode
+        else FellerBuncherVectorEnv(num_envs=4)
+    )
+    env.reset(seed=0)
+    for _ in range(300):
+        env.step(env.action_space.sample())
+    explicit = env.action_space.sample(
+        mask=tuple(np.array([1, 0, 0, 0], np.int8) for _ in range(4))
+    )
+    assert explicit.tolist() == [0, 0, 0, 0]  # an explicit mask behaves as in MultiDiscrete

@@ -209,8 +209,16 @@ def _validate(layout: Layout) -> None:
     if not layout.objects:
         raise LayoutError(f"{where}: field 'task.objects' is empty: give at least one object cell")
     _validate_objects(layout, where, band)
-    if layout.capacity < 1:
-        raise LayoutError(f"{where}: field 'task.capacity' = {layout.capacity} must be at least 1")
+    if not 1 <= layout.capacity <= len(layout.objects):  # more could never be carried
+        raise LayoutError(
+            f"{where}: field 'task.capacity' = {layout.capacity} must be in "
+            f"1..{len(layout.objects)} (the number of objects)"
+        )
+    if layout.n_cells <= len(set(layout.objects) | {layout.storage}):
+        raise LayoutError(
+            f"{where}: every cell of the band holds an object or storage, so no cell is free "
+            "to start from (pre-training starts from random free cells): widen 'grid'"
+        )
     if layout.max_steps < 1 or layout.max_steps > MAX_STEPS:
         raise LayoutError(
             f"{where}: field 'task.max_steps' = {layout.max_steps} must be in 1..{MAX_STEPS}"

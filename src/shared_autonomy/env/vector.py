@@ -19,6 +19,7 @@ produces exactly the trajectories of ``num_envs`` single environments.
 
 from __future__ import annotations
 
+import weakref
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,29 @@ from shared_autonomy.env.layout import Layout
 from shared_autonomy.env.render import render_rgb, render_text
 from shared_autonomy.env.world import NO_HUMAN_ACTION, WorldState, step_world
 from shared_autonomy.errors import ConfigError, InvalidActionError
+
+
+class MaskedMultiDiscrete(spaces.MultiDiscrete):
+    """The batch of ``Discrete(4)``: its ``sample()`` without a mask draws a permissible
+    action in every copy, as :class:`~shared_autonomy.env.feller_buncher.MaskedDiscrete` does
+    for one (random agents never trip the refusal of an impermissible move)."""
+
+    _owner: weakref.ReferenceType[Any] | None = None
+
+    def bind(self, owner: Any) -> None:
+        """Draw from ``owner.action_masks()`` (one row per copy) from now on (held weakly)."""
+        self._owner = weakref.ref(owner)
+
+    def sample(self, mask: Any = None, probability: Any = None) -> NDArray[np.int64]:
+        owner = self._owner() if self._owner is not None else None
+        if mask is None and probability is None and owner is not None:
+            mask = tuple(row.astype(np.int8) for row in owner.action_masks())
+        return super().sample(mask=mask, probability=probability)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state.pop("_owner", None)
+        return state
 
 
 class FellerBuncherVectorEnv(VectorEnv[ObsArray, NDArray[np.int64], NDArray[Any]]):
@@ -82,7 +106,8 @@ class FellerBuncherVectorEnv(VectorEnv[ObsArray, NDArray[np.int64], NDArray[Any]
         self.observation_space = spaces.Box(
             np.tile(low, (self.num_envs, 1)), np.tile(high, (self.num_envs, 1)), dtype=np.float32
         )
-        self.action_space = spaces.MultiDiscrete(np.full(self.num_envs, N_ACTIONS))
+        self.action_space = MaskedMultiDiscrete(np.full(self.num_envs, N_ACTIONS))
+        self.action_space.bind(self)
         self.state = WorldState.initial(self.tables, self.num_envs)
         self._rngs = [seeding.np_random(None)[0] for _ in range(self.num_envs)]
         self._ended = np.zeros(self.num_envs, dtype=bool)

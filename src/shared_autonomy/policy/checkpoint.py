@@ -3,8 +3,10 @@
 A checkpoint is an explicit archive (:mod:`shared_autonomy.policy.archive`): one array per
 weight tensor (float32, named as in the torch state dict) and a header with the format name,
 :data:`CHECKPOINT_VERSION`, the observation width, :class:`PolicyConfig`, the encoder and
-layout names, the sha256 of the weights and free metadata (training seed, steps …). Loading
-checks the format, the version and the hash, and never executes anything.
+layout names, the sha256 of the weights, the sha256 of those architecture fields
+(``architecture_sha256``: an edited temperature or activation is refused, not loaded) and
+free metadata (training seed, steps …). Loading checks the format, the version and the
+hashes, and never executes anything.
 
 Files of format version 1 (a ``torch.save`` dictionary; the shipped base policies and the
 policies cached or pre-trained by earlier versions) are still read, by ``torch.load`` with
@@ -18,7 +20,9 @@ True
 
 from __future__ import annotations
 
+import hashlib
 import io
+import json
 import os
 import tempfile
 import zipfile
@@ -30,6 +34,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from shared_autonomy.errors import ConfigError
 from shared_autonomy.policy.archive import (
     CheckpointError,
     check_format,
@@ -62,7 +67,20 @@ def policy_parts(
         "sha256": weights_hash(state),
         "metadata": {**policy.metadata, **dict(metadata or {})},
     }
+    header["architecture_sha256"] = architecture_hash(header)
     return header, {name: tensor.numpy() for name, tensor in state.items()}
+
+
+ARCHITECTURE = ("obs_dim", "config", "encoder", "layout")
+"""The header fields that decide what the weights compute, which ``architecture_sha256``
+covers (``metadata`` is free notes and stays editable)."""
+
+
+def architecture_hash(header: Mapping[str, Any]) -> str:
+    """sha256 of the header's :data:`ARCHITECTURE` fields, as canonical JSON."""
+    fields = {name: header.get(name) for name in ARCHITECTURE}
+    text = json.dumps(fields, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 def policy_from_parts(
@@ -127,7 +145,7 @@ def _is_torch_file(data: bytes) -> bool:
     try:
         with zipfile.ZipFile(io.BytesIO(data)) as archive:
             return any(name.endswith("/data.pkl") for name in archive.namelist())
-    except zipfile.BadZipFile:
+    except (zipfile.BadZipFile, NotImplementedError):  # a damaged "version needed" field
         return False
 
 
@@ -153,6 +171,20 @@ def _build(header: Mapping[str, Any], weights: Mapping[str, torch.Tensor], what:
             f"file records {str(header.get('sha256'))[:12]}…; the file is corrupt or was "
             "edited: restore it or retrain"
         )
+    recorded = header.get("architecture_sha256")  # absent in files written before it
+    try:
+        found = None if recorded is None else architecture_hash(header)
+    except (TypeError, ValueError):  # a field JSON cannot hold
+        found = "unreadable"
+    if found != recorded:
+        raise CheckpointError(
+            f"{what} fails its integrity check: its architecture fields "
+            f"({', '.join(ARCHITECTURE)}) do not match their recorded sha256; the file is "
+            "corrupt or was edited: restore it or retrain"
+        )
+    metadata = header.get("metadata", {})
+    if not isinstance(metadata, Mapping):
+        raise CheckpointError(f"{what}: field 'metadata' = {metadata!r} must be an object")
     try:
         policy = Policy(
             obs_dim=int(header["obs_dim"]),
@@ -162,10 +194,10 @@ def _build(header: Mapping[str, Any], weights: Mapping[str, torch.Tensor], what:
             seed=0,
         )
         policy.load_state_dict(weights)
-    except (KeyError, TypeError, RuntimeError) as error:
+    except (KeyError, TypeError, ValueError, RuntimeError, ConfigError) as error:
         raise CheckpointError(
             f"{what}: the weights do not fit the recorded architecture, or a field is "
-            f"missing ({type(error).__name__}: {error})"
+            f"missing or malformed ({type(error).__name__}: {error})"
         ) from None
-    policy.metadata = dict(header.get("metadata", {}))
+    policy.metadata = dict(metadata)
     return policy

@@ -256,8 +256,15 @@ class Policy:
                 self._actor_flat, self._actor_table, self._relu, obs, mask
             )
             return probs
+        obs = np.asarray(obs, dtype=np.float64)
+        if obs.ndim != 2 or obs.shape[1] != self.obs_dim or mask.shape != (len(obs), N_ACTIONS):
+            raise ConfigError(
+                f"obs has shape {obs.shape} and mask {mask.shape}; this policy reads a batch "
+                f"(N, {self.obs_dim}) with masks (N, {N_ACTIONS}) (or one state ({self.obs_dim},) "
+                f"with a mask ({N_ACTIONS},)): is it a policy of this layout and encoder?"
+            )
         _check_masks(mask)
-        z = self._forward_np(self._actor_scaled, np.asarray(obs, dtype=np.float64))
+        z = self._forward_np(self._actor_scaled, obs)
         z[~mask] = -np.inf
         z -= z.max(axis=-1, keepdims=True)
         np.exp(z, out=z)

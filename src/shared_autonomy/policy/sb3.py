@@ -10,8 +10,10 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from gymnasium import spaces
 from torch import nn
 
+from shared_autonomy.env.actions import N_ACTIONS
 from shared_autonomy.env.encoding import get_encoder
 from shared_autonomy.env.layout import load_layout
 from shared_autonomy.env.world import WorldTables
@@ -38,6 +40,13 @@ def policy_from_sb3(
             width does not match ``encoder`` on ``layout``.
     """
     model = _load_sb3(path_or_model)
+    space = getattr(model, "action_space", None)
+    if not isinstance(space, spaces.Discrete) or int(space.n) != N_ACTIONS:
+        raise ConfigError(
+            f"from_sb3: the model acts in {space!r}; a policy here chooses one of the "
+            f"{N_ACTIONS} task-level actions (L, R, F, B): train it on the feller-buncher "
+            "environment (its Discrete(4) action space)"
+        )
     sb3_policy = model.policy
     pi, vf, activation = _mlp_layers(sb3_policy)
     tables = WorldTables.of(load_layout(layout))

@@ -86,11 +86,12 @@ class PretrainConfig(PPOConfig):
             raise ConfigError(
                 f"PretrainConfig.seed = {seed!r} must be an integer in 0..2**63 - 1 (--seed)"
             )
-        if self.num_envs * self.rollout_steps < self.minibatches:
+        if self.num_envs * self.rollout_steps < 2 * self.minibatches:
             raise ConfigError(
                 f"PretrainConfig: batch num_envs × rollout_steps = "
-                f"{self.num_envs * self.rollout_steps} is smaller than minibatches = "
-                f"{self.minibatches}"
+                f"{self.num_envs * self.rollout_steps} is smaller than 2 × minibatches = "
+                f"{2 * self.minibatches}: each minibatch needs at least 2 samples (its "
+                "advantages are normalised by their spread); raise --num-envs or --rollout-steps"
             )
         if not 0 < self.solved_fraction <= 1:
             raise ConfigError(

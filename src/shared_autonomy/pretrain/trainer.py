@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from shared_autonomy.env import FellerBuncherVectorEnv
 from shared_autonomy.env.actions import N_ACTIONS
 from shared_autonomy.env.geometry import deviations
+from shared_autonomy.errors import ConfigError
 from shared_autonomy.planner import optimal_return
 from shared_autonomy.policy import Policy
 from shared_autonomy.ppo import gae, single_threaded_blas
@@ -79,6 +80,13 @@ class _Trainer:
             self.tables, config.num_envs, config.operator, np.random.default_rng(config.seed + 1)
         )
         self.optimum = optimal_return(self.tables.layout)
+        if not self.optimum > 0:  # progress is read as a share of it
+            raise ConfigError(
+                f"layout {self.tables.layout.name!r}: the planner's optimal return is "
+                f"{self.optimum:.3f}, and pre-training measures progress as a share of it, "
+                "which needs it positive: give the layout a grab_bonus or unload_bonus that "
+                "outweighs its time_cost over an episode"
+            )
 
     def run(self, progress: Callable[[int, Evaluation | None], None] | None) -> PretrainResult:
         cfg = self.config

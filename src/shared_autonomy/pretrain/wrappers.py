@@ -8,6 +8,9 @@ import gymnasium as gym
 
 from shared_autonomy.env import FellerBuncherEnv
 
+NO_EVENTS: dict[str, Any] = {"option": "", "duration": 0.0, "grabbed": False, "unloaded": 0}
+"""A no-op step's events in ``info`` (the world's state keys keep their values)."""
+
 
 class NoopOnInvalidAction(gym.Wrapper[Any, Any, Any, Any]):
     """For learners without action masking (Stable-Baselines3 ``PPO``): an impermissible
@@ -17,8 +20,8 @@ class NoopOnInvalidAction(gym.Wrapper[Any, Any, Any, Any]):
     >>> env = NoopOnInvalidAction(FellerBuncherEnv())
     >>> _ = env.reset(seed=0)
     >>> _, reward, _, _, info = env.step(3)     # B at ring 0 leaves the band
-    >>> reward, info["invalid_action"], info["cell"]
-    (-0.03, True, (0, 0))
+    >>> reward, info["invalid_action"], info["cell"], info["duration"]
+    (-0.03, True, (0, 0), 0.0)
     """
 
     def __init__(self, env: gym.Env[Any, Any], penalty: float = 0.03) -> None:
@@ -37,7 +40,12 @@ class NoopOnInvalidAction(gym.Wrapper[Any, Any, Any, Any]):
         if not bool(inner.action_masks()[int(action)]):
             inner.state.steps += 1
             truncated = int(inner.state.steps[0]) >= inner.max_steps
-            info = {**self._last_info, "invalid_action": True, "step": int(inner.state.steps[0])}
+            info = {
+                **self._last_info,
+                **NO_EVENTS,  # nothing happened: the last step's events are not repeated
+                "invalid_action": True,
+                "step": int(inner.state.steps[0]),
+            }
             return self._last_obs, -self.penalty, False, truncated, info
         obs, reward, terminated, truncated, info = self.env.step(action)
         info["invalid_action"] = False
