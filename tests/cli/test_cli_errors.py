@@ -30,6 +30,10 @@ CASES = [
     (["power", "--replicates", "0"], "--replicates 0 must be a whole number >= 1"),
     (["power", "--hypotheses", "H1a,H3"], "names H3: choose from H1a, H1b, H2"),
     (["power", "--episodes", "1"], "--episodes 1 leaves no LH step after the warm-up"),
+    # One experiment leaves nothing to compare: every power read 0.00, exit 0.
+    (["power", "--experiments", "5"], "--experiments EXP-5: the tests compare experiments"),
+    # A policy that cannot be read left --out (and its parents) behind.
+    (["power", "--policy", "{tmp}/none.pt"], "is not a checkpoint file"),
     # pretrain checks its seed and --out before it trains (a bad --out lost the policy).
     (["pretrain", "--seed", "-1", "--steps", "64"], "PretrainConfig.seed = -1 must be"),
     (["pretrain", "--steps", "64", "--out", "{tmp}"], "is a folder: give a file name, e.g. pi0.pt"),

@@ -8,8 +8,9 @@ probabilities and every questionnaire answer with what was recorded here. Rename
 are mapped by the test, never by re-recording: rerun this only when a change is *meant* to
 move the figures, and say so in the CHANGELOG. ``golden_study/study.toml`` holds the
 settings of the recording whose defaults have changed since (the simulated population and the
-shared PPO's KL stop); the test passes it with ``--study``, so a new default does not call for a
-new recording.
+shared PPO's KL stop), and ``golden_study/pi0.pt`` the shipped π0 of the recording (replaced
+since by one whose start prior is the paper's); the test passes them with ``--study`` and
+``--policy``, so a new default does not call for a new recording.
 
     python tests/data/make_golden_study.py            # writes tests/data/golden_study/*.csv
 """
@@ -37,7 +38,7 @@ def record(out: Path) -> dict[str, int]:
     with tempfile.TemporaryDirectory() as tmp:
         cli = [sys.executable, "-m", "shared_autonomy"]
         db, export = str(Path(tmp) / "study.sqlite"), Path(tmp) / "export"
-        settings = ["--study", str(out / "study.toml")]
+        settings = ["--study", str(out / "study.toml"), "--policy", str(out / "pi0.pt")]
         run = [*cli, "study", *STUDY, *settings, "--db", db, "--no-analysis", "--quiet"]
         subprocess.run(run, check=True)
         subprocess.run([*cli, "export", db, "--out", str(export)], check=True)

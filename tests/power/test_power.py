@@ -20,7 +20,7 @@ from statsmodels.stats.proportion import proportion_confint
 from shared_autonomy import json_values
 from shared_autonomy.analysis.anova import rm_anova
 from shared_autonomy.env import WorldTables, get_encoder, load_layout
-from shared_autonomy.errors import ConfigError
+from shared_autonomy.errors import ConfigError, DependencyNotInstalled
 from shared_autonomy.policy import Policy
 from shared_autonomy.power import (
     Effect,
@@ -189,12 +189,57 @@ def test_rerun_continues_and_extends(first_run: tuple[Path, PowerConfig, str]) -
     record.unlink()
     more = run_power(PowerConfig(TINY, participants=(2, 3), replicates=3, steps="none"), out)
     assert more.ran == 2
-    assert json.loads(record.read_text()) == before
+    resumed = json.loads(record.read_text())
+    assert resumed.pop("database_kept") is False and before.pop("database_kept") is True
+    assert resumed == before
     # Without keep_databases a replicate's database goes once its record is written.
     folder = out / "replicates"
-    assert (folder / "r001.sqlite").exists()  # read back, not rerun
+    assert (folder / "r001.sqlite").exists()  # read back, not rerun: kept, as it asked
     assert not (folder / "r002.sqlite").exists() and not (folder / "r003.sqlite").exists()
     assert json.loads((out / "power.json").read_text())["replicates"] == 3
+    # Stopped between a record and its database's removal, the database stayed for good;
+    # a rerun now removes it (only where the record says it was not to be kept).
+    (folder / "r003.sqlite").write_bytes(b"left behind")
+    assert (
+        run_power(PowerConfig(TINY, participants=(2, 3), replicates=3, steps="none"), out).ran == 0
+    )
+    assert not (folder / "r003.sqlite").exists() and (folder / "r001.sqlite").exists()
+
+
+def test_ray_workers_in_another_folder_write_where_the_driver_reads(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """On a cluster a Ray task runs in its raylet's folder: a relative --out put the records
+    there, and the driver's folder held none (a rerun ran everything again)."""
+    pytest.importorskip("ray")
+    import ray
+
+    driver, worker = tmp_path / "driver", tmp_path / "worker"
+    driver.mkdir(), worker.mkdir()
+    monkeypatch.chdir(driver)
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    try:
+        chdir = ray.remote(lambda: __import__("os").chdir(str(worker)))
+        ray.get(chdir.remote())  # the one worker process now runs in another folder
+        config = PowerConfig(TINY, participants=(2,), replicates=1, steps="none")
+        assert run_power(config, "rel", backend="ray").ran == 1
+    finally:
+        ray.shutdown()
+    assert read_record(driver / "rel" / "replicates" / "r001.json") is not None
+    assert not (worker / "rel").exists()
+    assert run_power(config, driver / "rel").ran == 0  # the rerun finds it
+
+
+def test_ray_missing_is_refused_before_anything_is_written(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """It left power_settings.json and replicates/, and the folder then refused other
+    settings of a run that never ran."""
+    monkeypatch.setitem(sys.modules, "ray", None)
+    config = PowerConfig(TINY, participants=(2,), replicates=1, steps="none")
+    with pytest.raises(DependencyNotInstalled, match="Ray"):
+        run_power(config, tmp_path / "out", backend="ray")
+    assert not (tmp_path / "out").exists()
 
 
 def test_other_settings_in_the_same_folder_are_refused(

@@ -4,8 +4,9 @@
 the restructure of issue 16 (one room per idea). This test reruns the same study through the
 command line, exports it, and compares every episode metric, every update's statistics, every
 step and every questionnaire answer, with the settings it was recorded with
-(``study.toml``: the population and the KL stop of that time, so a change of the shipped
-defaults does not move it). A renamed column is mapped in :data:`RENAMED` (recorded
+(``study.toml``: the population and the KL stop of that time; ``pi0.pt``: the shipped π0 of
+that time, before its start prior became the paper's; so a change of the shipped defaults does
+not move it). A renamed column is mapped in :data:`RENAMED` (recorded
 name → current name); the recorded values are never edited to make the test pass.
 """
 
@@ -59,7 +60,8 @@ def _same(recorded: str, now: str) -> bool:
 @pytest.fixture(scope="module")
 def export(tmp_path_factory: pytest.TempPathFactory) -> Path:
     arguments = json.loads((GOLDEN / "study.json").read_text())["arguments"]
-    arguments += ["--study", str(GOLDEN / "study.toml")]  # the settings it was run with
+    # the settings it was run with, and its π0 (the shipped one of that time)
+    arguments += ["--study", str(GOLDEN / "study.toml"), "--policy", str(GOLDEN / "pi0.pt")]
     tmp = tmp_path_factory.mktemp("golden")
     db = str(tmp / "study.sqlite")
     assert main(["study", *arguments, "--db", db, "--no-analysis", "--quiet"]) == 0

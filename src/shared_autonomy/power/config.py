@@ -53,7 +53,7 @@ class PowerConfig:
     alpha: float = 0.05
     keep_databases: bool = False
     """Keep each replicate's study database once its record is written (for the default
-    protocol about 24 MB with ``steps="none"``, 270 MB with every step and checkpoint); by
+    protocol about 24 MB with ``steps="none"``, 190 MB with every step and checkpoint); by
     default it is removed: the record holds what the power needs and its seed remakes the
     study."""
 
@@ -82,6 +82,12 @@ class PowerConfig:
             raise ConfigError(
                 f"--hypotheses {','.join(self.hypotheses)!r} names "
                 f"{unknown[0] if unknown else 'none'}: choose from {', '.join(HYPOTHESES)}"
+            )
+        if len(self.study.experiments) < 2:
+            raise ConfigError(
+                f"--experiments {','.join(self.study.experiments)}: the tests compare "
+                "experiments, and one leaves nothing to compare (every power would read 0): "
+                "give at least 2, e.g. 1,5"
             )
         if self.study.episodes < 2:
             raise ConfigError(

@@ -89,9 +89,14 @@ def run_replicate(spec: ReplicateSpec) -> dict[str, Any]:
     record = replicate_record(spec.config, data, spec.index, study.seed)
     write_atomically(spec.record, record)
     if not spec.config.keep_databases:
-        for suffix in ("", "-wal", "-shm", "-journal"):
-            Path(spec.db + suffix).unlink(missing_ok=True)
+        remove_database(spec)
     return record
+
+
+def remove_database(spec: ReplicateSpec) -> None:
+    """Delete the replicate's study database (and SQLite's side files), if there."""
+    for suffix in ("", "-wal", "-shm", "-journal"):
+        Path(spec.db + suffix).unlink(missing_ok=True)
 
 
 def replicate_record(config: PowerConfig, data: StudyData, index: int, seed: int) -> dict[str, Any]:
@@ -114,6 +119,7 @@ def replicate_record(config: PowerConfig, data: StudyData, index: int, seed: int
         "seed": seed,
         "significant": significant,
         "cells": cells(data, config),
+        "database_kept": config.keep_databases,
     }
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import csv
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,11 +24,12 @@ from shared_autonomy.power.figure import write_power_figure
 from shared_autonomy.power.replicate import (
     ReplicateSpec,
     read_record,
+    remove_database,
     run_replicate,
     write_atomically,
 )
 from shared_autonomy.power.summary import PowerResult, summarise
-from shared_autonomy.study.executors import check_engine, ray_session
+from shared_autonomy.study.executors import check_engine, ray_module, ray_session
 
 Progress = Callable[[int, int], None]
 """Called with (replicates finished, replicates in all): first once the workers are up (so a
@@ -62,16 +63,23 @@ def run_power(
             ``ray_address`` joins a cluster).
     """
     check_engine(workers, backend)
-    folder = Path(out)
+    if backend == "ray":
+        ray_module()  # installed, before anything is written
+    # Absolute paths: a worker (a Ray task on another node) writes where the driver reads,
+    # and reads the policy and layout files the driver named.
+    folder = Path(out).resolve()
     replicates = folder / "replicates"
     _claim(folder, config)
     replicates.mkdir(exist_ok=True)
-    specs = [ReplicateSpec(config, i, str(replicates)) for i in range(config.replicates)]
+    portable = replace(config, study=config.study.with_absolute_files())
+    specs = [ReplicateSpec(portable, i, str(replicates)) for i in range(config.replicates)]
     records: dict[int, dict[str, Any]] = {}
     for spec in specs:
         record = read_record(spec.record)
         if record is not None:
             records[spec.index] = record
+            if record.get("database_kept") is False:  # stopped between record and removal
+                remove_database(spec)
     todo = [s for s in specs if s.index not in records]
     total = len(specs)
 
@@ -81,6 +89,8 @@ def run_power(
 
     def finished(spec: ReplicateSpec, record: dict[str, Any]) -> None:
         records[spec.index] = record
+        if read_record(spec.record) is None:  # a worker whose folder is not the driver's
+            write_atomically(spec.record, record)
         report()
 
     if backend == "ray":
@@ -97,13 +107,14 @@ def run_power(
 
 
 def _claim(folder: Path, config: PowerConfig) -> None:
-    """Make ``folder`` this analysis's, or check that it already is."""
+    """Make ``folder`` this analysis's, or check that it already is (the settings are
+    resolved first: a policy that cannot be read leaves no folder behind)."""
+    identity = json_values.loads(json_values.dumps(config.identity()))
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise ConfigError(f"--out {str(folder)!r}: cannot create the folder ({error})") from None
     path = folder / SETTINGS_FILE
-    identity = json_values.loads(json_values.dumps(config.identity()))
     if path.exists():
         try:
             stored = json_values.loads(path.read_text(encoding="utf-8"))

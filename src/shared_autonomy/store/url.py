@@ -50,6 +50,19 @@ def _not_foreign(text: str, path: Path) -> None:
         )
 
 
+def absolute_url(target: str | Path) -> str:
+    """``target`` as a worker in another folder reads it: a SQLite path made absolute (``~``
+    expanded), a URL as it is.
+
+    >>> absolute_url("postgresql://host/study")
+    'postgresql://host/study'
+    >>> absolute_url("/runs/study.sqlite")
+    '/runs/study.sqlite'
+    """
+    text = str(target)
+    return text if "://" in text else str(Path(text).expanduser().resolve())
+
+
 def database_url(target: str | Path, create: bool = True) -> URL:
     """A SQLAlchemy URL from a path (SQLite) or a URL; ``postgresql://`` uses psycopg 3.
 

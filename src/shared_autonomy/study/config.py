@@ -150,6 +150,16 @@ class StudyConfig:
             **({"order": self.procedure.order} if self.procedure.order != "fixed" else {}),
         }  # fmt: skip
 
+    def with_absolute_files(self) -> StudyConfig:
+        """A copy whose policy and layout, where they name files, are absolute paths: what a
+        worker (a Ray task on another node, in another folder) is handed."""
+        files = {
+            name: str(Path(value).resolve())
+            for name, value in (("policy", self.policy), ("layout", self.layout))
+            if value != "base" and Path(value).is_file()
+        }
+        return self.with_overrides(**files)
+
     def with_overrides(self, **values: Any) -> StudyConfig:
         """A copy with the given top-level fields replaced (``None`` values are ignored)."""
         return replace(self, **{k: v for k, v in values.items() if v is not None})

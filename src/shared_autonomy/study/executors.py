@@ -34,14 +34,20 @@ def check_engine(workers: int, backend: str) -> None:
         start_method()
 
 
-@contextmanager
-def ray_session(workers: int, address: str | None) -> Iterator[Any]:
-    """The ``ray`` module, initialised: joining ``address`` or a local Ray with ``workers``
-    CPUs, shut down afterwards if this call started it (one already running is reused)."""
+def ray_module() -> Any:
+    """The ``ray`` module (extra ``ray``), or a :class:`DependencyNotInstalled` naming it."""
     try:
         import ray
     except ModuleNotFoundError:
         raise DependencyNotInstalled("Ray", "ray", "needed by --backend ray") from None
+    return ray
+
+
+@contextmanager
+def ray_session(workers: int, address: str | None) -> Iterator[Any]:
+    """The ``ray`` module, initialised: joining ``address`` or a local Ray with ``workers``
+    CPUs, shut down afterwards if this call started it (one already running is reused)."""
+    ray = ray_module()
     started = not ray.is_initialized()
     if started:
         if address:

@@ -32,6 +32,7 @@ from shared_autonomy.policy.shipped import ships_base_policy as ships_base_polic
 from shared_autonomy.policy.shipped import trained_base_policy as trained_base_policy
 from shared_autonomy.policy.shipped import with_base_policy as with_base_policy
 from shared_autonomy.store.database import StudyRecord, StudyStore, name_taken
+from shared_autonomy.store.url import absolute_url
 from shared_autonomy.study import executors
 from shared_autonomy.study.config import StudyConfig
 from shared_autonomy.study.executors import Progress
@@ -103,6 +104,8 @@ def prepare_study(
         if held.get(person.name, "simulated") != "simulated":
             store.close()
             raise ConfigError(name_taken(person.name, "simulated", held[person.name]))
+    # What the workers are handed: absolute paths (a Ray task may run in another folder).
+    portable, url = config.with_absolute_files(), absolute_url(db)
     specs = []
     for p_index, person in enumerate(people):
         params = {
@@ -115,13 +118,13 @@ def prepare_study(
             run_id = store.run(study_id, participant_id, experiment, position)
             specs.append(
                 RunSpec(
-                    db=str(db),
+                    db=url,
                     run_id=run_id,
                     participant=person,
                     participant_index=p_index,
                     experiment=experiment,
                     experiment_index=e_index,
-                    config=config,
+                    config=portable,
                     record_steps=record_steps,
                 )
             )
