@@ -39,7 +39,6 @@ examples:
         --prior 0.25,0.25,0.25,0.25 --json --plot fig9.png
   carrying a tree (the goal space is then the storage cell):
     shared-autonomy explain --state 1,0 --human-action R --carried 1 --prior 0.4,0.3,0.2,0.1
-  a negative θ needs the '=' form: --state=0,-1
 """
 
 
