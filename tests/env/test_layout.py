@@ -89,6 +89,7 @@ BAD_CASES = [
     ("durations.grab", 0, r"'durations\.grab' = 0\.0 must be a positive number"),
     ("reward.time_cost", "x", r"'reward\.time_cost' = 'x' must be a number"),
     ("extra", 1, r"unknown field 'extra'"),
+    ("grid", 3, r"'grid' must be a table \[grid\] \(rings, sectors\), got 3"),
 ]
 
 

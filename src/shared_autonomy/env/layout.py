@@ -322,10 +322,15 @@ def _grid_and_task(
         )
     grid = data.get("grid")
     task = data.get("task")
-    if not isinstance(grid, Mapping):
-        raise LayoutError(f"{where}: section [grid] is missing (rings, sectors)")
-    if not isinstance(task, Mapping):
-        raise LayoutError(f"{where}: section [task] is missing (start, objects, storage)")
+    for key, table, holds in (
+        ("grid", grid, "rings, sectors"),
+        ("task", task, "start, objects, storage"),
+    ):
+        if table is None:
+            raise LayoutError(f"{where}: section [{key}] is missing ({holds})")
+        if not isinstance(table, Mapping):
+            raise LayoutError(f"{where}: '{key}' must be a table [{key}] ({holds}), got {table!r}")
+    assert isinstance(grid, Mapping) and isinstance(task, Mapping)
     for key, table, allowed in (
         ("grid", grid, {"rings", "sectors"}),
         ("task", task, {"start", "objects", "storage", "capacity", "max_steps"}),

@@ -31,8 +31,10 @@ Sub-optimal variant (``degrade``)
     jumps (a deterministic policy either loops or completes the task), so that first
     policy may already finish well from the start; what the early stop leaves sub-optimal
     is the rest: soft probabilities, and optimal actions in fewer task states off the
-    nominal path (:func:`optimal_agreement`; 55 % vs 73 % for the shipped pair), which the
-    long-horizon updates can improve. Same seed → the same run up to that point.
+    nominal path (:func:`optimal_agreement`), which the long-horizon updates can improve.
+    Same seed → the same run up to that point. (The shipped π0 is made by the rule of
+    :mod:`shared_autonomy.suboptimal` instead: it agrees with the planner in 32 % of the task
+    states, the ``solved`` variant in 73 %.)
 
 >>> from shared_autonomy.pretrain import PretrainConfig, pretrain
 >>> config = PretrainConfig(total_steps=2048, num_envs=16, rollout_steps=32, seed=0)
