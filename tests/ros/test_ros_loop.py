@@ -242,19 +242,41 @@ def test_a_lost_or_restarted_master_stops_the_study_with_a_clear_message(
         master.stop()
         if restarted:
             again = Master(tmp_path / "master2.log", port=master.port)  # back at once
-        why = "was restarted (pid" if restarted else "does not answer"
+        # A restart leaves the port closed for a moment: a check in that moment finds no
+        # master, one after it another pid (test_a_restarted_master_is_told_by_its_pid pins
+        # that comparison); either way the study stops and says why.
+        why = ("was restarted (pid", "does not answer") if restarted else ("does not answer",)
         assert serve.wait(30) == 1
         text = "\n".join(serve.lines)
-        assert f"the ROS master at {master.uri} {why}" in text
+        assert any(f"the ROS master at {master.uri} {w}" in text for w in why), text
         assert "Committed steps are kept; serve again" in text
         assert arm.wait(30) == 1  # the stand-in arm stops too, saying why
-        assert f"ros-arm: the ROS master at {master.uri} {why}" in arm.lines[-1]
+        assert any(f"ros-arm: the ROS master at {master.uri} {w}" in arm.lines[-1] for w in why)
     finally:
         serve.stop()
         arm.stop()
         master.stop()
         if again is not None:
             again.stop()
+
+
+def test_a_restarted_master_is_told_by_its_pid(tmp_path: Path) -> None:
+    """rospy does not register its nodes again with a restarted master: the check compares
+    the pid of the master that answers with the one the node registered with."""
+    from shared_autonomy.ros.node import MasterUnavailable, check_master
+
+    master = Master(tmp_path / "master.log")
+    try:
+        pid = check_master(5.0, master.uri)
+        assert check_master(5.0, master.uri, expected_pid=pid) == pid
+        master.stop()
+        with pytest.raises(MasterUnavailable, match=r"does not answer"):
+            check_master(1.0, master.uri, expected_pid=pid)
+        master = Master(tmp_path / "master2.log", port=master.port)
+        with pytest.raises(MasterUnavailable, match=rf"was restarted \(pid {pid}, now \d+\)"):
+            check_master(5.0, master.uri, expected_pid=pid)
+    finally:
+        master.stop()
 
 
 def test_the_mujoco_arm_executes_the_commands_and_publishes_its_joints(

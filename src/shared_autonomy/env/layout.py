@@ -209,10 +209,10 @@ def _validate(layout: Layout) -> None:
     if not layout.objects:
         raise LayoutError(f"{where}: field 'task.objects' is empty: give at least one object cell")
     _validate_objects(layout, where, band)
-    if not 1 <= layout.capacity <= len(layout.objects):  # more could never be carried
+    if not 1 <= layout.capacity <= MAX_OBJECTS:  # the planner's states grow with it
         raise LayoutError(
-            f"{where}: field 'task.capacity' = {layout.capacity} must be in "
-            f"1..{len(layout.objects)} (the number of objects)"
+            f"{where}: field 'task.capacity' = {layout.capacity} must be in 1..{MAX_OBJECTS} "
+            "(more than the objects is never carried)"
         )
     if layout.n_cells <= len(set(layout.objects) | {layout.storage}):
         raise LayoutError(
