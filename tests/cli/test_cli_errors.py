@@ -270,3 +270,58 @@ def test_reading_commands_leave_an_empty_file_as_it_was(
     plot = ["explain", "--state", "0,0", "--human-action", "L", "--prior", "0.25,0.25,0.25,0.25"]
     assert main([*plot, "--plot", str(tmp_path)]) == 2
     assert "is a folder: give the figure's file" in capsys.readouterr().err
+
+
+def test_reading_a_database_leaves_its_journal_mode_as_it_was(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Every connection switched the file to WAL: an export of a database in another journal
+    mode rewrote it (and made -wal/-shm files beside it)."""
+    import sqlite3
+    from contextlib import closing
+
+    from shared_autonomy.cli import main
+
+    db = tmp_path / "study.sqlite"
+    argv = ["study", "--participants", "1", "--episodes", "1", "--experiments", "1"]
+    assert main([*argv, "--db", str(db), "--quiet", "--no-analysis"]) == 0
+    with closing(sqlite3.connect(db)) as con:  # as a copy or another tool may leave it
+        assert con.execute("PRAGMA journal_mode=DELETE").fetchone() == ("delete",)
+    before = db.read_bytes()
+    assert main(["export", str(db), "--out", str(tmp_path / "export")]) == 0
+    assert main(["analyze", str(db), "--lh-steps", "0", "--out", str(tmp_path / "report")]) == 0
+    capsys.readouterr()
+    assert db.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.glob("study.sqlite*")) == ["study.sqlite"]
+
+
+@pytest.mark.parametrize(
+    ("db", "message"),
+    [
+        ("postgres:/study", "looks like a URL with one slash after its scheme"),
+        ("sqlite://", "is an in-memory database, which keeps nothing"),
+        ("sqlite:///:memory:", "is an in-memory database, which keeps nothing"),
+    ],
+)
+def test_a_database_that_would_keep_nothing_or_land_elsewhere_is_refused(
+    db: str, message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:  # fmt: skip
+    """`postgres:/x` ran a SQLite study into ./postgres:/x; `sqlite://` ran the whole study in
+    memory and printed how to resume it."""
+    from shared_autonomy.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    argv = ["study", "--participants", "1", "--episodes", "1", "--experiments", "1"]
+    assert main([*argv, "--db", db, "--quiet", "--no-analysis"]) == 2
+    assert message in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_database_password_is_not_printed() -> None:
+    from shared_autonomy.store.url import shown_url
+
+    assert (
+        shown_url("postgresql://study:secret@127.0.0.1/db") == "postgresql://study:***@127.0.0.1/db"
+    )
+    assert shown_url("runs/study.sqlite") == "runs/study.sqlite"

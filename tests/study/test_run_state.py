@@ -206,9 +206,12 @@ def test_resuming_a_tampered_checkpoint_refuses_it_and_runs_nothing(
     target = tmp_path / "written-by-the-payload.txt"
     payload = pickle.dumps(_WritesOnUnpickle(target))
     with closing(sqlite3.connect(db)) as con:
-        # The run stopped after its first episode, and someone replaced its resume state.
+        # The run stopped in its second episode (half-written: kept until the run can go
+        # on, it was deleted before the refusal), and someone replaced its resume state.
         con.execute("DELETE FROM questionnaire")
-        con.execute("DELETE FROM episode WHERE lh_step = 1")
+        con.execute("UPDATE episode SET status = 'running' WHERE lh_step = 1")
+        con.execute("DELETE FROM checkpoint WHERE episode_id IN "
+                    "(SELECT id FROM episode WHERE lh_step = 1)")  # fmt: skip
         con.execute("UPDATE run SET status = 'running'")
         con.execute("UPDATE checkpoint SET state = ?", (payload,))
         con.commit()

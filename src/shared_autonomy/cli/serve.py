@@ -76,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
     from shared_autonomy.channels import get_experiment
     from shared_autonomy.console import build_console
     from shared_autonomy.console.security import LOOPBACK
+    from shared_autonomy.store.url import shown_url
     from shared_autonomy.study.config import StudyConfig, load_study_config
 
     if not 0 <= args.port <= 65535:
@@ -115,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
     done = {e: n for e, n in console.done.items() if n}
     if done:
         print("resuming: " + ", ".join(f"{e} {n}/{config.episodes} done" for e, n in done.items()))
-    print(f"database: {args.db}")
+    print(f"database: {shown_url(args.db)}")
     if args.no_report:
         print("report: none (--no-report; `shared-autonomy analyze` writes one)")
     else:

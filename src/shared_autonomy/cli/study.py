@@ -96,7 +96,10 @@ def run(args: argparse.Namespace) -> int:
         f"{len(config.experiments)} experiments × {config.episodes} episodes, layout "
         f"{config.layout!r}, seed {config.seed}"
     )
-    print(f"database: {db}  (rerun with --db {db} to resume)")
+    from shared_autonomy.store.url import shown_url
+
+    shown = shown_url(db)  # a URL's password is not printed
+    print(f"database: {shown}  (rerun with --db {shown} to resume)")
     bars = None if args.quiet else _progress
     try:
         outcome = run_study(
@@ -110,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         )
     except KeyboardInterrupt:
         print(
-            f"interrupted: {_stored_episodes(db)} episodes are stored in {db}; rerun the same "
+            f"interrupted: {_stored_episodes(db)} episodes are stored in {shown}; rerun the same "
             "command to resume"
         )
         return 130

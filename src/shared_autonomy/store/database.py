@@ -47,7 +47,7 @@ from shared_autonomy.store.rows import FINISH_EPISODE, insert_steps, update_row
 from shared_autonomy.store.upgrade import ADDED_EPISODE_COLUMNS as ADDED_EPISODE_COLUMNS
 from shared_autonomy.store.upgrade import upgrade
 from shared_autonomy.store.url import database_url as database_url
-from shared_autonomy.store.url import sqlite_pragmas
+from shared_autonomy.store.url import sqlite_pragmas, sqlite_read_pragmas
 from shared_autonomy.transitions import Transition
 
 
@@ -121,7 +121,7 @@ class StudyStore:
             json_deserializer=json_values.loads,
         )  # fmt: skip
         if self.url.drivername.startswith("sqlite"):
-            event.listen(self.engine, "connect", sqlite_pragmas)
+            event.listen(self.engine, "connect", sqlite_pragmas if create else sqlite_read_pragmas)
         shown = self.url.render_as_string(hide_password=True)
         try:
             if create:

@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import os
+import re
 import sqlite3
 from contextlib import closing
 from pathlib import Path
@@ -63,12 +64,32 @@ def absolute_url(target: str | Path) -> str:
     return text if "://" in text else str(Path(text).expanduser().resolve())
 
 
+def shown_url(target: str | Path) -> str:
+    """``target`` as it may be printed: a URL's password masked, a path as it is.
+
+    >>> shown_url("postgresql://study:secret@db/study")
+    'postgresql://study:***@db/study'
+    """
+    text = str(target)
+    if "://" not in text:
+        return text
+    try:
+        return make_url(text).render_as_string(hide_password=True)
+    except ArgumentError:
+        return text
+
+
 def database_url(target: str | Path, create: bool = True) -> URL:
     """A SQLAlchemy URL from a path (SQLite) or a URL; ``postgresql://`` uses psycopg 3.
 
     With ``create=False`` a SQLite path must name an existing file (reading never makes one).
     """
     text = str(target)
+    if "://" not in text and re.match(r"[A-Za-z][A-Za-z0-9+.-]+:/", text):
+        raise ConfigError(
+            f"study database {text!r} looks like a URL with one slash after its scheme: write "
+            "postgresql://user@host/db (or give a file path without a scheme)"
+        )
     if "://" not in text:
         path = Path(text).expanduser()
         if not create and not path.is_file():
@@ -98,6 +119,11 @@ def database_url(target: str | Path, create: bool = True) -> URL:
             f"study database {text!r} is neither a file path nor a database URL "
             "(sqlite:///study.sqlite, postgresql://user@host/db)"
         ) from None
+    if url.drivername.startswith("sqlite") and url.database in (None, "", ":memory:"):
+        raise ConfigError(
+            f"study database {text!r} is an in-memory database, which keeps nothing once the "
+            "command ends: give a file path (study.sqlite) or sqlite:///study.sqlite"
+        )
     if url.drivername in {"postgresql", "postgres"}:
         url = url.set(drivername="postgresql+psycopg")
     if not url.drivername.startswith(("sqlite", "postgresql")):
@@ -109,10 +135,19 @@ def database_url(target: str | Path, create: bool = True) -> URL:
 
 
 def sqlite_pragmas(dbapi_connection: Any, _record: Any) -> None:
+    """A writer's connection: WAL (readers beside one writer), and its durability."""
     cursor = dbapi_connection.cursor()
     cursor.execute("PRAGMA journal_mode=WAL")
     # NORMAL in WAL mode: a commit survives the process being killed (not a power cut).
     cursor.execute("PRAGMA synchronous=NORMAL")
+    cursor.close()
+    sqlite_read_pragmas(dbapi_connection, _record)
+
+
+def sqlite_read_pragmas(dbapi_connection: Any, _record: Any) -> None:
+    """A reader's connection: the file's journal mode is left as it is (switching it to WAL
+    rewrote a database that was only exported or analysed)."""
+    cursor = dbapi_connection.cursor()
     cursor.execute("PRAGMA foreign_keys=ON")
     cursor.execute("PRAGMA busy_timeout=60000")
     cursor.close()

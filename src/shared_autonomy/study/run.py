@@ -136,7 +136,6 @@ def execute_run(
     try:
         if store.run_status(spec.run_id) == "done":
             return RunSummary(spec.run_id, spec.participant.name, spec.experiment, 0, 0, None)
-        replayed = store.discard_incomplete(spec.run_id)
         keys = (config.seed, spec.participant_index, spec.experiment_index)
         resumed, start = _start_state(store, spec)
         first = 0 if resumed is None else resumed + 1
@@ -146,6 +145,8 @@ def execute_run(
         if operator is None:
             operator = spec.participant.operator()
         session = _session(config, experiment, start, operator, backend)
+        # Only once the run can go on: a resume refused above keeps its half-written episode.
+        replayed = store.discard_incomplete(spec.run_id)
         learns = config.lhft and experiment.lhft
         # A simulated run without step records (``--steps none``, a power replicate) is
         # written whole at its end, with only its last checkpoint: per-episode checkpoints
