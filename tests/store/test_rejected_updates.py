@@ -81,3 +81,58 @@ def test_an_older_database_is_rebuilt_to_hold_them_with_its_rows_intact(tmp_path
     with pytest.warns(UpdateRejectedWarning):
         run_study(DIVERGING, other)
     assert len(_rows(other, "update")) == 3
+
+
+def test_an_upgrade_killed_half_way_leaves_the_table_as_it_was(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Python's sqlite3 committed each ALTER TABLE on its own: a process stopped after the
+    rename left every update row in a table aside, and the rerun made an empty one."""
+    from shared_autonomy.store import schema, upgrade
+
+    db = tmp_path / "study.sqlite"
+    run_study(SMALL, db)
+    _as_written_before(db)
+    before = _rows(db, "update")
+
+    def stopped(*args: object, **kwargs: object) -> None:
+        raise KeyboardInterrupt  # as Ctrl-C (or a kill) right after the rename
+
+    monkeypatch.setattr(schema.Base.metadata, "create_all", stopped)
+    with pytest.raises(KeyboardInterrupt):
+        upgrade.allow_rejected_updates(StudyStore(db, create=False).engine)
+    monkeypatch.undo()
+    with closing(sqlite3.connect(db)) as con:
+        tables = {name for (name,) in con.execute("SELECT name FROM sqlite_master")}
+    assert "update_before_nullable_losses" not in tables
+    assert _rows(db, "update") == before and _not_null(db) >= set(NULLABLE_UPDATE_COLUMNS)
+    StudyStore(db).close()  # the next open finishes the upgrade
+    assert _rows(db, "update") == before and not _not_null(db) & set(NULLABLE_UPDATE_COLUMNS)
+
+
+def test_added_metric_columns_are_filled_in_the_transaction_that_adds_them(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The columns were committed before the statement that fills them: stopped between the
+    two, the next open found nothing missing and never computed them."""
+    from shared_autonomy.store import upgrade
+
+    db = tmp_path / "study.sqlite"
+    run_study(SMALL, db)
+    with closing(sqlite3.connect(db)) as con:  # as a database written before `n_shown`
+        columns = [row[1] for row in con.execute("PRAGMA table_info(episode)")]
+        for name in upgrade.ADDED_EPISODE_COLUMNS:
+            if name in columns:
+                con.execute(f"ALTER TABLE episode DROP COLUMN {name}")
+        con.commit()
+
+    def stopped(*args: object, **kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(upgrade, "update", stopped)
+    with pytest.raises(KeyboardInterrupt):
+        upgrade.add_rates_per_shown(StudyStore(db, create=False).engine)
+    monkeypatch.undo()
+    with closing(sqlite3.connect(db)) as con:
+        columns = [row[1] for row in con.execute("PRAGMA table_info(episode)")]
+    assert not set(upgrade.ADDED_EPISODE_COLUMNS) & set(columns)  # nothing half-done

@@ -14,7 +14,8 @@ read under today's names (:func:`readable_columns`).
 
 from __future__ import annotations
 
-from collections.abc import Collection
+from collections.abc import Collection, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 from sqlalchemy import (
@@ -71,6 +72,23 @@ NULLABLE_UPDATE_COLUMNS = ("policy_loss", "value_loss", "approx_kl")
 are NaN, which SQLite stores as NULL, so its episode could never be stored."""
 
 
+@contextmanager
+def atomic(engine: Engine) -> Iterator[Connection]:
+    """One transaction around the statements of an upgrade step, DDL included: Python's
+    sqlite3 runs an ``ALTER TABLE`` outside any transaction unless one was begun explicitly,
+    so a process killed mid-step left a table renamed aside, or columns added and never
+    filled, for good. Rolled back on any error; committed at the end."""
+    with engine.connect() as connection:
+        if engine.dialect.name == "sqlite":
+            connection.exec_driver_sql("BEGIN IMMEDIATE")
+        try:
+            yield connection
+        except BaseException:
+            connection.rollback()
+            raise
+        connection.commit()
+
+
 def allow_rejected_updates(engine: Engine) -> None:
     """Let an older ``update`` table hold a rejected update's missing losses (NULL).
 
@@ -87,7 +105,7 @@ def allow_rejected_updates(engine: Engine) -> None:
     if not strict:
         return
     quote = engine.dialect.identifier_preparer.quote
-    with engine.begin() as connection:
+    with atomic(engine) as connection:
         if engine.dialect.name != "sqlite":
             for name in strict:
                 connection.execute(
@@ -117,7 +135,7 @@ def add_empty_columns(engine: Engine, model: Any, names: Collection[str]) -> Non
         return
     missing = _missing(engine, model, names)
     if missing:
-        with engine.begin() as connection:
+        with atomic(engine) as connection:
             _add_columns(connection, engine, model, missing)
 
 
@@ -171,7 +189,7 @@ def rename_columns(engine: Engine) -> None:
     """Rename, in place, the columns an earlier version wrote under an old name."""
     quote = engine.dialect.identifier_preparer.quote
     tables = set(inspect(engine).get_table_names())
-    with engine.begin() as connection:
+    with atomic(engine) as connection:
         for table, renamed in RENAMED_COLUMNS.items():
             if table not in tables:
                 continue
@@ -199,7 +217,7 @@ def add_rates_per_shown(engine: Engine) -> None:
         .scalar_subquery()
     )
     denominator = case((shown > 0, shown), else_=1)
-    with engine.begin() as connection:
+    with atomic(engine) as connection:
         _add_columns(connection, engine, episode, missing)
         connection.execute(
             update(episode)
