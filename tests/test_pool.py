@@ -107,3 +107,45 @@ def test_terminate_after_a_shutdown_does_nothing() -> None:
     assert pool.submit(os.getpid).result() != os.getpid()
     pool.shutdown()
     pool.terminate()  # e.g. a run here failed after the worker processes had finished
+
+
+KILLED_PARENT = """
+import os, sys, time
+from shared_autonomy.pool import WorkerPool
+
+if __name__ == "__main__":
+    pool = WorkerPool(1)
+    pool.submit(os.getpid).result()
+    pid = pool.submit(os.getpid).result()
+    print(pid, flush=True)
+    pool.submit(time.sleep, 600)  # a long task under way when the parent is killed
+    time.sleep(600)
+"""
+
+
+def test_a_worker_ends_when_its_parent_is_killed(method: str, tmp_path: Path) -> None:
+    """A killed `study --workers 2` left its worker running (writing its run, then waiting
+    for tasks for good), beside the rerun that played the same run."""
+    import signal
+    import subprocess
+
+    script = tmp_path / "parent.py"
+    script.write_text(KILLED_PARENT)
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert parent.stdout is not None
+        worker = int(parent.stdout.readline())
+        os.kill(parent.pid, signal.SIGKILL)
+        parent.wait(10)
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            try:
+                os.kill(worker, 0)
+            except ProcessLookupError:
+                break
+            time.sleep(0.1)
+        else:
+            os.kill(worker, signal.SIGKILL)
+            pytest.fail(f"worker {worker} outlived its killed parent by 20 s")
+    finally:
+        parent.kill()

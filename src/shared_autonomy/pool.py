@@ -77,10 +77,24 @@ def start_method() -> str:
     return "fork" if sys.platform == "linux" and threading.active_count() == 1 else "spawn"
 
 
-def _start(stopped: Any) -> None:
+PARENT_CHECK_S = 1.0
+"""How often a worker checks that the process that made its pool still runs."""
+
+
+def _start(stopped: Any, parent: int) -> None:
     global _stopped
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _stopped = stopped
+    threading.Thread(target=_end_with, args=(parent,), name="parent-watch", daemon=True).start()
+
+
+def _end_with(parent: int) -> None:
+    """End this worker once its parent is gone (killed, say): left running, it went on
+    writing its run, then waited for tasks for good, and a rerun played the same run beside
+    it. What it had not committed is rolled back, as for any interrupted run."""
+    while os.getppid() == parent:
+        threading.Event().wait(PARENT_CHECK_S)
+    os._exit(1)
 
 
 def _call(task: Callable[..., T], *args: Any) -> T:
@@ -107,7 +121,7 @@ class WorkerPool:
             max_workers=processes,
             mp_context=context,
             initializer=_start,
-            initargs=(self._stopped,),
+            initargs=(self._stopped, os.getpid()),
         )
         if self.start_method == "fork":
             for stream in (sys.stdout, sys.stderr):  # not written again by each copy
