@@ -759,6 +759,28 @@ def test_export_writes_parquet_beside_csv_where_pyarrow_is_installed(
         assert len(from_parquet) == len(from_csv)
 
 
+def test_an_interrupted_export_leaves_the_earlier_export_as_it_was(
+    serial_db: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Files were written in place: stopped in steps.csv, the folder held a new episodes.csv,
+    a cut steps.csv and the old rest, and analyze read it as one study."""
+    export_study(serial_db, tmp_path)
+    for path in tmp_path.iterdir():  # an earlier export, of other figures
+        path.write_bytes(f"earlier {path.name}".encode())
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    write = pd.DataFrame.to_csv
+
+    def stopped(frame: pd.DataFrame, path: Any, *args: Any, **kwargs: Any) -> Any:
+        if Path(path).name == "steps.csv":
+            raise KeyboardInterrupt
+        return write(frame, path, *args, **kwargs)
+
+    monkeypatch.setattr(pd.DataFrame, "to_csv", stopped)
+    with pytest.raises(KeyboardInterrupt):
+        export_study(serial_db, tmp_path)
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before  # no staging left
+
+
 def test_reading_a_missing_or_empty_database_is_refused_and_creates_nothing(tmp_path: Path) -> None:
     missing = tmp_path / "none" / "study.sqlite"
     with pytest.raises(ConfigError, match="does not exist"):

@@ -12,6 +12,9 @@ the ``shown`` column (now ``n_shown``), in today's metric definitions
 from __future__ import annotations
 
 import importlib.util
+import os
+import shutil
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -209,15 +212,32 @@ _FILES = {
 
 
 def export_study(url: str | Path, out_dir: str | Path) -> list[Path]:
-    """Write one CSV per table (and Parquet where pyarrow is installed) and ``study.json``."""
+    """Write one CSV per table (and Parquet where pyarrow is installed) and ``study.json``.
+
+    The files are written into a staging folder inside ``out_dir`` and moved into place only
+    once all are complete: an interrupted export leaves an earlier export's files as they
+    were, never some new and some old or cut short (which ``analyze`` would read as one).
+    """
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {str(out)!r} is a file, not a folder: give a folder to write")
     frames = read_study_frames(url)
     try:
         out.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=".export-partial-", dir=out))
     except OSError as error:
         raise ConfigError(f"--out {str(out)!r}: cannot create the folder ({error})") from None
+    try:
+        names = _write_export(frames, staging)
+        for name in names:
+            os.replace(staging / name, out / name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return [out / name for name in names]
+
+
+def _write_export(frames: dict[str, Any], folder: Path) -> list[str]:
+    """The export's files, written into ``folder``; their names."""
     parquet = importlib.util.find_spec("pyarrow") is not None
     written = []
     for key, stem in _FILES.items():
@@ -225,16 +245,14 @@ def export_study(url: str | Path, out_dir: str | Path) -> list[Path]:
         for column in frame.columns:
             if frame[column].map(lambda v: isinstance(v, dict | list)).any():
                 frame = frame.assign(**{column: frame[column].map(json_values.dumps)})
-        path = out / f"{stem}.csv"
-        frame.to_csv(path, index=False)
-        written.append(path)
+        frame.to_csv(folder / f"{stem}.csv", index=False)
+        written.append(f"{stem}.csv")
         if parquet:
-            frame.to_parquet(out / f"{stem}.parquet", index=False)
-            written.append(out / f"{stem}.parquet")
-    study_json = out / "study.json"
+            frame.to_parquet(folder / f"{stem}.parquet", index=False)
+            written.append(f"{stem}.parquet")
     text = json_values.dumps(frames["study"], indent=2, default=str)  # no bare Infinity
-    study_json.write_text(text, encoding="utf-8")
-    written.append(study_json)
+    (folder / "study.json").write_text(text, encoding="utf-8")
+    written.append("study.json")
     return written
 
 
