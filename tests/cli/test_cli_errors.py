@@ -301,6 +301,7 @@ def test_reading_a_database_leaves_its_journal_mode_as_it_was(
         ("postgres:/study", "looks like a URL with one slash after its scheme"),
         ("sqlite://", "is an in-memory database, which keeps nothing"),
         ("sqlite:///:memory:", "is an in-memory database, which keeps nothing"),
+        (".", "is a folder: give the database file in it, e.g. 'study.sqlite'"),
     ],
 )
 def test_a_database_that_would_keep_nothing_or_land_elsewhere_is_refused(
@@ -325,3 +326,41 @@ def test_a_database_password_is_not_printed() -> None:
         shown_url("postgresql://study:secret@127.0.0.1/db") == "postgresql://study:***@127.0.0.1/db"
     )
     assert shown_url("runs/study.sqlite") == "runs/study.sqlite"
+
+
+@pytest.mark.parametrize("kind", ["sqlite", "os"])
+def test_a_full_disk_is_a_message_not_a_traceback(
+    kind: str, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """SQLite's "database or disk is full" reached the user as a traceback (exit 1)."""
+    import errno
+    import sqlite3
+
+    from sqlalchemy.exc import OperationalError
+
+    from shared_autonomy import cli
+    from shared_autonomy.cli import export
+
+    def full(args: object) -> int:
+        if kind == "sqlite":
+            raise OperationalError(
+                "INSERT", {}, sqlite3.OperationalError("database or disk is full")
+            )
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(export, "run", full)
+    assert cli.main(["export", "study.sqlite", "--out", "x"]) == 1
+    err = capsys.readouterr().err
+    assert "the disk is full" in err and "rerun the same command" in err
+
+
+def test_other_errors_are_not_taken_for_a_full_disk(monkeypatch: pytest.MonkeyPatch) -> None:
+    from shared_autonomy import cli
+    from shared_autonomy.cli import export
+
+    def broken(args: object) -> int:
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(export, "run", broken)
+    with pytest.raises(RuntimeError, match="a bug"):
+        cli.main(["export", "study.sqlite", "--out", "x"])

@@ -10,6 +10,7 @@ checkpoint), exit with code 2 and a message that names the argument or the fix.
 from __future__ import annotations
 
 import argparse
+import errno
 import sys
 from collections.abc import Sequence
 from concurrent.futures.process import BrokenProcessPool
@@ -84,7 +85,26 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 1
+    except Exception as error:
+        if not _disk_full(error):
+            raise
+        print(
+            f"shared-autonomy {args.command}: error: the disk is full ({error.__class__.__name__}"
+            "): free some space and rerun the same command; what was committed is kept (study "
+            "and power continue from it)",
+            file=sys.stderr,
+        )
+        return 1
     return code
+
+
+def _disk_full(error: BaseException) -> bool:
+    """A write that failed for want of space: the OS's ``ENOSPC``, or SQLite's "database or
+    disk is full" (an ``OperationalError``, told by its message: sqlalchemy is not imported
+    here)."""
+    if isinstance(error, OSError) and error.errno == errno.ENOSPC:
+        return True
+    return type(error).__name__ == "OperationalError" and "disk is full" in str(error)
 
 
 if __name__ == "__main__":

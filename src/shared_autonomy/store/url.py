@@ -92,6 +92,11 @@ def database_url(target: str | Path, create: bool = True) -> URL:
         )
     if "://" not in text:
         path = Path(text).expanduser()
+        if path.is_dir():
+            raise ConfigError(
+                f"study database {text!r} is a folder: give the database file in it, e.g. "
+                f"{str(path / 'study.sqlite')!r}"
+            )
         if not create and not path.is_file():
             raise ConfigError(
                 f"study database {text!r} does not exist: give the path of a database that "
