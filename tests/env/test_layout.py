@@ -152,3 +152,26 @@ def test_bad_file_and_unknown_name(tmp_path: Path) -> None:
 def test_layout_objects_validate_on_construction() -> None:
     with pytest.raises(LayoutError, match=re.escape("'task.storage' = [9, 9]")):
         Layout(name="x", rings=2, sectors=(0, 3), start=(0, 0), objects=((1, 1),), storage=(9, 9))
+
+
+def test_a_yaml_layout_is_the_same_layout_as_its_toml(tmp_path: Path) -> None:
+    """SPEC: layouts are data (TOML/YAML); only TOML loaded, a YAML file was "not valid TOML"."""
+    yaml = pytest.importorskip("yaml")
+    import tomllib
+
+    from shared_autonomy.env.layout import _shipped
+
+    data = tomllib.loads(_shipped()["paper"].read_text(encoding="utf-8"))
+    path = tmp_path / "paper.yaml"
+    path.write_text(yaml.safe_dump(data), encoding="utf-8")
+    assert load_layout(path) == load_layout("paper")
+    path.write_text("grid: [1, 2\n", encoding="utf-8")
+    with pytest.raises(LayoutError, match=r"paper\.yaml' is not valid YAML"):
+        load_layout(path)
+    path.write_text("- 1\n- 2\n", encoding="utf-8")
+    with pytest.raises(LayoutError, match="holds list, not a mapping"):
+        load_layout(path)
+    bad = dict(data, task={**data["task"], "capacity": 0})
+    path.write_text(yaml.safe_dump(bad), encoding="utf-8")
+    with pytest.raises(LayoutError, match=r"'task\.capacity' = 0 must be in 1\.\.12"):
+        load_layout(path)

@@ -51,7 +51,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from shared_autonomy.errors import LayoutError
+from shared_autonomy.errors import DependencyNotInstalled, LayoutError
 
 Cell = tuple[int, int]
 
@@ -425,14 +425,42 @@ def load_layout(name_or_path: str | Path | Layout) -> Layout:
         if not path.is_file():
             raise LayoutError(
                 f"layout {text!r} is neither a shipped layout ({', '.join(sorted(shipped))}) "
-                "nor an existing .toml file"
+                "nor an existing .toml (or .yaml) file"
             )
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as error:
-        raise LayoutError(f"layout file {str(path)!r} is not valid TOML: {error}") from None
+        source = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as error:
         raise LayoutError(
             f"layout file {str(path)!r} is not UTF-8 text (byte {error.start}): save it as UTF-8"
         ) from None
+    if path.suffix.lower() in YAML_SUFFIXES:
+        return layout_from_dict(_yaml(source, path), source=str(path))
+    try:
+        data = tomllib.loads(source)
+    except tomllib.TOMLDecodeError as error:
+        raise LayoutError(f"layout file {str(path)!r} is not valid TOML: {error}") from None
     return layout_from_dict(data, source=str(path))
+
+
+YAML_SUFFIXES = (".yaml", ".yml")
+"""A layout file with one of these suffixes is read as YAML (the same fields as the TOML)."""
+
+
+def _yaml(source: str, path: Path) -> Mapping[str, Any]:
+    """A YAML layout's contents (PyYAML's safe loader: plain data only)."""
+    try:
+        import yaml  # type: ignore[import-untyped]
+    except ModuleNotFoundError:
+        raise DependencyNotInstalled(
+            "PyYAML", "yaml", f"needed to read the YAML layout {str(path)!r}"
+        ) from None
+    try:
+        data = yaml.safe_load(source)
+    except yaml.YAMLError as error:
+        raise LayoutError(f"layout file {str(path)!r} is not valid YAML: {error}") from None
+    if not isinstance(data, Mapping):
+        raise LayoutError(
+            f"layout file {str(path)!r} holds {type(data).__name__}, not a mapping of the "
+            "layout's fields (name, grid, task, ...)"
+        )
+    return data
