@@ -136,3 +136,24 @@ def test_added_metric_columns_are_filled_in_the_transaction_that_adds_them(
     with closing(sqlite3.connect(db)) as con:
         columns = [row[1] for row in con.execute("PRAGMA table_info(episode)")]
     assert not set(upgrade.ADDED_EPISODE_COLUMNS) & set(columns)  # nothing half-done
+
+
+def test_a_refused_study_leaves_an_older_database_as_it_was(tmp_path: Path) -> None:
+    """Opening the database to write upgraded it first: a command refused for another seed had
+    already rebuilt the older tables, which the earlier version could then not read."""
+    from shared_autonomy.errors import ConfigError
+
+    db = tmp_path / "study.sqlite"
+    run_study(SMALL, db)
+    _as_written_before(db)
+    with closing(sqlite3.connect(db)) as con:
+        schema_before = con.execute("SELECT sql FROM sqlite_master ORDER BY name").fetchall()
+    with pytest.raises(ConfigError, match=r"with seed = 0, not 7"):
+        run_study(SMALL.with_overrides(seed=7), db)
+    with closing(sqlite3.connect(db)) as con:
+        assert (
+            con.execute("SELECT sql FROM sqlite_master ORDER BY name").fetchall() == schema_before
+        )
+    assert _not_null(db) >= set(NULLABLE_UPDATE_COLUMNS)
+    run_study(SMALL, db)  # the same settings open it, upgrade it and find it done
+    assert not _not_null(db) & set(NULLABLE_UPDATE_COLUMNS)

@@ -169,24 +169,16 @@ class StudyStore:
                 s.add(study)
                 s.flush()
                 return study.id
-            wanted = asdict(record)
-            stored = {k: getattr(existing, k) for k in wanted}
-            settings = stored["settings"]
-            if isinstance(settings, dict) and "steps" not in settings:  # before --steps was kept
-                wanted["settings"] = {k: v for k, v in wanted["settings"].items() if k != "steps"}
-            for key, value in wanted.items():
-                if _canonical(stored[key]) != _canonical(value):
-                    shown = (
-                        _first_difference(stored[key], value)
-                        if key == "settings"
-                        else f"{stored[key]!r}, not {value!r}"
-                    )
-                    raise ConfigError(
-                        f"the database already holds study {existing.name!r} with {key} = "
-                        f"{shown}: rerun with the same settings to resume it, or give another "
-                        "--db"
-                    )
+            _check_same(existing, record)
             return existing.id
+
+    def check_study(self, record: StudyRecord) -> None:
+        """:meth:`open_study`'s refusal of another study, without writing anything (a
+        database opened to read: an older one is refused before it is upgraded)."""
+        with self.session() as s:
+            existing = s.scalars(select(schema.Study)).first()
+            if existing is not None:
+                _check_same(existing, record)
 
     def participant(
         self, study_id: int, name: str, kind: str, seed: int, params: dict[str, Any]
@@ -487,6 +479,27 @@ def _first_difference(stored: Any, wanted: Any, path: str = "") -> str:
             if _canonical(a) != _canonical(b):
                 return _first_difference(a, b, f"{path}.{key}" if path else str(key))
     return f"{{{path}: {stored!r}}}, not {{{path}: {wanted!r}}}"
+
+
+def _check_same(existing: Any, record: StudyRecord) -> None:
+    """Refuse ``record`` unless it is the stored study ``existing`` (naming the first field
+    that differs)."""
+    wanted = asdict(record)
+    stored = {k: getattr(existing, k) for k in wanted}
+    settings = stored["settings"]
+    if isinstance(settings, dict) and "steps" not in settings:  # before --steps was kept
+        wanted["settings"] = {k: v for k, v in wanted["settings"].items() if k != "steps"}
+    for key, value in wanted.items():
+        if _canonical(stored[key]) != _canonical(value):
+            shown = (
+                _first_difference(stored[key], value)
+                if key == "settings"
+                else f"{stored[key]!r}, not {value!r}"
+            )
+            raise ConfigError(
+                f"the database already holds study {existing.name!r} with {key} = "
+                f"{shown}: rerun with the same settings to resume it, or give another --db"
+            )
 
 
 def name_taken(name: str, kind: str, held: str) -> str:

@@ -22,6 +22,8 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from sqlalchemy.exc import SQLAlchemyError
+
 from shared_autonomy.env.encoding import get_encoder
 from shared_autonomy.env.layout import load_layout
 from shared_autonomy.env.world import WorldTables
@@ -69,7 +71,6 @@ def _open_study(
             f"{policy.layout_name!r}, encoder {policy.encoder_name!r}); layout {layout.name!r} "
             f"gives {width}: pass a policy trained on this layout, or 'base'"
         )
-    store = StudyStore(db)
     record = StudyRecord(
         name=config.name,
         seed=config.seed,
@@ -81,12 +82,33 @@ def _open_study(
         episodes=config.episodes,
         settings={**config.settings(), "steps": "all" if record_steps else "none"},
     )
+    _refuse_another_study(db, record)
+    store = StudyStore(db)
     try:
         study_id = store.open_study(record)
     except BaseException:
         store.close()
         raise
     return store, study_id, len(layout.objects)
+
+
+def _refuse_another_study(db: str | Path, record: StudyRecord) -> None:
+    """Refuse a study of other settings before the database is opened to write: opening it so
+    brings an older database's tables to today's, and a refused command changed nothing else.
+    A database this cannot read (new, empty, of another program, or too old to hold today's
+    study columns) is left to the writer's own checks and messages."""
+    if "://" not in str(db) and not Path(db).is_file():
+        return
+    try:
+        reader = StudyStore(db, create=False)
+    except ConfigError:
+        return
+    try:
+        reader.check_study(record)
+    except SQLAlchemyError:
+        return
+    finally:
+        reader.close()
 
 
 def prepare_study(
