@@ -53,7 +53,7 @@ from typing import Any
 from shared_autonomy.arbitration.registry import settings_of
 from shared_autonomy.buffer import BufferConfig
 from shared_autonomy.channels import get_experiment
-from shared_autonomy.env.layout import load_layout
+from shared_autonomy.env.layout import available_layouts, load_layout
 from shared_autonomy.errors import ConfigError, SharedAutonomyError
 from shared_autonomy.inference import InferenceConfig
 from shared_autonomy.operators.population import PopulationConfig
@@ -153,10 +153,11 @@ class StudyConfig:
     def with_absolute_files(self) -> StudyConfig:
         """A copy whose policy and layout, where they name files, are absolute paths: what a
         worker (a Ray task on another node, in another folder) is handed."""
+        shipped = {"base", *available_layouts()}  # names, not files
         files = {
             name: str(Path(value).resolve())
             for name, value in (("policy", self.policy), ("layout", self.layout))
-            if value != "base" and Path(value).is_file()
+            if value not in shipped and Path(value).is_file()
         }
         return self.with_overrides(**files)
 
