@@ -34,7 +34,7 @@ from shared_autonomy.policy.shipped import ships_base_policy as ships_base_polic
 from shared_autonomy.policy.shipped import trained_base_policy as trained_base_policy
 from shared_autonomy.policy.shipped import with_base_policy as with_base_policy
 from shared_autonomy.store.database import StudyRecord, StudyStore, name_taken
-from shared_autonomy.store.url import absolute_url
+from shared_autonomy.store.url import absolute_url, database_url
 from shared_autonomy.study import executors
 from shared_autonomy.study.config import StudyConfig
 from shared_autonomy.study.executors import Progress
@@ -99,6 +99,7 @@ def _refuse_another_study(db: str | Path, record: StudyRecord) -> None:
     study columns) is left to the writer's own checks and messages."""
     if "://" not in str(db) and not Path(db).is_file():
         return
+    database_url(db)  # refuses a read-only or another program's file first, changing nothing
     try:
         reader = StudyStore(db, create=False)
     except ConfigError:
