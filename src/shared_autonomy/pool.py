@@ -34,6 +34,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import CancelledError, Future, ProcessPoolExecutor
 from multiprocessing import get_all_start_methods, get_context
@@ -93,7 +94,7 @@ def _end_with(parent: int) -> None:
     writing its run, then waited for tasks for good, and a rerun played the same run beside
     it. What it had not committed is rolled back, as for any interrupted run."""
     while os.getppid() == parent:
-        threading.Event().wait(PARENT_CHECK_S)
+        time.sleep(PARENT_CHECK_S)
     os._exit(1)
 
 

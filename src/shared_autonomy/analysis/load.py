@@ -145,10 +145,7 @@ def _kinds_in_column(episodes: pd.DataFrame, source: str) -> dict[str, str]:
             "'participant_kind' column: add one (human or simulated), or pass the study "
             "database or the directory `shared-autonomy export` wrote"
         )
-    pairs = episodes[["participant", "participant_kind"]].drop_duplicates()
-    return {
-        str(p): str(k) for p, k in zip(pairs["participant"], pairs["participant_kind"], strict=True)
-    }
+    return _kind_of_each(episodes["participant"], episodes["participant_kind"])
 
 
 def _kinds_of(participants: Any, source: str) -> dict[str, str]:
@@ -161,7 +158,12 @@ def _kinds_of(participants: Any, source: str) -> dict[str, str]:
             "participants (participants.csv with columns name and kind): export the study "
             "again with `shared-autonomy export`, or analyse the database itself"
         )
-    return {str(n): str(k) for n, k in zip(participants["name"], participants["kind"], strict=True)}
+    return _kind_of_each(participants["name"], participants["kind"])
+
+
+def _kind_of_each(names: pd.Series, kinds: pd.Series) -> dict[str, str]:
+    """Participant name → kind, from two aligned columns (a name may repeat)."""
+    return {str(n): str(k) for n, k in zip(names, kinds, strict=True)}
 
 
 def _of_kind(
