@@ -9,11 +9,17 @@ of training or fitting would lose its result).
 Traceback (most recent call last):
 ...
 shared_autonomy.errors.ConfigError: --out '...' is a folder: give a file name, e.g. pi0.pt
+>>> with replacing(folder / "table.csv") as partial:
+...     _ = partial.write_text("a,b\\n1,2\\n")
+>>> sorted(p.name for p in folder.iterdir())
+['new', 'table.csv']
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from shared_autonomy.errors import ConfigError
@@ -38,3 +44,19 @@ def check_out(path: str | Path, example: str = "population.toml") -> Path:
     if out.exists() and not os.access(out, os.W_OK):
         raise ConfigError(f"--out {str(out)!r} is not writable: give another path")
     return out
+
+
+@contextmanager
+def replacing(path: str | Path) -> Iterator[Path]:
+    """A file to write in place of ``path``: it becomes ``path`` when the block ends, and is
+    removed if the block raises, so ``path`` is always the old file or the whole new one (an
+    interrupted write never leaves half of it). Created by ``open``, it keeps the umask's mode.
+    """
+    out = Path(path)
+    partial = out.with_name(f".{out.name}.{os.getpid()}.partial")
+    try:
+        yield partial
+        os.replace(partial, out)
+    except BaseException:
+        partial.unlink(missing_ok=True)
+        raise

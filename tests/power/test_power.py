@@ -3,6 +3,7 @@ simulated power analysis run, resumed and extended."""
 
 from __future__ import annotations
 
+import csv
 import json
 import signal
 import subprocess
@@ -17,7 +18,7 @@ import pytest
 from sqlalchemy import func, select
 from statsmodels.stats.proportion import proportion_confint
 
-from shared_autonomy import json_values
+from shared_autonomy import __version__, json_values
 from shared_autonomy.analysis.anova import rm_anova
 from shared_autonomy.env import WorldTables, get_encoder, load_layout
 from shared_autonomy.errors import ConfigError, DependencyNotInstalled
@@ -30,6 +31,8 @@ from shared_autonomy.power import (
     clopper_pearson,
     effect_of,
     run_power,
+    summarise,
+    write_power_files,
 )
 from shared_autonomy.power.replicate import read_record
 from shared_autonomy.store.database import StudyStore
@@ -96,11 +99,21 @@ def test_analytic_power_matches_the_rejection_rate_of_our_rm_anova() -> None:
             {"hypotheses": ("H1b",), "study": StudyConfig(episodes=2)},
             "H1b compares the last LH step with the first, and --episodes 2 has one",
         ),
+        (  # named beside a hypothesis it can judge: refused too, not dropped unsaid
+            {"hypotheses": ("H1a", "H1b"), "study": StudyConfig(episodes=2)},
+            "H1b compares the last LH step with the first, .* or leave H1b out",
+        ),
     ],
 )
 def test_bad_settings_name_the_field(values: dict[str, object], message: str) -> None:
     with pytest.raises(ConfigError, match=message):
         PowerConfig(**values)  # type: ignore[arg-type]
+
+
+def test_the_default_hypotheses_are_those_the_protocol_can_judge() -> None:
+    assert PowerConfig().hypotheses == ("H1a", "H1b", "H2")
+    assert PowerConfig(StudyConfig(episodes=2)).hypotheses == ("H1a", "H2")
+    assert PowerConfig(hypotheses=("H2", "H1a")).hypotheses == ("H2", "H1a")
 
 
 TINY = StudyConfig(experiments=("EXP-1", "EXP-5"), episodes=2)
@@ -173,15 +186,17 @@ def test_a_replicates_first_participants_are_the_smaller_study(
 def test_rerun_continues_and_extends(first_run: tuple[Path, PowerConfig, str]) -> None:
     out, config, text = first_run
     # A folder an earlier version wrote, with Python's bare Infinity and without the policy's
-    # hash, continues as well (and keeps the hash from then on).
+    # hash and the package version, continues as well (and keeps both from then on).
     settings = out / "power_settings.json"
     written = json_values.loads(settings.read_text())
     sha = written["study"].pop("policy_sha256")
+    assert written.pop("version") == __version__
     settings.write_text(json.dumps(written), encoding="utf-8")
     assert "Infinity" in settings.read_text()
     again = run_power(config, out)
     assert again.ran == 0 and (out / "power.json").read_text() == text
-    assert json_values.loads(settings.read_text())["study"]["policy_sha256"] == sha
+    kept = json_values.loads(settings.read_text())
+    assert kept["study"]["policy_sha256"] == sha and kept["version"] == __version__
     # An interrupted replicate: its record lost, its database kept. It resumes, and one more
     # replicate is added; the resumed replicate's record is what it was.
     record = out / "replicates" / "r002.json"
@@ -267,6 +282,37 @@ def test_a_policy_file_replaced_between_runs_is_refused(tmp_path: Path) -> None:
     more = PowerConfig(config.study, participants=(2,), replicates=2, steps="none")
     with pytest.raises(ConfigError, match=r"differ in: study\.policy_sha256"):
         run_power(more, tmp_path / "power")
+
+
+def test_another_versions_folder_is_refused_unchanged(tmp_path: Path) -> None:
+    """Replicates of two versions of the package are never pooled into one figure."""
+    config = PowerConfig(TINY, participants=(2,), replicates=1, steps="none")
+    assert run_power(config, tmp_path).ran == 1
+    settings = tmp_path / "power_settings.json"
+    written = json_values.loads(settings.read_text())
+    settings.write_text(json_values.dumps({**written, "version": "0.0.1"}), encoding="utf-8")
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    more = PowerConfig(TINY, participants=(2,), replicates=2, steps="none")
+    with pytest.raises(ConfigError, match=r"run by shared-autonomy 0\.0\.1, and this is"):
+        run_power(more, tmp_path)
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
+
+
+def test_an_interrupted_csv_leaves_the_last_one_whole(
+    first_run: tuple[Path, PowerConfig, str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out, config, _ = first_run
+    before = (out / "power.csv").read_bytes()
+
+    def killed(*_: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(csv.DictWriter, "writerows", killed)
+    result = summarise(config, [read_record(out / "replicates" / "r001.json")] * 2)
+    with pytest.raises(KeyboardInterrupt):
+        write_power_files(result, out)
+    assert (out / "power.csv").read_bytes() == before
+    assert not [p.name for p in out.iterdir() if p.name.endswith(".partial")]
 
 
 @pytest.mark.parametrize("backend", ["process", "ray"])

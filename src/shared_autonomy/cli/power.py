@@ -33,7 +33,9 @@ def add_parser(commands: Any) -> None:
                         "[population] that `calibrate` wrote from pilot data")  # fmt: skip
     add_protocol_arguments(parser, seed="seed every replicate's seed derives from (0)")
     parser.add_argument(
-        "--hypotheses", default="H1a,H1b,H2", help="hypotheses drawn in the figure (all three)"
+        "--hypotheses",
+        default="",
+        help="hypotheses drawn in the figure (default: every one the protocol can judge)",
     )
     parser.add_argument(
         "--pairs", choices=("paper", "all"), default="paper", help="post-hoc pairs, as analyze"

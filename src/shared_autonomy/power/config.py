@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from shared_autonomy import __version__
 from shared_autonomy.analysis.config import AnalysisConfig
 from shared_autonomy.analysis.hypotheses import STATEMENTS
 from shared_autonomy.errors import ConfigError
@@ -45,9 +46,10 @@ class PowerConfig:
     """Independent simulated studies per participant count."""
     steps: str = "all"
     """Per-step records of each replicate: ``all`` or ``none`` (only what the tests read)."""
-    hypotheses: tuple[str, ...] = HYPOTHESES
-    """The hypotheses drawn in the figure (every test's power is reported regardless); those
-    the protocol cannot judge (:attr:`judged`) are left out."""
+    hypotheses: tuple[str, ...] = ()
+    """The hypotheses drawn in the figure (every test's power is reported regardless); empty,
+    the default: every one the protocol can judge (:attr:`judged`). One named here that it
+    cannot judge is refused."""
     pairs: Literal["paper", "all"] = "paper"
     """Post-hoc pairs, as ``analyze --pairs``: each experiment vs the reference, or all."""
     alpha: float = 0.05
@@ -78,10 +80,10 @@ class PowerConfig:
         if self.steps not in STEP_RECORDS:
             raise ConfigError(f"--steps {self.steps!r} must be one of {', '.join(STEP_RECORDS)}")
         unknown = [h for h in self.hypotheses if h not in HYPOTHESES]
-        if unknown or not self.hypotheses:
+        if unknown:
             raise ConfigError(
-                f"--hypotheses {','.join(self.hypotheses)!r} names "
-                f"{unknown[0] if unknown else 'none'}: choose from {', '.join(HYPOTHESES)}"
+                f"--hypotheses {','.join(self.hypotheses)!r} names {unknown[0]}: choose from "
+                f"{', '.join(HYPOTHESES)}"
             )
         if len(self.study.experiments) < 2:
             raise ConfigError(
@@ -94,14 +96,14 @@ class PowerConfig:
                 f"--episodes {self.study.episodes} leaves no LH step after the warm-up: the "
                 "tests compare the experiments at LH step 1 and the last; give at least 2"
             )
-        drawn = tuple(h for h in self.hypotheses if h in self.judged)
-        if not drawn:
+        unjudged = [h for h in self.hypotheses if h not in self.judged]
+        if unjudged:
             raise ConfigError(
-                f"--hypotheses {','.join(self.hypotheses)!r}: H1b compares the last LH step "
-                f"with the first, and --episodes {self.study.episodes} has one: give --episodes "
-                "3 or more, or another hypothesis"
+                f"--hypotheses {','.join(self.hypotheses)!r}: {unjudged[0]} compares the last LH "
+                f"step with the first, and --episodes {self.study.episodes} has one: give "
+                f"--episodes 3 or more, or leave {unjudged[0]} out"
             )
-        object.__setattr__(self, "hypotheses", drawn)
+        object.__setattr__(self, "hypotheses", self.hypotheses or self.judged)
         self.analysis  # checks pairs and alpha  # noqa: B018
 
     @property
@@ -151,6 +153,8 @@ class PowerConfig:
                 "episodes": study.episodes,
             },
             "settings": self.study.settings(),
+            # Another version's replicates may differ in any figure: never pooled.
+            "version": __version__,
             "participants": list(self.participants),
             "steps": self.steps,
             "pairs": self.pairs,

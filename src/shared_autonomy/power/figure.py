@@ -13,6 +13,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from shared_autonomy.analysis.metrics import METRIC_LABELS, METRICS
+from shared_autonomy.files import replacing
 from shared_autonomy.power.summary import PowerResult
 
 TARGET = 0.8
@@ -46,7 +47,8 @@ def write_power_figure(result: PowerResult, path: Path) -> Path:
         axes.legend(fontsize=8, loc="best")
         axes.grid(alpha=0.3)
     left.set_ylabel("power (share of replicates significant)")
-    figure.savefig(path, dpi=110, metadata={"Software": None})
+    with replacing(path) as partial:
+        figure.savefig(partial, dpi=110, format="png", metadata={"Software": None})
     return path
 
 

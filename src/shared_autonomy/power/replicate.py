@@ -12,7 +12,6 @@ database is removed (unless ``keep_databases``): the record is the replicate's r
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -29,6 +28,7 @@ from shared_autonomy.analysis.numeric import complete_cases
 from shared_autonomy.analysis.results import StudyStats
 from shared_autonomy.analysis.stats import cell_table, compute_stats
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.files import replacing
 from shared_autonomy.power.config import PowerConfig
 from shared_autonomy.study.config import StudyConfig
 
@@ -173,7 +173,6 @@ def read_record(path: Path) -> dict[str, Any] | None:
 def write_atomically(path: Path, value: Any) -> None:
     """``value`` as JSON at ``path`` (:mod:`~shared_autonomy.json_values`), complete or not at
     all (written beside, then renamed)."""
-    partial = path.with_name(f".{path.name}.partial")
     text = json_values.dumps(value, indent=1, sort_keys=True)  # standard JSON: no bare NaN
-    partial.write_text(text, encoding="utf-8")
-    os.replace(partial, path)
+    with replacing(path) as partial:
+        partial.write_text(text, encoding="utf-8")

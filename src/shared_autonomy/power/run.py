@@ -18,6 +18,7 @@ from typing import Any
 
 from shared_autonomy import json_values
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.files import replacing
 from shared_autonomy.pool import WorkerPool
 from shared_autonomy.power.config import PowerConfig
 from shared_autonomy.power.figure import write_power_figure
@@ -117,16 +118,19 @@ def _claim(folder: Path, config: PowerConfig) -> None:
     path = folder / SETTINGS_FILE
     if path.exists():
         try:
-            stored = json_values.loads(path.read_text(encoding="utf-8"))
+            written = json_values.loads(path.read_text(encoding="utf-8"))
         except (OSError, ValueError):
-            stored = None
-        old = stored.get("study") if isinstance(stored, dict) else None
-        if isinstance(old, dict) and "policy_sha256" not in old:
-            # Written before the policy's hash was kept: its file's name is all it can match.
-            study = {**old, "policy_sha256": identity["study"]["policy_sha256"]}
-            stored = {**stored, "study": study}
-            if stored == identity:
-                write_atomically(path, identity)  # the hash is kept from now on
+            written = None
+        stored = _with_later_keys(written, identity)
+        if isinstance(stored, dict) and stored.get("version") != identity["version"]:
+            raise ConfigError(
+                f"--out {str(folder)!r} holds a power analysis run by shared-autonomy "
+                f"{stored.get('version')}, and this is {identity['version']}: its replicates "
+                "would pool two versions' figures; give another --out (or continue it with "
+                f"shared-autonomy {stored.get('version')})"
+            )
+        if stored == identity and written != identity:
+            write_atomically(path, identity)  # the keys kept since, from now on
         if stored != identity:
             differ = _differences(stored, identity)
             raise ConfigError(
@@ -141,6 +145,18 @@ def _claim(folder: Path, config: PowerConfig) -> None:
             "new folder"
         )
     write_atomically(path, identity)
+
+
+def _with_later_keys(stored: Any, identity: dict[str, Any]) -> Any:
+    """The settings of a folder written before the policy's hash and the package version were
+    kept, with this run's: its file's name is all such a folder can match."""
+    if not isinstance(stored, dict):
+        return stored
+    filled = {"version": identity["version"], **stored}
+    old = filled.get("study")
+    if isinstance(old, dict) and "policy_sha256" not in old:
+        filled["study"] = {**old, "policy_sha256": identity["study"]["policy_sha256"]}
+    return filled
 
 
 def _differences(stored: Any, wanted: dict[str, Any]) -> list[str]:
@@ -197,7 +213,7 @@ def write_power_files(result: PowerResult, folder: Path) -> tuple[Path, ...]:
     write_atomically(json_path, result.to_json())
     csv_path = folder / "power.csv"
     rows = result.rows()
-    with csv_path.open("w", newline="", encoding="utf-8") as handle:
+    with replacing(csv_path) as partial, partial.open("w", newline="", encoding="utf-8") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
