@@ -11,6 +11,9 @@ participant)`` for the console's lifetime and refuses a second one, naming who h
 - PostgreSQL: a session advisory lock (``pg_try_advisory_lock``) on a connection the lease
   keeps open, which the server drops with the connection.
 
+The mechanics are :mod:`shared_autonomy.store.lease`'s, which also keeps one ``study`` command
+at a time on a database.
+
 >>> import tempfile, pathlib
 >>> db = pathlib.Path(tempfile.mkdtemp()) / "study.sqlite"
 >>> first = hold(db, "H01")
@@ -26,36 +29,25 @@ participant 'H01' is being served by another console on this database (pid ...)
 from __future__ import annotations
 
 import hashlib
-import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.store.lease import Lease, hold_advisory, hold_file, on_server, sqlite_path
 
-try:
-    import fcntl
-except ImportError:  # pragma: no cover - Windows: no flock, the lease is not enforced there
-    fcntl = None  # type: ignore[assignment]
-
-
-class ParticipantLease:
-    """Held while a console serves one participant; :meth:`release` ends it (idempotent)."""
-
-    def __init__(self, release: Any = None) -> None:
-        self._release = release
-
-    def release(self) -> None:
-        release, self._release = self._release, None
-        if release is not None:
-            release()
+ParticipantLease = Lease
+"""Held while a console serves one participant; ``release()`` ends it (idempotent)."""
 
 
-def _busy(participant: str, holder: str) -> ConfigError:
-    return ConfigError(
-        f"participant {participant!r} is being served by another console on this database "
-        f"({holder}): stop that console first (Ctrl-C in its terminal), or serve another "
-        "participant; two consoles would delete and interleave each other's episodes"
-    )
+def _busy(participant: str) -> Callable[[str], ConfigError]:
+    def busy(holder: str) -> ConfigError:
+        return ConfigError(
+            f"participant {participant!r} is being served by another console on this database "
+            f"({holder}): stop that console first (Ctrl-C in its terminal), or serve another "
+            "participant; two consoles would delete and interleave each other's episodes"
+        )
+
+    return busy
 
 
 def _digest(participant: str) -> str:
@@ -64,7 +56,7 @@ def _digest(participant: str) -> str:
 
 def lock_file(db: str | Path, participant: str) -> Path:
     """The lock file of ``participant`` beside a SQLite database file."""
-    path = Path(str(db).removeprefix("sqlite:///")).expanduser()
+    path = sqlite_path(db)
     return path.with_name(f"{path.stem}.serving-{_digest(participant)}.lock")
 
 
@@ -75,57 +67,7 @@ def hold(db: str | Path, participant: str) -> ParticipantLease:
         ConfigError: another console holds it (names its process), or the lock cannot be
             taken (names the file or the server's error).
     """
-    text = str(db)
-    if "://" in text and not text.startswith("sqlite:///"):
-        return _hold_server(text, participant)
-    return _hold_file(lock_file(text, participant), participant)
-
-
-def _hold_file(path: Path, participant: str) -> ParticipantLease:
-    if fcntl is None:  # pragma: no cover
-        return ParticipantLease()
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        descriptor = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
-    except OSError as error:
-        raise ConfigError(f"cannot open the console's lock file {str(path)!r} ({error})") from None
-    try:
-        fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        holder = os.pread(descriptor, 64, 0).decode("utf-8", "replace").strip()
-        os.close(descriptor)
-        raise _busy(participant, f"pid {holder or '?'}; lock {str(path)!r}") from None
-    except OSError as error:
-        os.close(descriptor)
-        raise ConfigError(f"cannot lock the console's lock file {str(path)!r} ({error})") from None
-    os.ftruncate(descriptor, 0)
-    os.pwrite(descriptor, f"{os.getpid()}\n".encode(), 0)
-    return ParticipantLease(lambda: os.close(descriptor))
-
-
-def _hold_server(url: str, participant: str) -> ParticipantLease:
-    from sqlalchemy import create_engine, text
-    from sqlalchemy.pool import NullPool
-
-    from shared_autonomy.store.url import database_url
-
-    digest = hashlib.sha256(f"shared-autonomy serve {participant}".encode()).digest()
-    key = int.from_bytes(digest[:8], "big", signed=True)  # PostgreSQL's bigint
-    engine = create_engine(database_url(url), poolclass=NullPool)
-    try:
-        connection = engine.connect()
-        got = connection.execute(text("SELECT pg_try_advisory_lock(:key)"), {"key": key}).scalar()
-        connection.commit()
-    except Exception as error:
-        engine.dispose()
-        raise ConfigError(f"cannot take the console's lease on {url!r} ({error})") from None
-    if not got:
-        connection.close()
-        engine.dispose()
-        raise _busy(participant, "a session advisory lock on the server")
-
-    def release() -> None:
-        connection.close()
-        engine.dispose()
-
-    return ParticipantLease(release)
+    busy, what = _busy(participant), "the console's lease"
+    if on_server(db):
+        return hold_advisory(str(db), f"shared-autonomy serve {participant}", busy, what)
+    return hold_file(lock_file(db, participant), busy, what)

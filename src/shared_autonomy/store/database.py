@@ -43,6 +43,7 @@ from shared_autonomy import json_values
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.session.timing import PromptTime
 from shared_autonomy.store import schema
+from shared_autonomy.store.lease import Lease
 from shared_autonomy.store.rows import FINISH_EPISODE, insert_steps, update_row
 from shared_autonomy.store.upgrade import ADDED_EPISODE_COLUMNS as ADDED_EPISODE_COLUMNS
 from shared_autonomy.store.upgrade import upgrade
@@ -142,9 +143,18 @@ class StudyStore:
         self._pending: dict[int, dict[str, Any]] = {}
         """Episodes begun ``deferred``, by placeholder id: their rows as far as known."""
         self._pending_id = 0
+        self._leases: list[Lease] = []
+
+    def release_on_close(self, lease: Lease) -> None:
+        """Hold ``lease`` (:mod:`~shared_autonomy.store.lease`) until :meth:`close`."""
+        self._leases.append(lease)
 
     def close(self) -> None:
+        """Close the connections, then release the leases the store holds."""
         self.engine.dispose()
+        leases, self._leases = self._leases, []
+        for lease in leases:
+            lease.release()
 
     @contextmanager
     def session(self) -> Iterator[Session]:

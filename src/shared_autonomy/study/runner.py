@@ -34,6 +34,7 @@ from shared_autonomy.policy.shipped import ships_base_policy as ships_base_polic
 from shared_autonomy.policy.shipped import trained_base_policy as trained_base_policy
 from shared_autonomy.policy.shipped import with_base_policy as with_base_policy
 from shared_autonomy.store.database import StudyRecord, StudyStore, name_taken
+from shared_autonomy.store.lease import Lease, hold_study
 from shared_autonomy.store.url import absolute_url, database_url
 from shared_autonomy.study import executors
 from shared_autonomy.study.config import StudyConfig
@@ -55,13 +56,15 @@ class StudyOutcome:
 
 
 def _open_study(
-    config: StudyConfig, db: str | Path, record_steps: bool = True
+    config: StudyConfig, db: str | Path, record_steps: bool = True, exclusive: bool = False
 ) -> tuple[StudyStore, int, int]:
     """Open (or create) the study ``config`` describes; return its store, id, object count.
 
     What ``--steps`` says is stored with the settings, so that a study is resumed storing
     what it began storing: resumed the other way, some participants' runs would hold every
-    step and others none (a database written before this was kept resumes either way)."""
+    step and others none (a database written before this was kept resumes either way).
+    ``exclusive``: the study runner's lease (:func:`~shared_autonomy.store.lease.hold_study`)
+    is taken before the database is opened to write, and held until the store is closed."""
     policy, policy_name = resolve_policy(config)
     layout = load_layout(config.layout)
     width = get_encoder(policy.encoder_name).size(WorldTables.of(layout))
@@ -83,7 +86,13 @@ def _open_study(
         settings={**config.settings(), "steps": "all" if record_steps else "none"},
     )
     _refuse_another_study(db, record)
-    store = StudyStore(db)
+    lease = hold_study(db) if exclusive else Lease()
+    try:
+        store = StudyStore(db)
+    except BaseException:
+        lease.release()
+        raise
+    store.release_on_close(lease)
     try:
         study_id = store.open_study(record)
     except BaseException:
@@ -113,12 +122,14 @@ def _refuse_another_study(db: str | Path, record: StudyRecord) -> None:
 
 
 def prepare_study(
-    config: StudyConfig, db: str | Path, record_steps: bool = True
+    config: StudyConfig, db: str | Path, record_steps: bool = True, exclusive: bool = False
 ) -> tuple[StudyStore, int, list[RunSpec]]:
     """Create (or find) the study, its participants and runs; return the runs to execute
-    (``record_steps=False``: they store no per-step records)."""
+    (``record_steps=False``: they store no per-step records). ``exclusive``: refused while
+    another holds the study runner's lease on ``db``, which the store then holds until it is
+    closed (what :func:`run_study` does: two runners would play every run twice)."""
     config = with_base_policy(config)
-    store, study_id, n_objects = _open_study(config, db, record_steps)
+    store, study_id, n_objects = _open_study(config, db, record_steps, exclusive)
     people = draw_population(
         config.participants, n_objects, seed=config.seed, config=config.population
     )
@@ -235,7 +246,7 @@ def run_study(
     if steps not in STEP_RECORDS:
         raise ConfigError(f"--steps {steps!r} must be one of {', '.join(STEP_RECORDS)}")
     start = time.perf_counter()
-    store, study_id, specs = prepare_study(config, db, record_steps=steps == "all")
+    store, study_id, specs = prepare_study(config, db, steps == "all", exclusive=True)
     summaries: list[RunSummary] = []
     try:
         if backend == "ray":
