@@ -60,11 +60,18 @@ def test_blend_follows_the_user_when_unsure_and_the_prediction_when_sure() -> No
     sure = blend.arbitrate(situation(shft, human=int(Action.R), goal_space=(goal,)))
     toward = goal_values(LAYOUT).best(LAYOUT.start, goal)
     assert toward[int(np.argmax(sure.probs))] > 0 and sure.goal == goal and sure.assisted
-    # Half sure (two goals, even belief): α = 0 and the person's direct action is proposed.
-    unsure = make_arbitration("blend", LAYOUT, confidence_low=0.6).arbitrate(
-        situation(ShortHorizonStep(LAYOUT), human=int(Action.R))
-    )
-    assert int(np.argmax(unsure.probs)) == int(Action.R)
+    # Half sure (two goals, even belief): α = 0 and the person's direct action is proposed,
+    # recorded as assisted: its distribution is the person's command, not π0's (it was
+    # recorded as π0's own proposal, and kept in the buffer as an on-policy sample).
+    blend = make_arbitration("blend", LAYOUT, confidence_low=0.6)
+    unsure = blend.arbitrate(situation(ShortHorizonStep(LAYOUT), human=int(Action.R)))
+    assert int(np.argmax(unsure.probs)) == int(Action.R) and unsure.assisted
+    shft = ShortHorizonStep(LAYOUT)
+    shft.open(LAYOUT.start, Action.F, [(1, 1), (1, 0), (1, 4)])  # belief 0.88 on (1, 0)
+    blend = make_arbitration("blend", LAYOUT, confidence_low=0.9)
+    low = blend.arbitrate(situation(shft, human=int(Action.F)))
+    assert blend.config.alpha(max(shft.belief.values())) == 0.0
+    assert int(np.argmax(low.probs)) == int(Action.F) and low.assisted
 
 
 def test_hindsight_with_a_point_posterior_takes_the_optimal_action_to_that_goal() -> None:
@@ -125,5 +132,9 @@ def test_route_learns_whether_the_person_slews_or_reaches_first() -> None:
     for first, expected in steps:
         shft = ShortHorizonStep(LAYOUT)
         shft.open(cell, first, [goal])
-        answer = route.arbitrate(situation(shft, human=int(first), **where))
+        given = situation(shft, human=int(first), **where)
+        route.observe(given)
+        answer = route.arbitrate(given)
         assert int(np.argmax(answer.probs)) == int(expected)
+    route.arbitrate(given)  # proposing learns nothing: only a direct action observed does
+    assert route.learned() == {"slews": 3.0, "reaches": 3.0}

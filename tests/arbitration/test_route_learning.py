@@ -114,6 +114,41 @@ def test_a_refused_step_and_a_decision_leave_the_habit_as_it_was() -> None:
     assert route.learned() == {"slews": 2.0, "reaches": 1.0}
 
 
+class _Watching:
+    """``route``, noting every direct action it is shown."""
+
+    def __init__(self, route: Any) -> None:
+        self.route, self.name, self.inference, self.seen = route, route.name, None, []
+
+    def observe(self, situation: Any) -> None:
+        self.seen.append((situation.cell, situation.human_action))
+        self.route.observe(situation)
+
+    def arbitrate(self, situation: Any) -> Any:
+        return self.route.arbitrate(situation)
+
+    def learned(self) -> dict[str, float]:
+        return dict(self.route.learned())
+
+    def restore(self, learned: Any) -> None:
+        self.route.restore(learned)
+
+
+def test_a_direct_action_after_an_override_is_observed_too() -> None:
+    """The route habit counts every direct action, not only those at a plan's start (in EXP-3
+    and EXP-5 it learned nothing from the ones given after an override)."""
+    operator = ScriptedOperator(
+        [Signals(direct_action=0), Signals(override=True), Signals(direct_action=2)]
+    )
+    policy = load_base_policy("paper")
+    env = FellerBuncherEnv(encoder=str(policy.encoder_name))
+    watching = _Watching(make_arbitration("route", env.layout))
+    session = Session(env, policy, operator, EXPERIMENTS["EXP-5"], arbitration=watching)
+    session.reset(seed=0)
+    session.step()
+    assert watching.seen == [((0, 0), 0), ((0, 0), 2)]  # the plan's start, after the override
+
+
 class _ReplaysOnce:
     """The simulated participant, whose experimenter replays LH step 1 at its 5th prompt."""
 

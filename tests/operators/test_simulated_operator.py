@@ -72,6 +72,9 @@ def test_zero_noise_ratings_are_exact_for_every_cell_and_action(leniency: float)
         world = _world((r, theta), carried)
         goal = op.current_goal(world)
         own = op.own_action(world, goal)
+        if own is not None:  # the person's own step never grabs another object
+            dr, dt = Action(own).delta
+            assert carried or (r + dr, theta + dt) not in set(OBJECTS) - {goal}
         for action in Action:
             if not world.mask[action]:
                 continue
@@ -89,6 +92,11 @@ def test_grabbing_another_object_is_a_minus_one_however_lenient() -> None:
     op = _operator(replace(EXACT, leniency=1.0, override_propensity=0.0))
     # heading for [1, 4]: F from [0, 0] approaches it but grabs the tree at [1, 0]
     assert op.respond(_proposal(_world((0, 0)), int(Action.F))).rating == -1
+    # Heading for [1, 0] from [1, 2], the only shortest step (L) grabs the tree at [1, 1]: the
+    # person's way is a detour, and L is a −1 (it was taken for their own action, a +1).
+    op = _operator(replace(EXACT, leniency=1.0, override_propensity=0.0), order=(1, 0, 2))
+    assert op.own_action(_world((1, 2)), (1, 0)) is None
+    assert op.respond(_proposal(_world((1, 2)), int(Action.L))).rating == -1
 
 
 def test_override_is_a_separate_decision_with_its_own_propensity() -> None:
@@ -108,6 +116,17 @@ def test_a_repeated_disliked_proposal_in_one_plan_is_always_overridden() -> None
     away = _proposal(_world((0, 0)), int(Action.R))
     assert op.respond(away).override is False
     assert op.respond(away).override is True  # the robot is looping: the person steps in
+
+
+def test_the_trip_to_storage_is_a_new_plan() -> None:
+    """A proposal seen on the way to an object is not a repeat on the way to storage (with a
+    hand of one, the grab did not start a new plan, and the first such proposal was overridden
+    for sure)."""
+    op = _operator(replace(EXACT, leniency=0.0, override_propensity=0.0), order=(0, 1, 2))
+    assert op.respond(_proposal(_world((0, 0)), int(Action.F))).override is False
+    carrying = _world((0, 0), carried=1, standing=((1, 0), (1, 4)))
+    assert op.respond(_proposal(carrying, int(Action.F))).override is False
+    assert op.respond(_proposal(carrying, int(Action.F))).override is True  # now a repeat
 
 
 def test_leniency_is_the_share_of_plus_ones_for_approaching_non_own_actions() -> None:

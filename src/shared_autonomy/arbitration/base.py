@@ -113,6 +113,12 @@ class Learns(Protocol):
     and the session puts it back when it rolls a step back or an episode is replayed. The
     other rules keep nothing between calls."""
 
+    def observe(self, situation: Situation) -> None:
+        """Take in the direct action ``situation.human_action`` the person has just given at
+        ``situation`` (the session calls it for every one: at a plan's start and after an
+        override; the goal belief already holds its evidence)."""
+        ...
+
     def learned(self) -> dict[str, float]:
         """What it has learned so far, as JSON-able numbers."""
         ...

@@ -16,7 +16,9 @@ Adapted to discrete task-level actions and this protocol:
 - the *user's input* ``u`` is a one-hot on the direct action the person gave at this step; at a
   step without one (the person does not steer every step here, as a joystick user does) the
   user's side is π0, the autonomy's own reading of the person (it has their latest action in
-  its input), so that ``α = 0`` is exactly the protocol without assistance;
+  its input), so that there ``α = 0`` is exactly the protocol without assistance; at a step
+  with one, ``α = 0`` follows the person's command, as the formalism's user input, and the
+  proposal is recorded as ``assisted`` (its distribution is not π0's);
 - the blend is a mixture of distributions, ``α P + (1 − α) u``, whose ``argmax`` is proposed
   (with the small π0 floor of :func:`~.base.with_floor`).
 """
@@ -79,14 +81,15 @@ class PolicyBlending:
 
     def arbitrate(self, situation: Situation) -> Arbitrated:
         s = situation
-        user = s.prior.tolist() if s.human_action is None else one_hot(s.human_action)
+        commanded = s.human_action is not None  # the user's side is then not π0
+        user = one_hot(s.human_action) if s.human_action is not None else s.prior.tolist()
         if not s.shft.belief:  # no direct action yet: nothing to predict from
-            return Arbitrated(with_floor(user, s))
+            return Arbitrated(with_floor(user, s), assisted=commanded)
         belief = s.belief()
         goal = most_probable(belief)
         if goal == s.cell:
-            return Arbitrated(with_floor(user, s), goal=goal)
+            return Arbitrated(with_floor(user, s), goal=goal, assisted=commanded)
         alpha = self.config.alpha(belief[goal])
         toward = self.values.best(s.cell, goal)
         blended = [alpha * p + (1.0 - alpha) * u for p, u in zip(toward, user, strict=True)]
-        return Arbitrated(with_floor(blended, s), goal=goal, assisted=alpha > 0.0)
+        return Arbitrated(with_floor(blended, s), goal=goal, assisted=alpha > 0.0 or commanded)

@@ -88,13 +88,17 @@ class RouteAware:
             else:
                 self.reaches += 1.0
 
+    def observe(self, situation: Situation) -> None:
+        """Count the person's direct action where both route styles approach the goal they
+        are most probably heading for."""
+        if situation.human_action is not None:
+            self._learn(situation, most_probable(situation.belief()))
+
     def arbitrate(self, situation: Situation) -> Arbitrated:
         """See the module docstring."""
         s = situation
         belief = s.belief()
         goal = most_probable(belief)
-        if s.human_action is not None:
-            self._learn(s, goal)
         score = [0.0, 0.0, 0.0, 0.0]
         for g, p in belief.items():
             for a in self._toward(s, g):

@@ -190,15 +190,15 @@ class SimulatedOperator:
         """The goal this participant is heading for in ``world``."""
         memory = self._require_memory()
         standing = set(world.standing)
-        if world.carried >= world.capacity or (world.carried > 0 and not standing):
-            return world.storage
-        if not standing:
-            return world.storage
         plan_key = (len(standing), world.carried)
-        if plan_key != memory.last_plan_key:  # a new plan: grab or unload changed the world
-            memory.last_plan_key = plan_key
-            memory.plan_target = None
+        new_plan = plan_key != memory.last_plan_key  # a grab or unload changed the world
+        if new_plan:  # the trip to storage after a grab too: proposals seen before are not
+            memory.last_plan_key = plan_key  # repeats of this plan
             memory.seen = set()
+        if world.carried >= world.capacity or not standing:
+            return world.storage
+        if new_plan:
+            memory.plan_target = None
             if memory.rng.random() < self.params.myopia:
                 nearest = min(world.standing, key=lambda c: manhattan(world.cell, c))
                 memory.plan_target = memory.objects.index(nearest)
@@ -219,15 +219,18 @@ class SimulatedOperator:
     # ------------------------------------------------------------------ decisions
 
     def own_action(self, world: WorldView, goal: Cell) -> int | None:
-        """The first step of this person's route to ``goal`` (None when already there)."""
+        """The first step of this person's route to ``goal``: ``None`` when already there, or
+        when every shortest step grabs another object (the person's way is then a detour,
+        and a step onto that object is not theirs)."""
         here = world.cell
         distance = manhattan(here, goal)
-        toward = [
+        clean = [
             a
             for a in range(N_ACTIONS)
-            if world.mask[a] and manhattan(next_cell(here, a), goal) < distance
+            if world.mask[a]
+            and manhattan(next_cell(here, a), goal) < distance
+            and not grabs_other(world, a, goal)
         ]
-        clean = [a for a in toward if not grabs_other(world, a, goal)] or toward
         if not clean:
             return None
         # The first action of the person's style: radial ones last when they slew first.

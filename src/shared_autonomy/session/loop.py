@@ -411,10 +411,16 @@ class Session:
         return world_view_of(self.env)
 
     def _human_acted(self, action: int) -> None:
-        """A direct human action: into the observation, and the evidence of a new SH step."""
+        """A direct human action: into the observation, the evidence of a new SH step, and
+        what an arbitration that learns from the person observes."""
         self.n_direct += 1
-        self.env.set_human_action(action)
-        self.shft.open(self.env.cell, action, self.env.goal_space)
+        env = self.env
+        env.set_human_action(action)
+        self.shft.open(env.cell, action, env.goal_space)
+        if self._learner is not None:
+            obs, mask = self._after.observe(env), env.action_masks()
+            prior = np.asarray(self.policy.probabilities(obs, mask), dtype=np.float64)
+            self._learner.observe(situation_of(env, prior, mask, action, self.shft))
 
     def _robot_move(self, action: int) -> None:
         if self.backend is not None:
