@@ -42,7 +42,10 @@ def test_buttons_encode_to_signals() -> None:
     assert from_buttons().signals is not None and from_buttons().signals.empty
     refused = from_buttons(good=True, bad=True)
     assert refused.signals is None and "both rating buttons" in (refused.reason or "")
-    assert "outside 0..3" in (from_buttons(direct=4).reason or "")
+    assert "not an action code 0..3" in (from_buttons(direct=4).reason or "")
+    for cut in (-0.5, 3.9, True):  # a float cut to an index (-0.5 gave L), or a bool
+        reading = from_buttons(direct=cut)  # type: ignore[arg-type]
+        assert reading.signals is None and "not an action code" in (reading.reason or "")
 
 
 @pytest.mark.parametrize(
@@ -54,6 +57,7 @@ def test_buttons_encode_to_signals() -> None:
             "direct action is not allowed",
         ),
         (Signals(direct_action=9), Allowed(direct=True), "outside 0..3"),
+        (Signals(direct_action=True), Allowed(direct=True), "direct action True is outside"),  # type: ignore[arg-type]
         (Signals(override=True), Allowed(direct=True), "override is not allowed"),
         (Signals(rating=1), Allowed(direct=True), "a rating is not allowed"),
         (Signals(rating=2), Allowed(rating=True), "must be the integer -1, 0 or +1"),

@@ -9,6 +9,7 @@ from numpy.typing import NDArray
 from shared_autonomy.channels import EXPERIMENTS, Moment, SignalRefused, Signals
 from shared_autonomy.env import Action, FellerBuncherEnv, Layout
 from shared_autonomy.env.greedy import greedy_actions
+from shared_autonomy.errors import ConfigError
 from shared_autonomy.operators import ScriptedOperator, draw_population
 from shared_autonomy.session import Session, UniformPolicy
 from shared_autonomy.transitions import Source
@@ -268,6 +269,46 @@ def test_same_population_seed_gives_identical_episodes() -> None:
 
     assert run(5) == run(5)
     assert run(5) != run(6)
+
+
+@pytest.mark.parametrize(
+    "probs", [[0.1, 0.1, 0.1, 0.7], [float("nan"), 0.5, 0.5, 0.0], [0.0, 0.0, 0.0, 0.0]]
+)
+def test_a_base_policy_that_is_no_distribution_is_named(probs: list[float]) -> None:
+    """Mass on B (outside the band at [0, 0]), a NaN, or nothing at all: refused, naming the
+    policy, before anything is executed or recorded (a NaN was executed as L and recorded
+    with a NaN behaviour probability)."""
+
+    class Broken:
+        def probabilities(self, obs: object, mask: object) -> np.ndarray:
+            return np.array(probs)
+
+    session = Session(FellerBuncherEnv(), Broken(), ScriptedOperator(), EXPERIMENTS["EXP-1"])
+    session.reset(seed=0)
+    with pytest.raises(ConfigError, match=r"the base policy \(Broken\) gave the probabilities"):
+        session.step()
+    assert session.transitions == [] and session.env.cell == (0, 0)
+
+
+def test_unseeded_episodes_go_on_from_the_seeded_generator() -> None:
+    """Gymnasium's meaning of an episode without a seed: the operator's randomness goes on,
+    it is not replayed (each unseeded episode was handed seed 0)."""
+
+    def run() -> list[list[tuple[object, ...]]]:
+        person = draw_population(1, n_objects=3, seed=4)[0]
+        session = Session(
+            FellerBuncherEnv(), UniformPolicy(), person.operator(), EXPERIMENTS["EXP-1"]
+        )
+        session.reset(seed=3)
+        episodes = []
+        for _ in range(3):
+            result = session.run_episode()
+            episodes.append([(t.action, t.rating, t.override) for t in result.transitions])
+        return episodes
+
+    first = run()
+    assert first == run()  # reproducible from the seeded reset
+    assert len({repr(e) for e in first}) == 3  # and every episode its own
 
 
 def _random_layout(rng: np.random.Generator) -> Layout:

@@ -76,8 +76,10 @@ def from_buttons(
     """
     if good and bad:
         return ButtonReading(None, "both rating buttons were pressed: press Good or Bad, not both")
-    if direct is not None and not 0 <= int(direct) < N_ACTIONS:
-        return ButtonReading(None, f"direct action {direct} is outside 0..3 (L=0, R=1, F=2, B=3)")
+    if direct is not None and not _action_code(direct):
+        return ButtonReading(
+            None, f"direct action {direct!r} is not an action code 0..3 (L=0, R=1, F=2, B=3)"
+        )
     rating = 1 if good else (-1 if bad else 0)
     return ButtonReading(Signals(override, rating, None if direct is None else int(direct)))
 
@@ -155,6 +157,15 @@ def overridden_reason(action: int) -> str:
     )
 
 
+def _action_code(value: object) -> bool:
+    """``value`` is an action code: an integer 0..3 (not a bool, nor a float cut to one)."""
+    return (
+        isinstance(value, int | np.integer)
+        and not isinstance(value, bool)
+        and 0 <= int(value) < N_ACTIONS
+    )
+
+
 def check_signals(signals: Signals, allowed: Allowed) -> str | None:
     """The reason ``signals`` are refused at a prompt that allows ``allowed``, or ``None``."""
     rating = signals.rating
@@ -166,7 +177,7 @@ def check_signals(signals: Signals, allowed: Allowed) -> str | None:
         return f"rating {rating!r} must be the integer -1, 0 or +1"
     if signals.direct_action is not None:
         code = signals.direct_action
-        if not (isinstance(code, int | np.integer) and 0 <= int(code) < N_ACTIONS):
+        if not _action_code(code):
             return f"direct action {code!r} is outside 0..3 (L=0, R=1, F=2, B=3)"
         if not allowed.direct:
             return "a direct action is not allowed now: " + (

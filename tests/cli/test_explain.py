@@ -61,6 +61,13 @@ def test_text_table_shows_every_row(capsys: pytest.CaptureFixture[str]) -> None:
     assert "aligned action: L (0) (π0 alone: R (1))" in out
 
 
+def test_pi0_alone_is_a_permissible_action(capsys: pytest.CaptureFixture[str]) -> None:
+    """The prior's mass on B (outside the band at [0, 0]) is not π0's proposal there."""
+    args = ["--state", "0,0", "--human-action", "L", "--prior", "0.1,0.2,0.1,0.6"]
+    assert main(["explain", *args]) == 0
+    assert "(π0 alone: R (1))" in capsys.readouterr().out
+
+
 def test_options_goals_beta_carried_and_codes(capsys: pytest.CaptureFixture[str]) -> None:
     args = ["--state", "1,0", "--human-action", "2", "--goals", "3,2;1,-2"]
     assert main(["explain", *args, "--prior", "0.25,0.25,0.25,0.25", "--json"]) == 0

@@ -30,6 +30,7 @@ from shared_autonomy.inference import (
     successor,
     update_goal_belief,
 )
+from shared_autonomy.inference.one_state import posterior_one
 
 # --------------------------------------------------------------------------- §7.1
 
@@ -111,12 +112,17 @@ def test_beta_zero_returns_the_prior_on_permissible_actions() -> None:
     np.testing.assert_allclose(step.posterior, [0.142 / 0.902, 0.673 / 0.902, 0.087 / 0.902, 0])
 
 
-def test_degenerate_posterior_returns_the_prior_with_a_warning() -> None:
-    # all prior mass on B, which leaves the band at [0, 0]
-    with pytest.warns(DegeneratePosteriorWarning, match="returned the prior"):
+def test_degenerate_posterior_returns_the_likelihood_with_a_warning() -> None:
+    # All prior mass on B, which leaves the band at [0, 0]: the evidence alone decides, on
+    # permissible actions only (the prior came back, and its argmax was B).
+    with pytest.warns(DegeneratePosteriorWarning, match="returned the likelihood"):
         step = explain_step(PAPER, (0, 0), "L", PAPER_G, [0.0, 0.0, 0.0, 1.0])
-    assert step.posterior == (0.0, 0.0, 0.0, 1.0)
-    assert step.degenerate
+    lik = np.array(step.likelihoods)
+    np.testing.assert_allclose(step.posterior, lik / lik.sum())
+    assert step.posterior[3] == 0.0 and step.action == 0 and step.degenerate
+    with pytest.warns(DegeneratePosteriorWarning):  # a prior of zeros: a distribution still
+        zeros = explain_step(PAPER, (0, 6), "R", PAPER_G, [0.0, 0.0, 0.0, 0.0])
+    assert sum(zeros.posterior) == pytest.approx(1.0) and zeros.posterior[0] == 0.0
     # The warning points at the line that made the call, on every path.
     sh = ShortHorizonStep(PAPER)
     sh.open((0, 1), "R", PAPER_G)
@@ -128,8 +134,10 @@ def test_degenerate_posterior_returns_the_prior_with_a_warning() -> None:
         sh.aligned((0, 0), PAPER_G, on_b)
     assert [(w.filename, w.lineno) for w in caught] == [(__file__, line + k) for k in range(3)]
     with pytest.warns(DegeneratePosteriorWarning):
-        post = posterior([[0.0, 0.0, 0.0, 1.0], PAPER_PRIOR], likelihoods(PAPER, (0, 0), (1, 1)))
-    assert post[0].tolist() == [0.0, 0.0, 0.0, 1.0]
+        lik = likelihoods(PAPER, (0, 0), (1, 1))
+        post = posterior([[0.0, 0.0, 0.0, 1.0], PAPER_PRIOR], lik)
+    assert post[0].tolist() == (lik / lik.sum()).tolist()
+    assert post[0].tolist() == list(posterior_one([0.0, 0.0, 0.0, 1.0], lik.tolist())[0])
     assert np.isfinite(post).all()
     np.testing.assert_allclose(post[1].sum(), 1.0)
 

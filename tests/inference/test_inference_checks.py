@@ -6,7 +6,13 @@ import pytest
 from inference_kit import PAPER, PAPER_G, PAPER_PRIOR
 
 from shared_autonomy.errors import ConfigError, InvalidActionError, LayoutError
-from shared_autonomy.inference import InferenceConfig, align, explain_step, likelihoods
+from shared_autonomy.inference import (
+    InferenceConfig,
+    align,
+    explain_step,
+    goal_probabilities,
+    likelihoods,
+)
 
 
 def test_errors_name_the_argument() -> None:
@@ -32,6 +38,17 @@ def test_errors_name_the_argument() -> None:
         likelihoods(PAPER, [(0, 0), (0, 7)], (1, 1))
     with pytest.raises(ConfigError, match="goal space of state"):
         align(PAPER, [(0, 0)], [0], PAPER_G, PAPER_PRIOR, goal_mask=[[False, False, False]])
+    # The batched path refuses the goals the one-state path refuses (it computed on them).
+    with pytest.raises(LayoutError, match=r"goals\[1\] = \[9, 40\] is outside the band"):
+        align(PAPER, (0, 0), 0, [(1, 1), (9, 40)], PAPER_PRIOR)
+    with pytest.raises(ConfigError, match=r"goals = \[\[1, 1\], \[1, 1\]\] lists a cell twice"):
+        align(PAPER, (0, 0), 0, [(1, 1), (1, 1)], PAPER_PRIOR)
+    with pytest.raises(ConfigError, match=r"goals\[1\] = .* lists a cell twice"):
+        goal_probabilities([(0, 1), (0, 1)], [[(1, 1), (1, 0)], [(1, 4), (1, 4)]])
+    with pytest.raises(LayoutError, match=r"goal = \[9, 9\] is outside the band"):
+        likelihoods(PAPER, (0, 0), (9, 9))
+    # a repeated cell that the goal mask leaves out is no goal of that state
+    goal_probabilities([(0, 1)], [[(1, 1), (1, 1)]], goal_mask=[[True, False]])
 
 
 @pytest.mark.parametrize(

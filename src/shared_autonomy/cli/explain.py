@@ -266,14 +266,18 @@ def _table(step: Explanation, layout: Layout, config: InferenceConfig) -> str:
     if masked:
         lines.append(f"impermissible here (leave the band): {', '.join(masked)}")
     aligned = Action(step.action)
-    base = Action(int(np.argmax(step.prior)))
+    # π0's own proposal: its first most probable action among the permissible ones.
+    allowed = [a for a in Action if a.name not in masked]
+    base = max(allowed, key=lambda a: (step.prior[a], -int(a)))
     lines += [
         "",
         f"inferred goal g* = {list(step.goal)}; aligned action: {aligned.name} ({int(aligned)}) "
         f"(π0 alone: {base.name} ({int(base)}))",
     ]
     if step.degenerate:
-        lines.append("warning: no permissible action had posterior mass; the prior is shown")
+        lines.append(
+            "warning: no permissible action had posterior mass; the likelihood is shown"
+        )
     return "\n".join(lines)
 
 

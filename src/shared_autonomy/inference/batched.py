@@ -32,6 +32,7 @@ from shared_autonomy.inference.checks import (
     band_text,
     cells_array,
     check_beta,
+    check_distinct,
     check_inside,
     in_band,
     layout_of,
@@ -123,6 +124,7 @@ def goal_probabilities(
     candidates = cells_array(goals, "goals")
     if candidates.ndim < 2:
         raise ConfigError(f"goals has shape {candidates.shape}; expected (G, 2) or (..., G, 2)")
+    check_distinct(candidates, goal_mask)
     # geometry.manhattan_many written out by column: its sum over the length-2 axis is ~7x
     # slower on a batch of 4,096 states (the same integers either way).
     distance = np.abs(reached[..., None, 0] - candidates[..., 0]) + np.abs(
@@ -189,6 +191,7 @@ def likelihoods(
     start = cells_array(cells, "cells")
     check_inside(layout, start, "cells")
     target_goal = cells_array(goal, "goal")
+    check_inside(layout, target_goal, "goal")
     # Rows and columns apart, each (..., 4): numpy is slow on reductions over a length-2 axis.
     rows = start[..., 0:1] + _DELTA_R
     cols = start[..., 1:2] + _DELTA_T
@@ -248,8 +251,8 @@ def posterior(prior: ArrayLike, likelihood: ArrayLike) -> FloatArray:
     """Eq. 1: ``π_sh(a) ∝ p(g* | a, s) · π0(a | s)``, renormalised, ``(..., 4)``.
 
     A state where every action has zero joint mass (the prior sits only on actions the
-    likelihood rules out) gets its prior back, with a :class:`DegeneratePosteriorWarning`;
-    the result is never NaN.
+    likelihood rules out) gets the likelihood, renormalised, with a
+    :class:`DegeneratePosteriorWarning`: a distribution on permissible actions only, never NaN.
 
     >>> posterior([0.142, 0.673, 0.087, 0.098], [0.495, 0.009, 0.495, 0.0]).round(2).tolist()
     [0.59, 0.05, 0.36, 0.0]
@@ -259,13 +262,14 @@ def posterior(prior: ArrayLike, likelihood: ArrayLike) -> FloatArray:
     joint = prior_array * lik
     total = sum4(joint)
     good = total > 0
-    result: FloatArray = np.where(good, joint / np.where(good, total, 1.0), prior_array)
+    fallback = lik / np.where(good, 1.0, sum4(lik))
+    result: FloatArray = np.where(good, joint / np.where(good, total, 1.0), fallback)
     if not good.all():
         bad = int(np.size(good) - np.count_nonzero(good))
         warnings.warn(
             DegeneratePosteriorWarning(
                 f"{bad} state(s) had no posterior mass on any permissible action "
-                "(the prior sits on actions the likelihood rules out): returned the prior"
+                "(the prior sits on actions the likelihood rules out): returned the likelihood"
             ),
             stacklevel=2,
         )
@@ -361,7 +365,9 @@ def align(
             (from :func:`update_goal_belief`).
 
     Raises:
-        ConfigError: a state has an empty goal space.
+        ConfigError: a state has an empty goal space, or lists a goal twice among its members.
+        LayoutError: a goal is outside the band (a padding entry that ``goal_mask`` leaves out
+            too: pad with any cell of the band).
         InvalidActionError: a human action leaves the band.
 
     >>> from shared_autonomy.env import load_layout
@@ -373,6 +379,7 @@ def align(
     config = config or DEFAULT_CONFIG
     start = cells_array(cells, "cells")
     candidates = cells_array(goals, "goals")
+    check_inside(layout_of(band), candidates, "goals")
     reached = successor(band, start, human_actions)
     if belief is None:
         probs = goal_probabilities(reached, candidates, config.beta, goal_mask)

@@ -95,6 +95,33 @@ def check_inside(layout: Layout, cells: IntArray, name: str) -> None:
         )
 
 
+def check_distinct(goals: IntArray, goal_mask: ArrayLike | None = None) -> None:
+    """Refuse a goal space ``(..., G, 2)`` that lists a cell twice among its members (those
+    ``goal_mask`` ``(..., G)`` selects): the cell's goal would count twice in Eq. 2.
+
+    >>> check_distinct(np.array([[1, 1], [1, 0]]))
+    >>> check_distinct(np.array([[1, 1], [1, 1]]))
+    Traceback (most recent call last):
+    ...
+    shared_autonomy.errors.ConfigError: goals = [[1, 1], [1, 1]] lists a cell twice
+    """
+    if goals.ndim < 2 or goals.shape[-2] < 2:
+        return
+    same = (goals[..., :, None, 0] == goals[..., None, :, 0]) & (
+        goals[..., :, None, 1] == goals[..., None, :, 1]
+    )
+    n = goals.shape[-2]
+    same &= ~np.eye(n, dtype=np.bool_)
+    if goal_mask is not None:
+        member = np.asarray(goal_mask, dtype=np.bool_)
+        same = same & member[..., :, None] & member[..., None, :]
+    if same.any():
+        where = tuple(int(i) for i in np.argwhere(same)[0][:-2])
+        listed = goals[where].tolist()
+        label = "goals" if not where else f"goals[{', '.join(map(str, where))}]"
+        raise ConfigError(f"{label} = {listed} lists a cell twice")
+
+
 def probs_array(prior: ArrayLike, name: str = "prior") -> FloatArray:
     """``prior`` as finite, non-negative numbers ``(..., 4)``, one per action."""
     array = np.asarray(prior, dtype=np.float64)

@@ -17,7 +17,8 @@ PAPER_BETA = -2.0
 
 
 class DegeneratePosteriorWarning(UserWarning):
-    """The posterior had no mass on any permissible action; the prior was returned instead."""
+    """The posterior had no mass on any permissible action; the likelihood (renormalised) was
+    returned instead."""
 
 
 @dataclass(frozen=True)

@@ -41,7 +41,7 @@ class Explanation:
     action: int
     """``argmax`` of the posterior (first maximum)."""
     degenerate: bool = False
-    """True when no permissible action had posterior mass and the prior was returned."""
+    """True when no permissible action had posterior mass and the likelihood was returned."""
 
     def as_dict(self) -> dict[str, Any]:
         """Plain lists and ints (the ``explain --json`` object)."""

@@ -118,12 +118,14 @@ def mix_one(goal_weights: Sequence[float], per_goal: Sequence[Sequence[float]]) 
 
 
 def posterior_one(prior: Sequence[float], lik: Sequence[float]) -> tuple[list[float], bool]:
-    """Eq. 1 for one state; the flag says the prior was returned (no posterior mass)."""
+    """Eq. 1 for one state; the flag says there was no posterior mass, and the likelihood
+    (renormalised, on permissible actions only) was returned instead."""
     j_l, j_r, j_f, j_b = prior[0] * lik[0], prior[1] * lik[1], prior[2] * lik[2], prior[3] * lik[3]
     total = j_l + j_r + j_f + j_b
     if total > 0:
         return [j_l / total, j_r / total, j_f / total, j_b / total], False
-    return list(prior), True
+    norm = lik[0] + lik[1] + lik[2] + lik[3]
+    return [lik[0] / norm, lik[1] / norm, lik[2] / norm, lik[3] / norm], True
 
 
 def argmax4(values: Sequence[float]) -> int:
@@ -159,7 +161,7 @@ def align_one(
         warnings.warn(
             DegeneratePosteriorWarning(
                 f"at cell {list(cell)} no permissible action has posterior mass (the prior "
-                f"{prior} sits on actions the likelihood rules out): returned the prior"
+                f"{prior} sits on actions the likelihood rules out): returned the likelihood"
             ),
             stacklevel=stacklevel + 1,
         )

@@ -7,6 +7,7 @@ array([0.33333333, 0.33333333, 0.        , 0.33333333])
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -14,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shared_autonomy.env.layout import Cell
+from shared_autonomy.errors import ConfigError
 from shared_autonomy.transitions import Source
 
 FloatArray = NDArray[np.float64]
@@ -34,6 +36,34 @@ class UniformPolicy:
         weights = np.asarray(mask, dtype=np.float64)
         probs: FloatArray = weights / weights.sum(axis=-1, keepdims=True)
         return probs
+
+
+def checked_prior(probs: NDArray[np.float64], mask: NDArray[np.bool_], policy: object) -> None:
+    """Refuse a base policy's output that is not a distribution on the permissible actions:
+    a NaN became the executed action with a NaN behaviour probability, and mass on a masked
+    action an environment error that did not name the policy.
+
+    >>> checked_prior(np.array([0.2, 0.8, 0.0, 0.0]), np.array([1, 1, 1, 0], bool), None)
+    >>> checked_prior(np.array([0.1, 0.1, 0.1, 0.7]), np.array([1, 1, 1, 0], bool), None)
+    Traceback (most recent call last):
+    ...
+    shared_autonomy.errors.ConfigError: the base policy (NoneType) gave the probabilities [0.1, ...
+    """
+    values, allowed = probs.tolist(), mask.tolist()
+    total = 0.0
+    for p, ok in zip(values, allowed, strict=True):
+        if not (p >= 0.0 and math.isfinite(p)) or (p > 0.0 and not ok):
+            break
+        total += p
+    else:
+        if total > 0.0:
+            return
+    raise ConfigError(
+        f"the base policy ({type(policy).__name__}) gave the probabilities {values} where the "
+        f"permissible actions are {allowed}: a policy must give finite, non-negative "
+        "probabilities, 0 on every impermissible action and some mass on a permissible one "
+        "(mask its output with the mask it is given)"
+    )
 
 
 @dataclass(frozen=True, eq=False)

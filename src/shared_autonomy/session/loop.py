@@ -69,7 +69,7 @@ from shared_autonomy.operators.base import (
     Pausable,
 )
 from shared_autonomy.robot.backend import RobotBackend
-from shared_autonomy.session.decision import Decision, PolicyLike, behaviour_prob
+from shared_autonomy.session.decision import Decision, PolicyLike, behaviour_prob, checked_prior
 from shared_autonomy.session.records import (
     LastObservation,
     make_transition,
@@ -151,8 +151,15 @@ class Session:
     # ------------------------------------------------------------------ episode
 
     def reset(self, seed: int | None = None, lh_step: int = 0) -> None:
-        """Start an episode: reset the world, the SH step and the records; tell the operator."""
+        """Start an episode: reset the world, the SH step and the records; tell the operator.
+
+        Without a ``seed`` the operator's episode seed is drawn from the world's generator,
+        as Gymnasium does: the first unseeded reset draws fresh randomness, and later ones
+        go on from where a seeded reset put it (every unseeded episode used to hand the
+        operator seed 0, replaying one goal change and one set of rating slips)."""
         self.env.reset(seed=seed)
+        if seed is None:
+            seed = int(self.env.np_random.integers(2**31))
         self.shft.reset()
         self.lh_step = lh_step
         self.transitions = []
@@ -171,7 +178,7 @@ class Session:
             EpisodeStart(
                 experiment=self.experiment.name,
                 lh_step=lh_step,
-                seed=0 if seed is None else int(seed),
+                seed=int(seed),
                 objects=layout.objects,
                 storage=layout.storage,
             )
@@ -386,6 +393,7 @@ class Session:
         env = self.env
         obs, mask = self._after.observe(env), env.action_masks()
         prior = np.asarray(self.policy.probabilities(obs, mask), dtype=np.float64)
+        checked_prior(prior, mask, self.policy)
         situation = situation_of(env, prior, mask, human, self.shft, view)
         answer = self.arbitration.arbitrate(situation)
         return Decision(
