@@ -273,6 +273,79 @@ def test_the_order_of_the_lh_steps_does_not_change_the_verdicts() -> None:
         AnalysisConfig(lh_steps=(1, 1))
 
 
+def test_a_reference_without_values_tests_nothing_about_it() -> None:
+    """An interrupted study's export lists every planned experiment; with no episodes of the
+    reference, H1a and H1b were judged ("EXP-5 is significantly worse than no experiment")."""
+    data = effect_study(+1.0)
+    kept = data.episodes[data.episodes["experiment"] != "R"]
+    stats = compute_stats(StudyData.from_frames(kept, experiments=("A", "B", "R")))
+    verdicts = assess(stats)
+    assert verdicts["H1a"].verdict == verdicts["H1b"].verdict == "not testable"
+    assert any("R has no values at LH step 1" in e for e in verdicts["H1a"].evidence)
+
+
+def test_h2_says_when_the_anova_differs_but_no_pair_survives_holm() -> None:
+    rng = np.random.default_rng(1)
+    rows = []
+    for p in range(8):
+        for step in (1, 9):
+            base = rng.normal()
+            for e, shift in (("EXP-1", -0.3), ("EXP-2", 0.3), ("EXP-5", 0.0)):
+                rows.append(
+                    {
+                        "participant": f"P{p}", "experiment": e, "lh_step": step,
+                        "satisfaction": base + shift + rng.normal() * 0.35, "override_rate": 0.0,
+                        "task_return": 1.0, "episode_length": 20.0,
+                    }
+                )  # fmt: skip
+    stats = compute_stats(StudyData.from_frames(pd.DataFrame(rows)))
+    entry = stats.results[9]["satisfaction"]
+    assert entry.significant and not any(t.significant for t in entry.posthoc.values())
+    h2 = assess(stats)["H2"]
+    assert h2.verdict == "not supported"
+    assert any("the ANOVA differs" in e and "after Holm correction" in e for e in h2.evidence)
+    assert not any(e.startswith("No metric differs") for e in h2.evidence)
+
+
+def test_a_rerun_into_the_folder_leaves_only_its_own_files(tmp_path: Path) -> None:
+    """The Likert tables of an earlier run with a questionnaire stayed beside a later run's
+    stats.json without one; files no stats.json listed are left alone."""
+    study = load_study(STUDY)
+    first = analyze(study, tmp_path, lh_steps=(1, 9))
+    assert "cronbach_alpha.csv" in first.files
+    (tmp_path / "notes.txt").write_text("mine")
+    bare = StudyData.from_frames(study.episodes)
+    second = analyze(bare, tmp_path, lh_steps=(1,))
+    on_disk = {p.name for p in tmp_path.iterdir()}
+    assert on_disk == {*second.files, "notes.txt"}
+    assert "cronbach_alpha.csv" not in on_disk and "table_lh_step_9.csv" not in on_disk
+
+
+def test_a_folder_where_a_file_goes_is_refused_before_anything_moves(tmp_path: Path) -> None:
+    study = load_study(STUDY)
+    analyze(study, tmp_path, lh_steps=(1, 9))
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()}
+    (tmp_path / "report.html").unlink()
+    (tmp_path / "report.html").mkdir()
+    del before["report.html"]
+    with pytest.raises(ConfigError, match=r"holds a folder named 'report\.html'"):
+        analyze(StudyData.from_frames(study.episodes), tmp_path, lh_steps=(1,))
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()} == before
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".analysis-partial")]
+
+
+def test_empty_test_tables_keep_their_header(tmp_path: Path) -> None:
+    """posthoc.csv had no header at all when no ANOVA was significant (pandas could not read
+    it); an ANOVA of one participant has no degrees of freedom, not (2, -2)."""
+    one = effect_study(+1.0).episodes.query("participant == 'P0'")
+    analysis = analyze(StudyData.from_frames(one), tmp_path, lh_steps=(1,))
+    posthoc = pd.read_csv(tmp_path / "posthoc.csv")
+    assert posthoc.empty and list(posthoc.columns[:4]) == ["lh_step", "metric", "pair", "a"]
+    anova = pd.read_csv(tmp_path / "anova.csv")
+    assert anova["df1"].isna().all() and anova["df2"].isna().all()
+    assert analysis.stats.results[1]["satisfaction"].anova.df2 is None
+
+
 def test_one_lh_step_leaves_h1b_untestable() -> None:
     one = assess(compute_stats(effect_study(+1.0), AnalysisConfig(lh_steps=(1,))))
     assert one["H1a"].verdict == "supported"

@@ -43,6 +43,10 @@ from shared_autonomy.analysis.results import AnovaResult, InteractionResult, Pai
 
 
 def _untestable_anova(n: int, k: int, note: str) -> AnovaResult:
+    """A test that cannot be run; its degrees of freedom are ``None`` where the design has
+    none (fewer than 2 participants or experiments: they would read 2, −2)."""
+    if n < 2 or k < 2:
+        return AnovaResult(None, None, None, None, None, None, n, False, note)
     return AnovaResult(None, k - 1, (k - 1) * (n - 1), None, None, None, n, False, note)
 
 

@@ -143,12 +143,19 @@ class StudyData:
         seen = set(episodes["experiment"]) | set(questionnaire["experiment"])
         if experiments:
             order = tuple(str(e) for e in experiments)
+            twice = next((e for e in order if order.count(e) > 1), None)
+            if twice is not None:
+                raise ConfigError(
+                    f"experiment {twice!r} is listed twice in the experiment order "
+                    f"{list(order)} of {source or 'the study'}: list each once"
+                )
             unknown = sorted(seen - set(order), key=natural_key)
             if unknown:
                 raise ConfigError(
                     f"experiments {unknown} appear in the data of {source or 'the study'} but "
-                    f"not in its experiment order {list(order)}: add them to 'experiments' in "
-                    "study.json or remove their rows"
+                    f"not in its experiment order {list(order)} (an export's study.json "
+                    "'experiments', else the experiments the episode metrics hold): add their "
+                    "episodes (or list them in study.json), or remove their rows"
                 )
         else:
             order = tuple(sorted(seen, key=natural_key))
@@ -219,11 +226,24 @@ def with_current_headers(frame: pd.DataFrame, kind: str) -> pd.DataFrame:
     return frame.rename(columns=renamed) if renamed else frame.copy()
 
 
+def _as_names(out: pd.DataFrame, columns: Sequence[str], what: str, source: str) -> None:
+    """Columns of names as text, in place; an empty cell is refused, naming its row (as text
+    it became ``nan``: a participant of that name, or a crash sorting the experiments)."""
+    for column in columns:
+        values = out[column]
+        blank = values.isna() | (values.astype(str).str.strip() == "")
+        if blank.any():
+            raise ConfigError(
+                f"{what} of {source or 'the study'}: {column} is empty in row "
+                f"{blank.idxmax()}: fill it in or remove the row"
+            )
+        out[column] = values.astype(str)
+
+
 def _normalise_episodes(frame: pd.DataFrame, source: str) -> pd.DataFrame:
     out = with_current_headers(frame, "episodes")
     _require(out, EPISODE_COLUMNS, "episode metrics", source)
-    out["participant"] = out["participant"].astype(str)
-    out["experiment"] = out["experiment"].astype(str)
+    _as_names(out, ("participant", "experiment"), "episode metrics", source)
     steps = _numeric(out, "lh_step", "episode metrics", source)
     if steps.isna().any() or not np.isfinite(steps).all() or (steps != steps.round()).any():
         raise ConfigError(
@@ -273,8 +293,7 @@ def normalise_questionnaire(frame: pd.DataFrame | None, source: str) -> pd.DataF
         return pd.DataFrame({c: pd.Series(dtype=object) for c in QUESTIONNAIRE_COLUMNS})
     _require(frame, QUESTIONNAIRE_COLUMNS, "questionnaire answers", source)
     out = frame.copy()
-    for column in ("participant", "experiment", "item"):
-        out[column] = out[column].astype(str)
+    _as_names(out, ("participant", "experiment", "item"), "questionnaire answers", source)
     out["score"] = _numeric(out, "score", "questionnaire answers", source).astype(float)
     low, high = LIKERT_SCALE
     outside = out["score"][out["score"].notna() & ~out["score"].between(low, high)]
@@ -286,6 +305,15 @@ def normalise_questionnaire(frame: pd.DataFrame | None, source: str) -> pd.DataF
         )
     if "synthetic" in out.columns:
         out["synthetic"] = out["synthetic"].map(_as_bool)
+    keys = ["participant", "experiment", "item"]
+    duplicated = out[out.duplicated(keys, keep=False)]
+    if len(duplicated):  # averaged, they moved Cronbach's α unsaid
+        row = duplicated.iloc[0]
+        raise ConfigError(
+            f"questionnaire answers of {source or 'the study'} have {len(duplicated)} rows for "
+            f"the same (participant, experiment, item), e.g. ({row['participant']}, "
+            f"{row['experiment']}, {row['item']}): keep one answer per item"
+        )
     return out.reset_index(drop=True)
 
 
@@ -294,8 +322,7 @@ def _normalise_steps(frame: pd.DataFrame | None, source: str) -> pd.DataFrame | 
         return None
     out = with_current_headers(frame, "steps")
     _require(out, STEP_COLUMNS, "step records", source)
-    out["participant"] = out["participant"].astype(str)
-    out["experiment"] = out["experiment"].astype(str)
+    _as_names(out, ("participant", "experiment"), "step records", source)
     out["source"] = out["source"].astype(str).str.strip().str.lower().str.replace("-", "_")
     return out.reset_index(drop=True)
 

@@ -145,10 +145,10 @@ def likert_figure(answers: pd.DataFrame, experiments: Sequence[str], synthetic: 
     figure = Figure(figsize=(4.2 * columns, 3.4 * rows), layout="constrained")
     axes = np.atleast_1d(figure.subplots(rows, columns, squeeze=False).ravel())
     for ax, item in zip(axes, items, strict=False):
-        scores = [
-            answers[(answers["item"] == item) & (answers["experiment"] == e)]["score"].to_numpy(
-                dtype=float
-            )
+        scores = [  # an unanswered item is left out (a NaN blanked the whole box)
+            answers[(answers["item"] == item) & (answers["experiment"] == e)]["score"]
+            .dropna()
+            .to_numpy(dtype=float)
             for e in names
         ]
         ax.boxplot(scores, tick_labels=names, widths=0.5, medianprops={"color": "green"})

@@ -12,7 +12,12 @@ Each verdict is derived from the computed tests, never from the paper's conclusi
   only ever worse.
 - **H2** (the channels shape LHFT): *supported* when the experiments differ significantly at
   the last LH step (ANOVA and a post-hoc pair) or the experiment × LH-step interaction is
-  significant for some metric; *not supported* when every such test is testable and none is.
+  significant for some metric; *not supported* when some such test is testable and none is
+  significant; *not testable* when none is testable.
+
+A metric whose reference has no values at the LH step (an interrupted study's, or a
+``--reference`` without episodes there) tests nothing about the reference: with no such
+metric left, H1a and H1b are *not testable*.
 
 The Likert composite's Cohen's d (reference vs each, and each vs its predecessor) is added as
 subjective evidence, with the paper's size names (0.2 small, 0.5 medium, 0.8 large).
@@ -80,6 +85,9 @@ def _comparisons(
     for metric in METRICS:
         entry = stats.results[step][metric]
         label = METRIC_LABELS[metric]
+        if reference not in entry.experiments:
+            notes.append(f"{label}: {reference} has no values at LH step {step}.")
+            continue
         if not entry.anova.testable:
             notes.append(f"{label}: not testable ({entry.anova.note}).")
             continue
@@ -214,7 +222,7 @@ def h2(stats: StudyStats) -> HypothesisVerdict:
         return _verdict("H2", "not testable", None, ["No LH step was analysed."])
     step = steps[-1]
     alpha = stats.settings.alpha
-    evidence, found, testable = [], False, False
+    evidence, found, testable, anova_only = [], False, False, []
     for metric in METRICS:
         entry = stats.results[step][metric]
         label = METRIC_LABELS[metric]
@@ -226,6 +234,12 @@ def h2(stats: StudyStats) -> HypothesisVerdict:
             evidence.append(
                 f"LH step {step}, {label}: the experiments differ (ANOVA "
                 f"{p_text(entry.anova.p)}); significant pairs: {', '.join(pairs)}."
+            )
+        elif entry.significant:
+            anova_only.append(label)
+            evidence.append(
+                f"LH step {step}, {label}: the ANOVA differs ({p_text(entry.anova.p)}), but no "
+                "pair of experiments is significant after Holm correction."
             )
         interaction = stats.interaction.get(metric)
         if interaction and interaction.testable:
@@ -239,8 +253,13 @@ def h2(stats: StudyStats) -> HypothesisVerdict:
                     "experiments change this metric differently over fine-tuning."
                 )
     if not found:
+        differs = (
+            f"No pair of experiments differs significantly on any metric at LH step {step}"
+            if anova_only
+            else f"No metric differs between the experiments at LH step {step}"
+        )
         evidence.append(
-            f"No metric differs between the experiments at LH step {step}"
+            differs
             + (
                 ", and no experiment × LH step interaction is significant."
                 if stats.interaction

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
+import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -60,11 +64,30 @@ def analyze(
     ``stats.json`` holds (:func:`~.stats_json.stats_json` gives its dict).
     """
     settings = settings or AnalysisConfig(lh_steps=tuple(int(s) for s in lh_steps), pairs=pairs)
+    present = data.lh_steps
+    if not set(settings.lh_steps) & set(present):
+        raise ConfigError(
+            f"--lh-steps {','.join(map(str, settings.lh_steps))}: the study has none of them "
+            f"(its LH steps are {', '.join(map(str, present))}): pick from these"
+        )
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {str(out)!r} is a file, not a folder: give a folder to write")
     try:
         out.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=".analysis-partial-", dir=out))
     except OSError as error:
         raise ConfigError(f"output directory {str(out)!r} cannot be created ({error})") from None
+    try:
+        analysis = _write_analysis(data, settings, staging)
+        _publish(staging, out, analysis.files)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return analysis
+
+
+def _write_analysis(data: StudyData, settings: AnalysisConfig, out: Path) -> Analysis:
+    """Every output file of the analysis, into the folder ``out``."""
     stats = compute_stats(data, settings)
     ended = ended_note(data.episodes)
     if ended:
@@ -80,6 +103,42 @@ def analyze(
     analysis = Analysis(stats, hypotheses, reproduction, tuple(sorted([*files, "stats.json"])))
     write_stats_json(analysis, out / "stats.json")
     return analysis
+
+
+def _publish(staging: Path, out: Path, names: Sequence[str]) -> None:
+    """Move the files ``names`` from ``staging`` into ``out``, ``stats.json`` (the index) last,
+    and remove the files an earlier analysis into ``out`` listed that this one did not write
+    (a rerun left, say, the Likert tables of a questionnaire it no longer had beside its own
+    ``stats.json``). A file of ``out`` no ``stats.json`` lists is never touched."""
+    earlier = _listed_files(out / "stats.json")
+    blocked = [name for name in names if (out / name).is_dir()]
+    if blocked:
+        raise ConfigError(
+            f"--out {str(out)!r} holds a folder named {blocked[0]!r}, where the analysis writes "
+            "a file: move it away, or give another --out"
+        )
+    try:
+        for name in sorted(names, key=lambda n: n == "stats.json"):
+            os.replace(staging / name, out / name)
+        for name in sorted(earlier - set(names)):
+            (out / name).unlink(missing_ok=True)
+    except OSError as error:
+        raise ConfigError(f"--out {str(out)!r}: cannot write the analysis ({error})") from None
+
+
+def _listed_files(index: Path) -> set[str]:
+    """The plain file names an earlier ``stats.json`` lists (none if it is not one)."""
+    try:
+        listed = json.loads(index.read_text(encoding="utf-8")).get("files", [])
+    except (OSError, ValueError, AttributeError):
+        return set()
+    if not isinstance(listed, list):
+        return set()
+    return {
+        name
+        for name in listed
+        if isinstance(name, str) and name and Path(name).name == name and name not in (".", "..")
+    }
 
 
 def ended_note(episodes: pd.DataFrame) -> str:

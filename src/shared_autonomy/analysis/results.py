@@ -33,8 +33,10 @@ class AnovaResult:
     """One-way repeated-measures ANOVA across the experiments (as pingouin's ``rm_anova``)."""
 
     F: float | None
-    df1: int
-    df2: int
+    df1: int | None
+    """``k − 1``; ``None`` when the design has fewer than 2 participants or experiments."""
+    df2: int | None
+    """``(k − 1)(n − 1)``; ``None`` as :attr:`df1`."""
     p: float | None
     p_gg: float | None
     """Greenhouse–Geisser corrected p (equal to ``p`` with two experiments)."""

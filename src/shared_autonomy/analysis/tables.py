@@ -16,7 +16,7 @@ The number formats live in :mod:`~.formatting` and stay importable from here.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict
+from dataclasses import asdict, fields
 from pathlib import Path
 
 import pandas as pd
@@ -39,7 +39,7 @@ from shared_autonomy.analysis.reference import (
     PAPER_LH_STEPS,
     PAPER_MEANS,
 )
-from shared_autonomy.analysis.results import LikertResult, StudyStats
+from shared_autonomy.analysis.results import LikertResult, PairTest, StudyStats
 from shared_autonomy.analysis.summary import likert_summary, metric_summary
 from shared_autonomy.analysis.timing import decision_table
 from shared_autonomy.analysis.workload import workload_table
@@ -115,7 +115,7 @@ def anova_table(stats: StudyStats, lh_step: int, metrics: Sequence[str] = METRIC
                 "metric": METRIC_LABELS[metric],
                 "n": anova.n,
                 "F": format_number(anova.F),
-                "df": f"{anova.df1}, {anova.df2}",
+                "df": "n/a" if anova.df1 is None else f"{anova.df1}, {anova.df2}",
                 "p": format_p(anova.p),
                 "p (GG)": format_p(anova.p_gg),
                 "result": (
@@ -265,7 +265,18 @@ def anova_frame(stats: StudyStats) -> pd.DataFrame:
         for step, metrics in stats.results.items()
         for metric, entry in metrics.items()
     ]
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=ANOVA_COLUMNS)
+
+
+ANOVA_COLUMNS = (
+    "lh_step", "metric", "n", "F", "df1", "df2", "p", "p_gg", "eps", "testable", "significant",
+    "excluded", "note",
+)  # fmt: skip
+"""The columns of ``anova.csv`` (written with its header when it has no rows)."""
+
+POSTHOC_COLUMNS = ("lh_step", "metric", "pair", *(f.name for f in fields(PairTest)))
+"""The columns of ``posthoc.csv``: a pair's key, then :class:`~.results.PairTest`'s fields
+(written with the header when no ANOVA was significant, so the file still reads as a table)."""
 
 
 def posthoc_frame(stats: StudyStats) -> pd.DataFrame:
@@ -276,7 +287,7 @@ def posthoc_frame(stats: StudyStats) -> pd.DataFrame:
         for metric, entry in metrics.items()
         for key, test in entry.posthoc.items()
     ]
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=POSTHOC_COLUMNS)
 
 
 def interaction_frame(stats: StudyStats) -> pd.DataFrame:

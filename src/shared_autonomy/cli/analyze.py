@@ -87,6 +87,7 @@ def add_parser(commands: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from shared_autonomy.analysis import AnalysisConfig, analyze, load_study
+    from shared_autonomy.analysis.stats import episode_participants
 
     if not 0.0 < args.alpha < 1.0:
         raise ConfigError(f"--alpha {args.alpha} must lie in (0, 1), e.g. 0.05")
@@ -98,9 +99,12 @@ def run(args: argparse.Namespace) -> int:
     )
     analysis = analyze(data, args.out, settings=settings)
     stats = analysis.stats
+    played = episode_participants(data)
+    answers_only = len(stats.participants) - len(played)
     print(
-        f"analysed {len(stats.participants)} participants × {len(stats.experiments)} "
+        f"analysed {len(played)} participants × {len(stats.experiments)} "
         f"experiments at LH steps {', '.join(str(s) for s in stats.lh_steps)}"
+        + (f" (and {answers_only} with questionnaire answers only)" if answers_only else "")
     )
     for name, entry in analysis.hypotheses.items():
         print(f"  {name}: {entry.verdict}")

@@ -275,9 +275,7 @@ def _table(step: Explanation, layout: Layout, config: InferenceConfig) -> str:
         f"(π0 alone: {base.name} ({int(base)}))",
     ]
     if step.degenerate:
-        lines.append(
-            "warning: no permissible action had posterior mass; the likelihood is shown"
-        )
+        lines.append("warning: no permissible action had posterior mass; the likelihood is shown")
     return "\n".join(lines)
 
 
