@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from numpy.typing import NDArray
@@ -11,6 +13,7 @@ from shared_autonomy.env import Action, FellerBuncherEnv, Layout
 from shared_autonomy.env.greedy import greedy_actions
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.operators import ScriptedOperator, draw_population
+from shared_autonomy.operators.base import EpisodeStart
 from shared_autonomy.session import Session, UniformPolicy
 from shared_autonomy.transitions import Source
 
@@ -288,6 +291,22 @@ def test_a_base_policy_that_is_no_distribution_is_named(probs: list[float]) -> N
     with pytest.raises(ConfigError, match=r"the base policy \(Broken\) gave the probabilities"):
         session.step()
     assert session.transitions == [] and session.env.cell == (0, 0)
+
+
+def test_a_wait_inside_begin_episode_is_not_counted_into_the_prompts_times() -> None:
+    """A console's gate waits inside ``begin_episode`` (after a replay): that wait was counted
+    into every ``shown_s`` of the episode, "seconds since the episode began"."""
+
+    class Gated(ScriptedOperator):
+        def begin_episode(self, start: EpisodeStart) -> None:
+            time.sleep(0.5)
+            super().begin_episode(start)
+
+    session = Session(FellerBuncherEnv(), UniformPolicy(), Gated(), EXPERIMENTS["EXP-1"])
+    session.reset(seed=0)
+    session.step()
+    shown = [t.shown_s for t in session.timings if t is not None]
+    assert shown and shown[0] < 0.25
 
 
 def test_unseeded_episodes_go_on_from_the_seeded_generator() -> None:

@@ -97,3 +97,16 @@ def test_a_postgresql_lease_is_one_per_person(postgres_url: str) -> None:
     first.release()
     first.release()  # idempotent
     hold(url, "H01").release()
+
+
+def test_a_sqlite_url_with_a_driver_is_the_same_file(tmp_path: Path) -> None:
+    """``sqlite+pysqlite:///…`` was taken for a PostgreSQL URL (pg_try_advisory_lock failed on
+    SQLite, after the study and participant rows were written)."""
+    db = tmp_path / "study.sqlite"
+    first = hold(f"sqlite+pysqlite:///{db}", "H01")
+    try:
+        with pytest.raises(ConfigError, match=BUSY):
+            hold(db, "H01")
+    finally:
+        first.release()
+    assert lock_file(f"sqlite+pysqlite:///{db}?timeout=5", "H01") == lock_file(db, "H01")

@@ -70,6 +70,8 @@ def test_foreign_host_or_origin_is_refused(make_console) -> None:  # type: ignor
     assert outside.status_code in (401, 404) and "root:" not in outside.text
     nul = httpx.get(base(console) + "/report/report%00.html", headers=experimenter)
     assert nul.status_code == 404 and "NUL byte" in nul.json()["error"]
+    long = httpx.get(base(console) + "/report/" + "a" * 5000, headers=experimenter)
+    assert long.status_code == 404 and "no report file" in long.json()["error"]  # was a 500
 
 
 def test_api_state_reports_world_proposal_experiment_and_counters(make_console) -> None:  # type: ignore[no-untyped-def]

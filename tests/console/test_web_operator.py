@@ -198,3 +198,28 @@ def test_a_replayed_episode_carries_a_notice_until_it_ends() -> None:
     begin(1)  # announced once: a later episode 2 (another run) is not a replay
     assert op.snapshot()["notice"] == ""
     op.close()
+
+
+def test_an_end_during_a_step_takes_its_answers_out_of_the_counters() -> None:
+    """The override answered at a step the experimenter then ends is not stored (the step is
+    not complete): the counters showed it ("Overrides 1") beside an episode stored with 0."""
+    layout = load_layout("lab")
+    op = WebOperator(layout, participant="H01", poll_s=0.01)
+    session = Session(FellerBuncherEnv(layout="lab"), UniformPolicy(), op, EXPERIMENTS["EXP-3"])
+    session.reset(seed=0)
+    runner = StepThread(session, steps=2)
+    runner.start()
+    first = wait_for(op, prompt_open("proposal"))
+    assert op.submit(first["prompt"]["id"], Signals(rating=1)) is None  # a step kept
+    second = wait_for(op, prompt_open("proposal", first["prompt"]["id"]))
+    assert op.submit(second["prompt"]["id"], Signals(override=True, rating=-1)) is None
+    during = wait_for(op, prompt_open("after_override"))
+    assert during["counters"]["n_overrides"] == 1 and during["counters"]["n_shown"] == 2
+    assert op.end_episode_now() is None
+    runner.join(timeout=30)
+    assert runner.error is not None and "ended the episode" in str(runner.error)
+    kept = op.snapshot()["counters"]
+    assert kept["n_overrides"] == 0 and kept["n_negative"] == 0
+    assert kept["n_shown"] == 1 and kept["n_positive"] == 1 and kept["n_steps"] == 1
+    assert len(session.transitions) == 1  # what the counters now say is what is kept
+    op.close()

@@ -64,12 +64,6 @@ def analyze(
     ``stats.json`` holds (:func:`~.stats_json.stats_json` gives its dict).
     """
     settings = settings or AnalysisConfig(lh_steps=tuple(int(s) for s in lh_steps), pairs=pairs)
-    present = data.lh_steps
-    if not set(settings.lh_steps) & set(present):
-        raise ConfigError(
-            f"--lh-steps {','.join(map(str, settings.lh_steps))}: the study has none of them "
-            f"(its LH steps are {', '.join(map(str, present))}): pick from these"
-        )
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {str(out)!r} is a file, not a folder: give a folder to write")

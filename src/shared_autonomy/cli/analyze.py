@@ -46,7 +46,7 @@ def add_parser(commands: Any) -> None:
     parser.add_argument(
         "--lh-steps",
         type=_lh_steps,
-        default=(1, 9),
+        default=None,
         metavar="K,L",
         help="LH steps to compare the experiments at (default 1,9: Tables 4 and 5)",
     )
@@ -94,8 +94,14 @@ def run(args: argparse.Namespace) -> int:
     data = load_study(args.input, args.questionnaire, args.kind)
     if args.reference:
         data = data.with_reference(args.reference)
+    present = data.lh_steps
+    if args.lh_steps is not None and not set(args.lh_steps) & set(present):
+        raise ConfigError(  # named by the user: an empty analysis would answer nothing
+            f"--lh-steps {','.join(map(str, args.lh_steps))}: the study has none of them (its "
+            f"LH steps are {', '.join(map(str, present))}): pick from these"
+        )
     settings = AnalysisConfig(
-        lh_steps=args.lh_steps, pairs=args.pairs, alpha=args.alpha, anova_gate=args.gate
+        lh_steps=args.lh_steps or (1, 9), pairs=args.pairs, alpha=args.alpha, anova_gate=args.gate
     )
     analysis = analyze(data, args.out, settings=settings)
     stats = analysis.stats

@@ -23,10 +23,9 @@ moment             buttons                                                     k
 =================  ==========================================================  =============
 plan start         a direction (a hint the robot plans with), or ``Continue``  arrows / WASD,
 (EXP-4, EXP-5)                                                                 Space
-proposal           ``Good`` accepts the action; ``Bad`` marks it, then         G; B, then O
-                   ``Override`` rejects it or ``Continue`` lets it run;        or Space
-                   ``Override`` alone rejects it without a rating; ``Continue``
-                   alone accepts it without a rating
+proposal           one press each: ``Good`` rates it +1 and ``Bad`` −1, and    G, B, O,
+                   it runs; ``Override`` rejects it (rated −1 where the        Space
+                   experiment takes ratings); ``Continue`` lets it run unrated
 after an override  a direction (the robot takes it), or ``Continue`` for the   arrows / WASD,
 (EXP-3 onward)     robot's next best action                                    Space
 =================  ==========================================================  =============

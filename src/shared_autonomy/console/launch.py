@@ -22,6 +22,7 @@ from pathlib import Path
 from shared_autonomy.env.layout import load_layout
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.robot.backend import RobotBackend
+from shared_autonomy.store.lease import on_server, sqlite_path
 from shared_autonomy.study.config import StudyConfig
 from shared_autonomy.study.runner import RunSpec, prepare_human
 
@@ -38,10 +39,10 @@ def default_report_dir(db: str | Path) -> Path:
     ``report-<database name>/`` in the working folder for a server URL. One per database, so
     that two studies in one folder never share (or show each other's) report."""
     text = str(db)
-    if "://" in text and not text.startswith("sqlite:///"):
+    if on_server(text):
         name = text.rsplit("/", 1)[-1].split("?", 1)[0] or "study"
         return Path(f"report-{re.sub(r'[^A-Za-z0-9._-]', '_', name)}")
-    path = Path(text.removeprefix("sqlite:///"))
+    path = sqlite_path(text)
     return path.parent / f"{path.stem}-report"
 
 
@@ -50,10 +51,9 @@ def token_file(db: str | Path, role: str = PARTICIPANT) -> Path:
     ``<name>.token`` (the experimenter's ``<name>.experimenter.token``) beside a database
     file, ``console-<database name>.token`` in the working folder for a URL."""
     suffix = ".token" if role == PARTICIPANT else f".{role}.token"
-    text = str(db)
-    if "://" in text and not text.startswith("sqlite:///"):
+    if on_server(db):
         return Path(f"console-{default_report_dir(db).name.removeprefix('report-')}{suffix}")
-    path = Path(text.removeprefix("sqlite:///"))
+    path = sqlite_path(db)
     return path.with_name(f"{path.stem}{suffix}")
 
 

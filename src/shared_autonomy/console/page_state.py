@@ -43,6 +43,15 @@ class Counters:
     n_shown: int = 0
     """Autonomous actions shown (answered proposals): the denominator of the §6.3 rates."""
 
+    @staticmethod
+    def ends_step(prompt: Prompt, signals: Signals) -> bool:
+        """Whether ``signals`` complete the protocol step ``prompt`` belongs to (its records
+        are then kept even if the experimenter ends the episode next): a proposal let run, or
+        the human's own action after an override."""
+        if prompt.moment is Moment.PROPOSAL:
+            return not signals.override
+        return prompt.moment is Moment.AFTER_OVERRIDE and signals.direct_action is not None
+
     def count(self, prompt: Prompt, signals: Signals) -> None:
         """Add the accepted answer ``signals`` to ``prompt``."""
         if prompt.moment is Moment.PROPOSAL:
@@ -293,6 +302,7 @@ def blinded(snapshot: Snapshot) -> Snapshot:
     phase = snapshot["phase"]
     return {
         "version": snapshot["version"],
+        "boot": snapshot["boot"],
         "phase": phase,
         "message": public_message(phase, snapshot["message"]),
         "notice": snapshot["notice"],

@@ -123,10 +123,14 @@ def _report_file(folder: Path | None, path: str) -> Response:
         return refuse(404, "this console writes no report")
     if "\x00" in path:  # a NUL byte names no file (and os.stat raises on it)
         return refuse(404, "no report file with a NUL byte in its name")
-    root = folder.resolve()
-    target = (root / path).resolve()
-    if not target.is_relative_to(root) or not target.is_file():
-        return refuse(404, f"no report file {path!r} (yet)")
+    try:
+        root = folder.resolve()
+        target = (root / path).resolve()
+        found = target.is_relative_to(root) and target.is_file()
+    except (OSError, RuntimeError):  # a name too long for the file system, a symlink loop
+        found = False
+    if not found:
+        return refuse(404, f"no report file {path[:80]!r} (yet)")
     response = FileResponse(target)
     response.headers["Content-Security-Policy"] = _REPORT_POLICY
     return response

@@ -27,10 +27,11 @@ step), and an answer to a prompt that is no longer open is refused, so nothing i
 from __future__ import annotations
 
 import queue
+import secrets
 import threading
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from typing import Any
 
 from shared_autonomy.channels import (
@@ -131,6 +132,9 @@ class WebOperator:
         self._gates: queue.Queue[bool | None] = queue.Queue()
         self._listeners: list[Listener] = []
         self._version = 0
+        self._boot = secrets.token_hex(8)
+        """This console's process: a restarted one counts versions from 0 again, so a page
+        compares versions only within one boot (it dropped every state of the new one)."""
         self._phase = "starting"
         self._message = "the console is starting"
         self._notice = ""
@@ -143,6 +147,9 @@ class WebOperator:
         self._lh_step: int | None = None
         self._world = initial_world(self.layout)
         self._counters = Counters()
+        self._kept = Counters()
+        """The counters at the end of the last completed protocol step: an End drops the
+        step under way (its answers are not stored), and the pages show what is kept."""
         self._questionnaire: RunInfo | None = None
         self._report: str | None = None
         self._last: str = ""
@@ -203,6 +210,7 @@ class WebOperator:
             self._experiment = get_experiment(start.experiment)
             self._lh_step = start.lh_step
             self._counters = Counters()
+            self._kept = Counters()
             self._world = initial_world(self.layout)
             self._prompt = None
             self._phase = "running"
@@ -259,6 +267,8 @@ class WebOperator:
             return
         self._interrupt = None
         self._in_episode = False  # no second interrupt while this one is carried out
+        if kind == "end":  # the step under way is not kept: nor are its answers' counts
+            self._counters = replace(self._kept)
         while not self._answers.empty():
             self._answers.get_nowait()
         self._prompt = None
@@ -316,6 +326,8 @@ class WebOperator:
             except SignalRefused as refused:
                 return str(refused)
             self._counters.count(prompt, signals)
+            if Counters.ends_step(prompt, signals):
+                self._kept = replace(self._counters)
             self._last = describe(prompt, signals)
             self._prompt = None
             self._phase = "running"
@@ -637,6 +649,7 @@ class WebOperator:
             buttons = {name: ButtonState(False, PAUSED) for name in buttons}
         return {
             "version": self._version,
+            "boot": self._boot,
             "phase": self._phase,
             "message": self._message,
             "notice": self._notice,

@@ -164,7 +164,6 @@ class Session:
         self.lh_step = lh_step
         self.transitions = []
         self.timings = []
-        self.clock.restart()
         operator = self.operator
         self._paused = operator.paused_s if isinstance(operator, Pausable) else None
         self.n_direct = 0
@@ -183,6 +182,10 @@ class Session:
                 storage=layout.storage,
             )
         )
+        # The episode begins once the operator has begun it: a console's gate (after a replay,
+        # or before the first episode after a restart) waits inside begin_episode, and that
+        # wait was counted into every prompt's shown_s.
+        self.clock.restart()
 
     def stop(self) -> None:
         """End the episode after its last executed step (the experimenter ended it): it counts

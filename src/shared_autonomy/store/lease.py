@@ -59,14 +59,31 @@ class Lease:
 
 
 def on_server(db: str | Path) -> bool:
-    """Whether ``db`` (a path or URL) is a database server's (PostgreSQL), not a SQLite file."""
+    """Whether ``db`` (a path or URL) is a database server's (PostgreSQL), not a SQLite file
+    (a path, or a ``sqlite:///`` or ``sqlite+pysqlite:///`` URL).
+
+    >>> on_server("runs/study.sqlite"), on_server("sqlite+pysqlite:///s.sqlite")
+    (False, False)
+    >>> on_server("postgresql://study@host/study")
+    True
+    """
     text = str(db)
-    return "://" in text and not text.startswith("sqlite:///")
+    if "://" not in text:
+        return False
+    scheme = text.split("://", 1)[0].lower()
+    return scheme != "sqlite" and not scheme.startswith("sqlite+")
 
 
 def sqlite_path(db: str | Path) -> Path:
-    """The file of a SQLite database given as a path or a ``sqlite:///`` URL."""
-    return Path(str(db).removeprefix("sqlite:///")).expanduser()
+    """The file of a SQLite database given as a path or a ``sqlite[+driver]:///`` URL.
+
+    >>> str(sqlite_path("sqlite+pysqlite:////data/study.sqlite?timeout=5"))
+    '/data/study.sqlite'
+    """
+    text = str(db)
+    if "://" in text:
+        text = text.split("://", 1)[1].removeprefix("/").split("?", 1)[0]
+    return Path(text).expanduser()
 
 
 def hold_file(path: Path, busy: Busy, what: str, remove: bool = False) -> Lease:

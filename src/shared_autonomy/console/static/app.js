@@ -82,7 +82,9 @@
   function receive(message) {
     if (message.type === "state") {
       const previous = api.state;
-      if (previous && message.state.version < previous.version) return;
+      // A restarted console (another boot) counts its versions from 0 again.
+      const stale = previous && previous.boot === message.state.boot;
+      if (stale && message.state.version < previous.version) return;
       api.state = message.state;
       api.you = message.you;
       api.control = message.control;

@@ -49,7 +49,9 @@
 
   function receive(message) {
     if (message.type === "state") {
-      if (api.state && message.state.version < api.state.version) return;
+      const previous = api.state; // within one boot: a restarted console counts from 0
+      const stale = previous && previous.boot === message.state.boot;
+      if (stale && message.state.version < previous.version) return;
       api.state = message.state;
       api.control = message.control;
       render();
