@@ -11,8 +11,8 @@ Traceback (most recent call last):
 shared_autonomy.errors.ConfigError: --out '...' is a folder: give a file name, e.g. pi0.pt
 >>> with replacing(folder / "table.csv") as partial:
 ...     _ = partial.write_text("a,b\\n1,2\\n")
->>> sorted(p.name for p in folder.iterdir())
-['new', 'table.csv']
+>>> sorted(p.name for p in folder.iterdir())  # check_out made no folder "new"
+['table.csv']
 """
 
 from __future__ import annotations
@@ -26,7 +26,8 @@ from shared_autonomy.errors import ConfigError
 
 
 def check_out(path: str | Path, example: str = "population.toml") -> Path:
-    """``path`` as an output file (its folder made), refused if it cannot be one.
+    """``path`` as an output file, refused if it cannot be one. Nothing is created: a command
+    refused later (its input checked after this) leaves no folder; the writer makes it.
 
     Raises:
         ConfigError: ``path`` is a folder, its folder cannot be created, or it (or its folder)
@@ -35,15 +36,36 @@ def check_out(path: str | Path, example: str = "population.toml") -> Path:
     out = Path(path)
     if out.is_dir():
         raise ConfigError(f"--out {str(out)!r} is a folder: give a file name, e.g. {example}")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise ConfigError(f"--out {str(out)!r}: cannot create its folder ({error})") from None
-    if not os.access(out.parent, os.W_OK):
-        raise ConfigError(f"--out {str(out)!r}: its folder is not writable")
+    _creatable(out.parent, f"--out {str(out)!r}: its folder")
     if out.exists() and not os.access(out, os.W_OK):
         raise ConfigError(f"--out {str(out)!r} is not writable: give another path")
     return out
+
+
+def check_folder(path: str | Path, flag: str = "--out") -> Path:
+    """``path`` as an output folder, refused now if it could not be made or written later
+    (a study of an hour would otherwise end in that error); nothing is created.
+
+    >>> import tempfile, pathlib
+    >>> check_folder(pathlib.Path(tempfile.mkdtemp()) / "a" / "b").name
+    'b'
+    """
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{flag} {str(out)!r} is a file, not a folder: give a folder")
+    _creatable(out, f"{flag} {str(out)!r}")
+    return out
+
+
+def _creatable(folder: Path, what: str) -> None:
+    """Refuse a folder that neither is a writable folder nor can be made in one."""
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ConfigError(f"{what} cannot be made: {str(existing)!r} is a file")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ConfigError(f"{what} is not writable ({str(existing)!r} is not)")
 
 
 @contextmanager
@@ -60,3 +82,33 @@ def replacing(path: str | Path) -> Iterator[Path]:
     except BaseException:
         partial.unlink(missing_ok=True)
         raise
+
+
+_SIGNATURES = (
+    (b"SQLite format 3\x00", "a SQLite database (a study database?)"),
+    (b"PK\x03\x04", "a zip archive (a policy checkpoint?)"),
+    (b"\x80", "a Python pickle"),
+)
+"""How the binary files a user may pass for a text file begin, and what they are."""
+
+
+def read_text(path: Path, what: str, error: type[ConfigError] = ConfigError) -> str:
+    """The UTF-8 text of ``path`` (a byte-order mark, as some editors write, dropped); a
+    binary file is refused saying what it looks like, instead of "save it as UTF-8".
+
+    Raises:
+        FileNotFoundError, IsADirectoryError: as :meth:`Path.read_bytes` (the callers name
+            the flag).
+        ConfigError: (``error``) a file that is not UTF-8 text.
+    """
+    data = path.read_bytes()
+    for signature, kind in _SIGNATURES:
+        if data.startswith(signature):
+            raise error(f"{what} {str(path)!r} is {kind}, not a text file: give the .toml file")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as failure:
+        raise error(
+            f"{what} {str(path)!r} is not UTF-8 text (byte {failure.start}): give a text file "
+            "saved as UTF-8"
+        ) from None

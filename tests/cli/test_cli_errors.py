@@ -12,7 +12,7 @@ from typing import Any
 import pytest
 
 CASES = [
-    (["study", "--experiments", ","], "study field 'experiments' is empty"),
+    (["study", "--experiments", ","], "--experiments is empty"),
     (["study", "--workers", "0"], "--workers 0 must be at least 1"),
     (
         ["study", "--db", "/proc/none/study.sqlite", "--no-analysis"],
@@ -21,7 +21,7 @@ CASES = [
     (["demo", "--seed", "-1"], "--seed -1 must be an integer >= 0"),
     # Past a signed 64-bit integer the database refused it with a traceback, after creating
     # the tables.
-    (["study", "--seed", str(2**63), "--db", "{tmp}/none.sqlite"], "'seed' = 9223372036854775808"),
+    (["study", "--seed", str(2**63), "--db", "{tmp}/none.sqlite"], "--seed 9223372036854775808"),
     (["power", "--seed", str(2**63)], "must be an integer from 0 to 2**63 - 1"),
     (["serve", "--port", "99999"], "--port 99999 must be a TCP port"),
     (["export", "{tmp}/none.sqlite", "--out", "{tmp}/x"], "does not exist"),
@@ -51,12 +51,42 @@ CASES = [
         ["robot-demo", "--scripted", "--layout", "wide", "--out", "{tmp}/demo"],
         "its storage cell [0, -5] holds 1 object(s) side by side",
     ),
+    # An empty value was read as "not given" (a study of the defaults ran, exit 0) or as the
+    # current folder (analyze wrote its report there).
+    (["study", "--study", ""], "--study '' is empty: give one, or leave --study out"),
+    (["study", "--db="], "--db '' is empty"),
+    (["analyze", "{tmp}/none.csv", "--out", ""], "--out '' is empty: give one (see"),
+    # The folder was made before the input was checked, and stayed behind.
+    (["study", "--layout", "nosuch"], "layout 'nosuch' is neither a shipped layout"),
+    (["pretrain", "--steps", "64", "--layout", "nosuch", "--out", "{tmp}/out/p.pt"], "nosuch"),
+    (
+        ["calibrate", "--from-db", "{tmp}/none.sqlite", "--out", "{tmp}/out/p.toml"],
+        "--from-db '{tmp}/none.sqlite': no such file",
+    ),
+    (["calibrate", "--from-db", "{tmp}", "--out", "{tmp}/out/p.toml"], "is a folder: give"),
+    # A read-only command given a sqlite:/// URL of a missing file created it, empty.
+    (["analyze", "sqlite:///{tmp}/none.sqlite", "--out", "{tmp}/out"], "does not exist"),
+    # Flags named by their flag, not the setting behind it.
+    (["study", "--participants", "0"], "--participants 0 must be an integer >= 1"),
+    (["pretrain", "--steps", "0", "--out", "{tmp}/out/p.pt"], "--steps 0 must be >= 1"),
+    (
+        ["calibrate", "--seeds", str(10**23), "--out", "{tmp}/out/p.toml"],
+        "--seeds '100000000000000000000000' must be distinct integers from 0 to 2**63 - 1",
+    ),
+    # Flags that did nothing were accepted without a word.
+    (
+        ["calibrate", "--from-db", "{tmp}/none.sqlite", "--workers", "3", "--out", "{tmp}/o"],
+        "--workers belongs to the search on target figures",
+    ),
+    (["power", "--ray-address", "x"], "--ray-address 'x' joins a Ray cluster, which only"),
 ]
 
 
 def _argv(args: list[str], tmp_path: Path) -> tuple[list[str], Path]:
     out = tmp_path / "out"
     argv = [a.format(tmp=tmp_path) for a in args]
+    if "--out" in argv or any(a.startswith("--out=") for a in argv):
+        return argv, out
     if argv[0] in ("study", "power"):
         argv += ["--out", str(out), "--quiet"]
     return argv, out
@@ -83,7 +113,7 @@ def test_bad_input_exits_2_naming_the_argument(
     code = main(argv)
     err = capsys.readouterr().err
     assert code == 2, err
-    assert message in err
+    assert message.format(tmp=tmp_path) in err
     assert "Traceback" not in err
     assert _nothing_created(out, tmp_path)
 
@@ -364,3 +394,31 @@ def test_other_errors_are_not_taken_for_a_full_disk(monkeypatch: pytest.MonkeyPa
     monkeypatch.setattr(export, "run", broken)
     with pytest.raises(RuntimeError, match="a bug"):
         cli.main(["export", "study.sqlite", "--out", "x"])
+
+
+def test_pretrain_replaces_only_a_checkpoint(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A study file given as --out was overwritten by the checkpoint."""
+    from shared_autonomy.cli import main
+
+    study = tmp_path / "study.toml"
+    study.write_text("[study]\nepisodes = 3\n")
+    assert main(["pretrain", "--steps", "64", "--out", str(study)]) == 2
+    assert "exists and is not a policy checkpoint" in capsys.readouterr().err
+    assert study.read_text() == "[study]\nepisodes = 3\n"
+
+
+def test_a_text_file_given_as_a_policy_is_named_not_a_pickle(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """numpy's refusal ("…load it unsafely using allow_pickle=…") was passed on to the user."""
+    from shared_autonomy.cli import main
+
+    text = tmp_path / "notes.pt"
+    text.write_text("not a policy\n")
+    args = ["explain", "--state", "0,0", "--human-action", "L", "--policy", str(text)]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "is not a shared-autonomy checkpoint (not a zip archive)" in err
+    assert "allow_pickle" not in err

@@ -9,6 +9,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -92,3 +93,33 @@ def test_any_study_file_loads_or_names_its_problem(
     else:
         assert isinstance(config, StudyConfig)
     assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written
+
+
+def test_files_of_the_wrong_kind_say_what_they_are(tmp_path: Path) -> None:
+    """A database or a checkpoint given as a study file read "not UTF-8 text: save it as
+    UTF-8"; a file with a byte-order mark (as some editors save) was "not valid TOML"."""
+    database = tmp_path / "study.sqlite"
+    database.write_bytes(b"SQLite format 3\x00" + bytes(100))
+    with pytest.raises(ConfigError, match=r"is a SQLite database \(a study database\?\), not a"):
+        load_study_config(database)
+    checkpoint = tmp_path / "pi0.toml"
+    checkpoint.write_bytes(b"PK\x03\x04" + bytes(30))
+    with pytest.raises(ConfigError, match=r"is a zip archive \(a policy checkpoint\?\)"):
+        load_study_config(checkpoint)
+    marked = tmp_path / "bom.toml"
+    marked.write_bytes(b"\xef\xbb\xbf[study]\nepisodes = 3\n")
+    assert load_study_config(marked).episodes == 3
+
+
+def test_an_empty_name_and_the_sppo_seed(tmp_path: Path) -> None:
+    path = tmp_path / "s.toml"
+    path.write_text('[study]\nname = ""\n')
+    with pytest.raises(ConfigError, match="study field 'name' = '' must be a name"):
+        load_study_config(path)
+    path.write_text("[sppo]\nlearnig_rate = 1e-3\n")
+    with pytest.raises(ConfigError, match=r"unknown field 'sppo\.learnig_rate'") as refused:
+        load_study_config(path)
+    assert "seed" not in str(refused.value).split("allowed:")[1]  # then refused as a setting
+    path.write_text("[sppo]\nseed = 3\n")
+    with pytest.raises(ConfigError, match=r"'sppo\.seed' = 3 is not a setting of a study"):
+        load_study_config(path)

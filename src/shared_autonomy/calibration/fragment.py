@@ -89,6 +89,7 @@ def write_fragment(path: str | Path, header: Sequence[str], population: Populati
     text += population_section(population)
     temporary = out.with_name(f".{out.name}.{os.getpid()}.tmp")  # open() keeps the umask's mode
     try:
+        out.parent.mkdir(parents=True, exist_ok=True)
         temporary.write_text(text, encoding="utf-8")
         os.replace(temporary, out)
     except OSError as error:

@@ -106,6 +106,11 @@ def read_people(
         ConfigError: no such database, no human participant, or no complete episode.
     """
     text = str(db)
+    if "://" not in text and Path(text).is_dir():
+        raise ConfigError(
+            f"--from-db {text!r} is a folder: give the study database in it, e.g. "
+            f"{str(Path(text) / 'study.sqlite')!r}"
+        )
     if "://" not in text and not Path(text).is_file():
         raise ConfigError(
             f"--from-db {text!r}: no such file; give a study database written by "

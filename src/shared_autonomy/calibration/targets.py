@@ -52,7 +52,7 @@ from shared_autonomy.operators.population import PopulationConfig
 from shared_autonomy.pool import WorkerPool
 from shared_autonomy.store import schema
 from shared_autonomy.store.database import StudyStore
-from shared_autonomy.study.config import StudyConfig
+from shared_autonomy.study.config import SEED_LIMIT, StudyConfig
 
 LEVERS: dict[str, tuple[str, ...]] = {
     "satisfaction": ("arc_first_share", "leniency"),
@@ -200,10 +200,15 @@ class SearchConfig:
                     f"--fit {metric}={parameter}: no --target names {metric}; give one, or "
                     "drop this --fit"
                 )
-        if not self.seeds or len(set(self.seeds)) != len(self.seeds) or min(self.seeds) < 0:
+        if (
+            not self.seeds
+            or len(set(self.seeds)) != len(self.seeds)
+            or min(self.seeds) < 0
+            or max(self.seeds) >= SEED_LIMIT
+        ):
             raise ConfigError(
-                f"--seeds {','.join(map(str, self.seeds))!r} must be distinct integers >= 0, "
-                "e.g. 0,1,2"
+                f"--seeds {','.join(map(str, self.seeds))!r} must be distinct integers from 0 "
+                "to 2**63 - 1 (study seeds), e.g. 0,1,2"
             )
 
     def lever(self, metric: str) -> str:

@@ -63,9 +63,42 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _empty_value(parser: argparse.ArgumentParser, argv: Sequence[str]) -> str | None:
+    """The refusal of an option given an empty value (``--study ""``, ``--out=``), or
+    ``None``. Read as "not given" (a study of the defaults ran), or as the current folder (a
+    ``Path("")`` is ``.``), such a value did another job than the one asked for."""
+    subparsers = next(
+        (a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None
+    )
+    command = next((t for t in argv if not t.startswith("-")), None)
+    if subparsers is None or command not in subparsers.choices:
+        return None
+    options = subparsers.choices[command]._option_string_actions
+    tokens = list(argv)
+    for index, token in enumerate(tokens):
+        name, given, value = token.partition("=")
+        action = options.get(name)
+        if action is None or action.nargs == 0:
+            continue
+        if not given:
+            value = tokens[index + 1] if index + 1 < len(tokens) else "-"
+        if not value.strip():
+            fix = "give one" if action.required else f"give one, or leave {name} out"
+            return (
+                f"shared-autonomy {command}: error: {name} {value!r} is empty: {fix} (see "
+                f"shared-autonomy {command} --help)"
+            )
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    arguments = sys.argv[1:] if argv is None else list(argv)
+    empty = _empty_value(parser, arguments)
+    if empty is not None:
+        print(empty, file=sys.stderr)
+        return 2
+    args = parser.parse_args(arguments)
     if args.command is None:
         parser.print_help()
         return 0

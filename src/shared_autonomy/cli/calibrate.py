@@ -134,6 +134,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--workers {args.workers} must be at least 1")
     if args.from_db is not None:
         given = [f"--{f.replace('_', '-')}" for f in _SEARCH_FLAGS if getattr(args, f) is not None]
+        if args.workers != 1:  # the fit of recorded people runs in this process
+            given.append("--workers")
         if given:
             raise ConfigError(
                 f"{given[0]} belongs to the search on target figures; --from-db fits the "

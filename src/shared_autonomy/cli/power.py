@@ -34,7 +34,6 @@ def add_parser(commands: Any) -> None:
     add_protocol_arguments(parser, seed="seed every replicate's seed derives from (0)")
     parser.add_argument(
         "--hypotheses",
-        default="",
         help="hypotheses drawn in the figure (default: every one the protocol can judge)",
     )
     parser.add_argument(
@@ -71,11 +70,12 @@ def _counts(text: str) -> tuple[int, ...]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from shared_autonomy.cli.study import config_from_args
+    from shared_autonomy.cli.study import check_ray_address, config_from_args
     from shared_autonomy.power import PowerConfig, run_power
 
+    check_ray_address(args)
     study = config_from_args(argparse.Namespace(**{**vars(args), "participants": None}))
-    hypotheses = tuple(h.strip() for h in args.hypotheses.split(",") if h.strip())
+    hypotheses = tuple(h.strip() for h in (args.hypotheses or "").split(",") if h.strip())
     config = PowerConfig(
         study=study,
         participants=_counts(args.participants),

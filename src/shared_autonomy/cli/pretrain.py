@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from shared_autonomy.cli.flags import renamed
 from shared_autonomy.errors import ConfigError
 from shared_autonomy.files import check_out
 
@@ -84,30 +85,17 @@ def add_parser(commands: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from shared_autonomy.pretrain import (
-        OperatorModelConfig,
-        PretrainConfig,
-        optimal_agreement,
-        pretrain,
-    )
+    from shared_autonomy.pretrain import PretrainConfig, optimal_agreement, pretrain
 
     if args.suboptimal:
         return _run_suboptimal(args)
     defaults = PretrainConfig()
-    config = PretrainConfig(
-        layout=args.layout,
-        encoder=args.encoder or "paper",
-        total_steps=args.steps,
-        num_envs=defaults.num_envs if args.num_envs is None else args.num_envs,
-        rollout_steps=defaults.rollout_steps if args.rollout_steps is None else args.rollout_steps,
-        seed=args.seed,
-        degrade=args.degrade,
-        stop_at_target=args.stop_when_solved,
-        random_start=not args.fixed_start,
-        operator=OperatorModelConfig(enabled=not args.no_operators),
-    )
+    try:
+        config = _config(args, defaults)
+    except ConfigError as error:
+        raise renamed(error, _FLAGS) from None
     layout_name = Path(str(args.layout)).stem
-    out = check_out(args.out or Path(f"pretrained_{layout_name}.pt"), example="pi0.pt")
+    out = _checkpoint_out(args.out or Path(f"pretrained_{layout_name}.pt"))
     console = Console(stderr=True)
     columns = (
         TextColumn("[bold]pretrain[/bold] {task.fields[layout]}"),
@@ -166,7 +154,7 @@ def _run_suboptimal(args: argparse.Namespace) -> int:
     PretrainConfig(seed=args.seed, total_steps=args.steps)  # the recipe's checks, before training
     habit = HabitConfig()
     layout = load_layout(args.layout)
-    out = check_out(args.out or Path(f"pretrained_{layout.name}.pt"), example="pi0.pt")
+    out = _checkpoint_out(args.out or Path(f"pretrained_{layout.name}.pt"))
     with Console(stderr=True).status("pre-training without a human, then the handicap"):
         result = pretrain_suboptimal(
             args.layout,
@@ -185,3 +173,46 @@ def _run_suboptimal(args: argparse.Namespace) -> int:
         f"{'' if result.pretrain_solved else ' (not solved within --steps)'}"
     )
     return 0
+
+
+def _checkpoint_out(path: Path) -> Path:
+    """``--out`` as the checkpoint to write: an existing file is replaced only if it is a
+    checkpoint (a study file or a database there was overwritten)."""
+    from shared_autonomy.policy import CheckpointError, Policy
+
+    out = check_out(path, example="pi0.pt")
+    if out.is_file():
+        try:
+            Policy.load(out)
+        except CheckpointError:
+            raise ConfigError(
+                f"--out {str(out)!r} exists and is not a policy checkpoint: give a new file "
+                "name; pretrain replaces only a checkpoint"
+            ) from None
+    return out
+
+
+_FLAGS = {
+    "PretrainConfig.total_steps": "--steps",
+    "PretrainConfig.num_envs": "--num-envs",
+    "PretrainConfig.rollout_steps": "--rollout-steps",
+}
+"""The recipe's fields the flags set, by the name its checks give them."""
+
+
+def _config(args: argparse.Namespace, defaults: Any) -> Any:
+    """The pre-training recipe the flags describe (``defaults`` where they say nothing)."""
+    from shared_autonomy.pretrain import OperatorModelConfig, PretrainConfig
+
+    return PretrainConfig(
+        layout=args.layout,
+        encoder=args.encoder or "paper",
+        total_steps=args.steps,
+        num_envs=defaults.num_envs if args.num_envs is None else args.num_envs,
+        rollout_steps=defaults.rollout_steps if args.rollout_steps is None else args.rollout_steps,
+        seed=args.seed,
+        degrade=args.degrade,
+        stop_at_target=args.stop_when_solved,
+        random_start=not args.fixed_start,
+        operator=OperatorModelConfig(enabled=not args.no_operators),
+    )

@@ -9,7 +9,9 @@ from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from shared_autonomy.cli.flags import renamed
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.files import check_folder
 
 if TYPE_CHECKING:
     from shared_autonomy.study.config import StudyConfig
@@ -61,6 +63,15 @@ def add_protocol_arguments(parser: argparse.ArgumentParser, seed: str) -> None:
     parser.add_argument("--policy", help="base policy checkpoint (default: the shipped one)")
 
 
+def check_ray_address(args: argparse.Namespace) -> None:
+    """Refuse ``--ray-address`` without ``--backend ray`` (it was ignored without a word)."""
+    if args.ray_address is not None and args.backend != "ray":
+        raise ConfigError(
+            f"--ray-address {args.ray_address!r} joins a Ray cluster, which only --backend ray "
+            "uses: add --backend ray, or drop --ray-address"
+        )
+
+
 def config_from_args(args: argparse.Namespace) -> StudyConfig:
     from shared_autonomy.study.config import StudyConfig, load_study_config
 
@@ -68,29 +79,32 @@ def config_from_args(args: argparse.Namespace) -> StudyConfig:
     experiments = None
     if args.experiments is not None:
         experiments = tuple(e.strip() for e in args.experiments.split(",") if e.strip())
-    return config.with_overrides(
-        participants=args.participants,
-        episodes=args.episodes,
-        experiments=experiments,
-        seed=args.seed,
-        layout=args.layout,
-        policy=args.policy,
-    )
+    flags = {
+        "participants": args.participants,
+        "episodes": args.episodes,
+        "experiments": experiments,
+        "seed": args.seed,
+        "layout": args.layout,
+        "policy": args.policy,
+    }
+    try:
+        return config.with_overrides(**flags)
+    except ConfigError as error:
+        given = {f"study field {k!r}": f"--{k}" for k, v in flags.items() if v is not None}
+        raise renamed(error, given) from None
 
 
 def run(args: argparse.Namespace) -> int:
     from shared_autonomy.study.runner import run_study
 
     config = config_from_args(args)
+    check_ray_address(args)
     if args.workers < 1:
         raise ConfigError(f"--workers {args.workers} must be at least 1")
     out = Path(args.out) if args.out else Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S")
     db = args.db or str(out / "study.sqlite")
     if args.db is None or not args.no_analysis:  # the folder holds the database or the report
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-        except OSError as error:
-            raise ConfigError(f"--out {str(out)!r}: cannot create the folder ({error})") from None
+        check_folder(out)  # made with the database, or by the analysis: not if refused first
     print(
         f"study {config.name!r}: {config.participants} participants × "
         f"{len(config.experiments)} experiments × {config.episodes} episodes, layout "

@@ -52,6 +52,7 @@ from pathlib import Path
 from typing import Any
 
 from shared_autonomy.errors import DependencyNotInstalled, LayoutError
+from shared_autonomy.files import read_text
 
 Cell = tuple[int, int]
 
@@ -427,12 +428,7 @@ def load_layout(name_or_path: str | Path | Layout) -> Layout:
                 f"layout {text!r} is neither a shipped layout ({', '.join(sorted(shipped))}) "
                 "nor an existing .toml (or .yaml) file"
             )
-    try:
-        source = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as error:
-        raise LayoutError(
-            f"layout file {str(path)!r} is not UTF-8 text (byte {error.start}): save it as UTF-8"
-        ) from None
+    source = read_text(path, "layout file", LayoutError)
     if path.suffix.lower() in YAML_SUFFIXES:
         return layout_from_dict(_yaml(source, path), source=str(path))
     try:

@@ -40,7 +40,9 @@ def weight_table(beta: float, needed: int) -> tuple[FloatArray, list[float]]:
     size = max(64, old.shape[0])
     while size < needed:
         size *= 2
-    table = np.concatenate([old, np.exp(beta * np.arange(old.shape[0], size, dtype=np.float64))])
+    with np.errstate(over="ignore"):  # β · k below −1.8e308 is −inf, whose exp is exactly 0
+        exponents = beta * np.arange(old.shape[0], size, dtype=np.float64)
+    table = np.concatenate([old, np.exp(exponents)])
     table.setflags(write=False)
     if len(_TABLES) >= 64:
         _TABLES.clear()

@@ -116,6 +116,11 @@ def read_archive(data: bytes, what: str) -> tuple[dict[str, Any], dict[str, NDAr
             f"{what} is a Python pickle, which is never loaded (its bytes could run any code); "
             "it was written by an earlier shared-autonomy or by someone else"
         )
+    if not data.startswith(b"PK"):  # numpy would read any other bytes as a refused pickle
+        raise CheckpointError(
+            f"{what} is not a shared-autonomy checkpoint (not a zip archive): give a file "
+            "written by `shared-autonomy pretrain` or Policy.save"
+        )
     try:
         with np.load(io.BytesIO(data), allow_pickle=False) as archive:
             names = set(archive.files)

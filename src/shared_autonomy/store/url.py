@@ -79,6 +79,36 @@ def shown_url(target: str | Path) -> str:
         return text
 
 
+def _check_sqlite_file(text: str, path: Path, create: bool) -> None:
+    """Refuse a SQLite file the command cannot use: a folder; to read (``create=False``), a
+    missing or empty file; to write, an unwritable or foreign one (its folder is made)."""
+    if path.is_dir():
+        raise ConfigError(
+            f"study database {text!r} is a folder: give the database file in it, e.g. "
+            f"{str(path / 'study.sqlite')!r}"
+        )
+    if not create and not path.is_file():
+        raise ConfigError(
+            f"study database {text!r} does not exist: give the path of a database that "
+            "`shared-autonomy study` wrote (or a database URL)"
+        )
+    if not create and path.stat().st_size == 0:  # SQLite would make it a database
+        raise ConfigError(
+            f"study database {text!r} is empty (0 bytes): give the path of a database "
+            "that `shared-autonomy study` wrote"
+        )
+    if not create:
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ConfigError(
+            f"--db {text!r}: cannot create the folder {str(path.parent)!r} ({error})"
+        ) from None
+    _writable(text, path)
+    _not_foreign(text, path)
+
+
 def database_url(target: str | Path, create: bool = True) -> URL:
     """A SQLAlchemy URL from a path (SQLite) or a URL; ``postgresql://`` uses psycopg 3.
 
@@ -92,30 +122,7 @@ def database_url(target: str | Path, create: bool = True) -> URL:
         )
     if "://" not in text:
         path = Path(text).expanduser()
-        if path.is_dir():
-            raise ConfigError(
-                f"study database {text!r} is a folder: give the database file in it, e.g. "
-                f"{str(path / 'study.sqlite')!r}"
-            )
-        if not create and not path.is_file():
-            raise ConfigError(
-                f"study database {text!r} does not exist: give the path of a database that "
-                "`shared-autonomy study` wrote (or a database URL)"
-            )
-        if not create and path.stat().st_size == 0:  # SQLite would make it a database
-            raise ConfigError(
-                f"study database {text!r} is empty (0 bytes): give the path of a database "
-                "that `shared-autonomy study` wrote"
-            )
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as error:
-            raise ConfigError(
-                f"--db {text!r}: cannot create the folder {str(path.parent)!r} ({error})"
-            ) from None
-        if create:
-            _writable(text, path)
-            _not_foreign(text, path)
+        _check_sqlite_file(text, path, create)
         return URL.create("sqlite", database=str(path))
     try:
         url = make_url(text)
@@ -129,6 +136,9 @@ def database_url(target: str | Path, create: bool = True) -> URL:
             f"study database {text!r} is an in-memory database, which keeps nothing once the "
             "command ends: give a file path (study.sqlite) or sqlite:///study.sqlite"
         )
+    if url.drivername.startswith("sqlite") and url.database is not None:
+        # The checks of a path (a read-only command given a URL of a missing file made it).
+        _check_sqlite_file(text, Path(url.database).expanduser(), create)
     if url.drivername in {"postgresql", "postgres"}:
         url = url.set(drivername="postgresql+psycopg")
     if not url.drivername.startswith(("sqlite", "postgresql")):

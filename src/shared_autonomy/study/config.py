@@ -55,6 +55,7 @@ from shared_autonomy.buffer import BufferConfig
 from shared_autonomy.channels import get_experiment
 from shared_autonomy.env.layout import available_layouts, load_layout
 from shared_autonomy.errors import ConfigError, SharedAutonomyError
+from shared_autonomy.files import read_text
 from shared_autonomy.inference import InferenceConfig
 from shared_autonomy.operators.population import PopulationConfig
 from shared_autonomy.ros.config import RosConfig
@@ -108,6 +109,11 @@ class StudyConfig:
         if len(set(names)) != len(names):
             raise ConfigError(f"study field 'experiments' = {list(names)} lists one twice")
         object.__setattr__(self, "experiments", names)
+        if not isinstance(self.name, str) or not self.name.strip():
+            raise ConfigError(
+                f"study field 'name' = {self.name!r} must be a name, e.g. 'pilot' (it names "
+                "the study in its database and report)"
+            )
         for name, low in (("participants", 1), ("episodes", 1)):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
@@ -180,8 +186,10 @@ def _section(name: str, raw: Any, source: str) -> Any:
     cls = _SECTIONS[name]
     if not isinstance(raw, Mapping):
         raise ConfigError(f"study file {source}: '{name}' must be a table [{name}]")
-    allowed = {f.name for f in fields(cls)}
+    allowed = {f.name for f in fields(cls)} - ({"seed"} if name == "sppo" else set())
     for key in raw:
+        if name == "sppo" and key == "seed":
+            continue  # refused below, with why
         if key not in allowed:
             raise ConfigError(
                 f"study file {source}: unknown field '{name}.{key}'; allowed: "
@@ -227,15 +235,11 @@ def load_study_config(path: str | Path) -> StudyConfig:
     """Read a study TOML file; a bad file raises :class:`ConfigError` naming the field."""
     source = str(path)
     try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+        data = tomllib.loads(read_text(Path(path), "study file"))
     except FileNotFoundError:
         raise ConfigError(f"--study {source!r}: no such file") from None
     except IsADirectoryError:
         raise ConfigError(f"--study {source!r} is a folder: give the study's .toml file") from None
-    except UnicodeDecodeError as error:
-        raise ConfigError(
-            f"study file {source} is not UTF-8 text (byte {error.start}): save it as UTF-8"
-        ) from None
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"study file {source} is not valid TOML: {error}") from None
     unknown = sorted(set(data) - {"study", "arbitration", *_SECTIONS})

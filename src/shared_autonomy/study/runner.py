@@ -86,6 +86,7 @@ def _open_study(
         settings={**config.settings(), "steps": "all" if record_steps else "none"},
     )
     _refuse_another_study(db, record)
+    database_url(db)  # the --db checks (and its folder made) before the lease beside it
     lease = hold_study(db) if exclusive else Lease()
     try:
         store = StudyStore(db)
