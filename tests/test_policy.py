@@ -214,7 +214,7 @@ def test_checkpoint_hash_and_version_failures(tmp_path) -> None:
     with pytest.raises(CheckpointError):
         Policy.load(tmp_path / "damaged.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
-    with pytest.raises(CheckpointError, match="not readable"):
+    with pytest.raises(CheckpointError, match=r"not a shared-autonomy checkpoint \(not a zip"):
         Policy.load(tmp_path / "junk.pt")
     with pytest.raises(CheckpointError, match="does not exist"):
         Policy.load(tmp_path / "missing.pt")

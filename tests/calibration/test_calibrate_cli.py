@@ -44,7 +44,7 @@ REFUSED = [
         "--fit belongs to the search on target figures",
     ),
     (["--seeds", "0,x"], "--seeds '0,x' must be distinct integers >= 0"),
-    (["--seeds", "1,1"], "--seeds '1,1' must be distinct integers >= 0"),
+    (["--seeds", "1,1"], "--seeds '1,1' must be distinct integers from 0 to 2**63 - 1"),
     (["--lh-step", "-1"], "--lh-step -1 must be an integer >= 0"),
     (["--participants", "0"], "--participants 0 must be an integer >= 1"),
     (["--maxfev", "0"], "--maxfev 0 must be an integer >= 1"),

@@ -127,7 +127,7 @@ BAD_INPUTS = [
     ),
     (
         ["--state", "0,0", "--human-action", "L", "--prior", "0.25,0.25,0.25,0.25", "--goals", ""],
-        '--goals "" is empty',
+        "--goals '' is empty",
     ),
     (
         ["--state", "4,0", "--human-action", "L", "--prior", "0.25,0.25,0.25,0.25"],

@@ -79,7 +79,7 @@ def test_serve_refuses_bad_settings_with_exit_code_2(
     assert "--policy" in capsys.readouterr().err
     study = write_study(tmp_path / "study.toml", policy_file)
     assert main(["serve", "--study", str(study), "--participant", " ", "--db", db]) == 2
-    assert "--participant ' ' must be a name" in capsys.readouterr().err
+    assert "--participant ' ' is empty" in capsys.readouterr().err
     fresh = tmp_path / "fresh.sqlite"
     assert main(["serve", "--study", str(study), "--token", "short", "--db", str(fresh)]) == 2
     assert "--token is 5 characters: give at least 16" in capsys.readouterr().err

@@ -12,6 +12,10 @@ shared PPO's KL stop), and ``golden_study/pi0.pt`` the shipped π0 of the record
 since by one whose start prior is the paper's); the test passes them with ``--study`` and
 ``--policy``, so a new default does not call for a new recording.
 
+Re-recorded (session 20) when the simulated operator's model changed on purpose: the trip to
+storage after a grab is a new plan, and a step onto another object is never the person's own
+(CHANGELOG, "Fixed"); with the old ``operators/simulated.py`` the recording still passed.
+
     python tests/data/make_golden_study.py            # writes tests/data/golden_study/*.csv
 """
 

@@ -669,7 +669,7 @@ def test_a_study_file_that_is_a_folder_or_not_utf8_is_named(tmp_path: Path) -> N
         load_study_config(tmp_path)
     latin = tmp_path / "latin.toml"
     latin.write_bytes('[study]\nname = "caf\xe9"\n'.encode("latin-1"))
-    with pytest.raises(ConfigError, match=r"latin\.toml is not UTF-8 text \(byte 19\)"):
+    with pytest.raises(ConfigError, match=r"latin\.toml' is not UTF-8 text \(byte 19\)"):
         load_study_config(latin)
 
 
