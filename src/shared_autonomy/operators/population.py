@@ -42,12 +42,13 @@ class PopulationConfig:
     override_propensity: Range = (0.001, 0.051)
     """Chance of overriding an action judged −1 (calibrated with ``arc_first_share``: ``shared-
     autonomy calibrate --out population.toml --workers 2``, the paper's EXP-1 at LH step 1;
-    override-rate residual +0.003; remade when π0's start prior became the paper's). Most
+    override-rate residual +0.001; remade when π0's start prior became the paper's, and again
+    after the operator model's fixes, where the search from these values found none better). Most
     of EXP-1's overrides are the sure ones that break a repeated proposal, so the propensity
     is lower than the paper's one in eight."""
     arc_first_share: float = 0.306
     """Share of people who slew along the ring before reaching in or out (calibrated on the
-    paper's EXP-1 satisfaction at LH step 1, residual −0.002): route style decides how much a
+    paper's EXP-1 satisfaction at LH step 1, residual −0.005): route style decides how much a
     person likes the shipped π0's moves, which slew first (EXP-1 satisfaction 0.70–0.75 for a
     slew-first person, 0.25–0.30 for a reach-first one, whatever their object order)."""
     rationality: Range = (2.0, 6.0)
