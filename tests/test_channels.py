@@ -83,3 +83,5 @@ def test_get_experiment_accepts_spellings_and_refuses_unknown() -> None:
         get_experiment("EXP-9")
     with pytest.raises(ConfigError, match="field 'weights'"):
         ExperimentConfig("X", weights=(1.0, 2.0))  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match=r"c1\.\.c4 >= 0 \(each term has its sign"):
+        ExperimentConfig("X", weights=(1.0, 4.0, 8.0, -16.0))  # an override would raise R

@@ -543,3 +543,28 @@ def test_update_stats_and_buffer_after_update() -> None:
     assert 0.0 <= stats.clip_fraction <= 1.0 and stats.duration_s > 0
     assert set(stats.as_dict()) >= {"epochs", "approx_kl", "policy_loss", "value_loss"}
     assert buffer.episode == [] and len(buffer.retained) == 2
+
+
+def test_a_nan_behaviour_probability_rejects_one_update_and_is_not_kept() -> None:
+    """Kept in the buffer, a NaN μ made every later update non-finite until it aged out (four
+    updates for a −1 rating); ±inf passed the check (a weight of 0, or a ratio of 1e11)."""
+    policy = Policy(47, seed=0)
+    episode = override_episode(policy, 0, Action.R, Action.F)
+    t = episode[0]
+    episode[0] = replace(t, behaviour_prob=float("nan"))
+    buffer = SharedRolloutBuffer()
+    sppo = SharedPPO()
+    with pytest.warns(UpdateRejectedWarning, match="non-finite loss"):
+        assert not sppo.update(policy, buffer, episode).accepted
+    assert all(math.isfinite(r.transition.behaviour_prob) for r in buffer.retained)
+    assert sppo.update(policy, buffer, override_episode(policy, 1, Action.R, Action.F)).accepted
+    for bad in (math.inf, -math.inf):
+        broken = [replace(t, behaviour_prob=bad), *episode[1:]]
+        with pytest.raises(ConfigError, match=f"behaviour_prob = {bad}; it must be in"):
+            sppo.update(policy, SharedRolloutBuffer(), broken)
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, 2**63])
+def test_a_bad_shuffling_seed_is_refused_when_made(seed: object) -> None:
+    with pytest.raises(ConfigError, match=r"SPPOConfig\.seed = .* must be an integer in 0\.\."):
+        SPPOConfig(seed=seed)  # type: ignore[arg-type]

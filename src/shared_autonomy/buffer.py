@@ -59,7 +59,9 @@ How priority enters the update
     variance. The weighted loss is the prioritised objective itself: PER's β-correction
     back towards uniform replay would undo it and is not applied (β = 0).
     ``α = 0`` gives ``u = 1``: every retained sample counts fully, priority only decides
-    eviction.
+    eviction. The weights are relative: the strongest retained sample has ``u = 1`` whatever
+    its age, so ageing lowers a sample's pull against younger or stronger ones (a sample
+    retained alone keeps ``u = 1`` until it leaves).
 
 >>> import numpy as np
 >>> from shared_autonomy.transitions import Source, Transition
@@ -325,8 +327,9 @@ class SharedRolloutBuffer:
         """End the long-horizon step: age the retained samples, keep the episode's samples
         that carry a human signal with their return ``targets``, drop the others, evict.
 
-        ``episode`` defaults to the buffer's current episode (which is then cleared);
-        samples whose target is not finite are not kept.
+        ``episode`` defaults to the buffer's current episode; the current episode is cleared
+        either way. Samples whose target, reward or behaviour probability is not finite are
+        not kept (a NaN kept would reject every update until it aged out).
         """
         transitions = list(self.episode if episode is None else episode)
         targets = np.asarray(targets, dtype=np.float64)
@@ -341,7 +344,8 @@ class SharedRolloutBuffer:
             if not _may_signal(transition):
                 continue
             base, signal = self.config.base_of(transition)
-            if base <= 0.0 or not math.isfinite(target):
+            finite = math.isfinite(target) and math.isfinite(float(transition.reward))
+            if base <= 0.0 or not finite or not math.isfinite(float(transition.behaviour_prob)):
                 continue
             self.retained.append(
                 Retained(transition, float(target), base, order=self._counter, signal=signal)

@@ -248,10 +248,10 @@ class ExperimentConfig:
     ``adapting`` (SHFT) where ``shft`` is on, else ``none`` (π0 alone)."""
 
     def __post_init__(self) -> None:
-        if len(self.weights) != 4 or not all(np.isfinite(w) for w in self.weights):
+        if len(self.weights) != 4 or not all(np.isfinite(w) and w >= 0 for w in self.weights):
             raise ConfigError(
                 f"experiment {self.name!r}: field 'weights' = {self.weights!r} must be 4 finite "
-                "numbers c1..c4"
+                "numbers c1..c4 >= 0 (each term has its sign: R4 = −1 lowers the reward by c4)"
             )
 
     @property

@@ -42,7 +42,8 @@ class Source(StrEnum):
 
     @property
     def is_human_in_the_loop(self) -> bool:
-        """True for samples the human shaped (kept with priority by the buffer)."""
+        """True for samples the human shaped (the buffer keeps those of them that carry a
+        human signal: a rating, an override or the person's own action)."""
         return self is not Source.AUTONOMY
 
     @classmethod
@@ -72,8 +73,9 @@ class Transition:
     source: Source
     behaviour_prob: float
     """Probability of ``action`` under the behaviour that chose it: ``probs[action]`` for
-    autonomy/SHFT/overridden, 1 for a human direct action, and for next-best the
-    probability renormalised over the actions not yet overridden at ``s``."""
+    autonomy/SHFT and for an overridden first proposal, 1 for a human direct action, and for
+    a next best (executed, or overridden in its turn) the probability renormalised over the
+    actions not yet overridden at ``s``."""
     r1: float
     r2: float
     r3: float

@@ -37,7 +37,9 @@ the policy on the shared rollout buffer and returns :class:`UpdateStats`:
    samples, see :class:`_Batch`) and an **entropy bonus**. The value regression is weighted
    by priority too, as sampling by priority would weight it: a re-used target ``G`` was
    computed under an older policy and ``V_φ``, and ageing lowers its pull on ``V_φ`` as it
-   lowers its pull on π. (The truncated weight ``w`` stays off the value loss, as before.)
+   lowers its pull on π, relative to the other retained samples (``u`` is normalised by the
+   largest priority retained: a sample retained alone, or samples all of one age, keep
+   ``u = 1`` at every age). (The truncated weight ``w`` stays off the value loss, as before.)
 5. **Epochs until converged**: after each pass over the samples in minibatches of 5, stop
    when the exact KL(π_old ‖ π_θ) over the samples exceeds ``target_kl`` (by default
    never: SB3's PPO, whose settings the paper takes, has no KL stop) or the full-batch loss

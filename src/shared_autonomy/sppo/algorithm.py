@@ -92,7 +92,7 @@ class SharedPPO:
         """One long-horizon step: train ``policy`` in place on the episode and the buffer.
 
         ``episode_transitions`` defaults to the buffer's current episode. Afterwards the
-        buffer retains the episode's human-in-the-loop samples (see
+        buffer retains the episode's samples that carry a human signal (see
         :meth:`SharedRolloutBuffer.commit`), also when the update is rejected (their return
         targets then come from the unchanged ``V_φ``; non-finite ones are dropped).
         """

@@ -91,6 +91,8 @@ class SPPOConfig(PPOConfig):
             ("target_kl", self.target_kl > 0, "positive (use math.inf to disable)"),
             ("plateau_tol", 0 <= self.plateau_tol < math.inf, "finite and >= 0 (0 disables)"),
             ("reuse_weight_cap", self.reuse_weight_cap > 0, "positive"),
+            # Checked here, not at the first update (after the episode had been played).
+            ("seed", _whole(self.seed) and 0 <= self.seed < 2**63, "an integer in 0..2**63 - 1"),
         ]
         for name, ok, rule in checks:
             value = getattr(self, name)

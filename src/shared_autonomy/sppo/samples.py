@@ -110,7 +110,7 @@ def _plausible(cols: Columns) -> bool:
     mu, action, mask = cols.behaviour_prob, cols.action, cols.mask
     if mask.shape != (cols.size, 4) or not ((action >= 0) & (action < 4)).all():
         return False
-    # NaN passes (it is left to the update's non-finite guard); ±inf is looked at closer.
+    # NaN passes (it is left to the update's non-finite guard); ±inf is outside (0, 1].
     outside = (mu <= 0.0) | (mu > 1.0 + 1e-9)
     return not outside.any() and bool(mask[np.arange(cols.size), action].all())
 
@@ -223,8 +223,9 @@ def stack_obs(transitions: Sequence[Transition], name: str) -> F32:
 def check_behaviour(transitions: Sequence[Transition]) -> None:
     for t in transitions:
         mu = float(t.behaviour_prob)
-        # NaN is left to the update's non-finite guard (rejected with a warning).
-        if math.isfinite(mu) and not 0.0 < mu <= 1.0 + 1e-9:
+        # NaN is left to the update's non-finite guard (rejected with a warning, and never
+        # retained: SharedRolloutBuffer.commit); ±inf is outside (0, 1] like any other value.
+        if not math.isnan(mu) and not 0.0 < mu <= 1.0 + 1e-9:
             raise ConfigError(
                 f"transition (LH step {t.lh_step}, step {t.step}) has behaviour_prob = {mu}; "
                 "it must be in (0, 1]: the probability the executed action had"
