@@ -79,6 +79,7 @@ CASES = [
         "--workers belongs to the search on target figures",
     ),
     (["power", "--ray-address", "x"], "--ray-address 'x' joins a Ray cluster, which only"),
+    (["robot-demo", "--scripted", "--max-steps", "0"], "--max-steps 0 must be at least 1"),
 ]
 
 

@@ -137,8 +137,17 @@ def test_protocol_misuse_names_the_problem() -> None:
     robot.home()
     with pytest.raises(InvalidActionError, match="is at"):
         robot.move((1, 0), (1, 1))
-    with pytest.raises(InvalidActionError, match="one ring"):
+    with pytest.raises(InvalidActionError, match="neighbouring cell"):
         robot.move((0, 0), (1, 1))
+    # Jumps, staying put and non-integer cells were accepted (a ros-arm ran one long arc).
+    for start, end in [((0, 0), (0, 5)), ((0, 0), (3, 0)), ((0, 0), (0, 0))]:
+        with pytest.raises(InvalidActionError, match="neighbouring cell, one ring"):
+            robot.move(start, end)
+    for cell in [(0.7, 0), (True, 0)]:
+        with pytest.raises(InvalidActionError, match="must be a pair"):
+            robot.move(cell, (1, 0))  # type: ignore[arg-type]
+    assert robot.move((np.int64(0), np.int64(0)), (1, 0)).target == (1, 0)  # numpy ints are ints
+    robot.undo()
     with pytest.raises(InvalidActionError, match="outside layout"):
         robot.move((0, 0), (-1, 0))
     with pytest.raises(InvalidActionError, match="no object stands"):

@@ -15,7 +15,7 @@ pytest.importorskip("dm_control")
 
 from shared_autonomy.env import FellerBuncherEnv, load_layout
 from shared_autonomy.env.greedy import greedy_actions
-from shared_autonomy.errors import ConfigError, UnreachablePose
+from shared_autonomy.errors import ConfigError, RobotLost, UnreachablePose
 from shared_autonomy.robot import FrameSource, GridBackend, Motion, RobotBackend, Workspace
 from shared_autonomy.robot.backend import CellBackend, MoveOutcome
 from shared_autonomy.robot.mujoco_jaco import MujocoJacoBackend, kinova_assets
@@ -120,7 +120,11 @@ def test_undo_of_a_grab_puts_the_object_back(jaco: MujocoJacoBackend) -> None:
     assert np.linalg.norm(resting[:2] - jaco.poses.position((1, 0), 0.0)[:2]) < 0.01
 
 
-def test_a_grab_with_nothing_between_the_fingers_is_reported(jaco: MujocoJacoBackend) -> None:
+def test_a_grab_with_nothing_between_the_fingers_stops_the_episode(
+    jaco: MujocoJacoBackend,
+) -> None:
+    """It returned ``reached=False``, which nobody read: the books counted the tree carried,
+    and the arm went on to "release" it at storage."""
     mujoco = pytest.importorskip("mujoco")
     jaco.home()
     jaco.move((0, 0), (1, 0))
@@ -128,9 +132,9 @@ def test_a_grab_with_nothing_between_the_fingers_is_reported(jaco: MujocoJacoBac
     outward = jaco.poses.position((1, 0), 0.0)[:2] / jaco.poses.radius(1)
     jaco.data.qpos[adr : adr + 2] += 0.05 * outward  # the tree was knocked 5 cm outward
     mujoco.mj_forward(jaco.model, jaco.data)
-    outcome = jaco.grab((1, 0))
-    assert outcome.motion is Motion.GRAB and not outcome.reached
-    assert outcome.error_mm <= TOLERANCE_MM  # the arm itself got there
+    with pytest.raises(RobotLost, match=r"grab at \[1, 0\]: the fingers closed on nothing"):
+        jaco.grab((1, 0))
+    assert jaco.carried == () and jaco.object_cells()[1] == (1, 0)  # the books: standing
     assert not jaco.data.eq_active.any()
     assert jaco.object_positions()[1, 2] == pytest.approx(
         0.5 * jaco.settings.object_height, abs=0.003
@@ -229,6 +233,23 @@ def test_grid_and_mujoco_give_the_same_cell_sequence(jaco: MujocoJacoBackend) ->
     assert jaco.measured_object_cells() == [
         c if c is not None else jaco.cell for c in grid.object_cells().values()
     ]
+
+
+def test_a_grab_whose_lift_is_out_of_reach_lets_go() -> None:
+    """The weld stayed on when the lift failed: the books left the tree standing, the hand
+    held it, and the session's undo carried it away."""
+    robot = MujocoJacoBackend("paper", workspace=Workspace(carry_height=0.9))
+    robot.home()
+    robot.move((0, 0), (1, 0))
+    with pytest.raises(UnreachablePose):
+        robot.grab((1, 0))
+    assert not robot.data.eq_active.any() and robot.carried == ()
+    robot.undo()
+    assert (
+        robot.measured_object_cells()
+        == list(robot.layout.objects)
+        == [robot.object_cells()[k] for k in range(3)]
+    )
 
 
 def test_an_unreachable_band_is_refused() -> None:

@@ -111,5 +111,8 @@ def test_workspace_rejects_inconsistent_settings() -> None:
         Workspace(min_reach=0.5, max_reach=0.4)
     with pytest.raises(ConfigError, match="travel_height"):
         Workspace(grasp_height=0.2, travel_height=0.1)
+    for heading in (float("nan"), float("inf")):  # NaN made commands of invalid JSON
+        with pytest.raises(ConfigError, match="'heading_deg'"):
+            Workspace(heading_deg=heading)
     with pytest.raises(LayoutError, match="outside layout"):
         CellPoses(load_layout("paper")).position((4, 0), 0.1)

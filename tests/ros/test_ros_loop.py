@@ -4,6 +4,7 @@ run through the in-process session."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import signal
 import sqlite3
@@ -403,3 +404,94 @@ def test_an_undo_tells_the_arm_which_grab_it_takes_back_and_where(
     assert undo["pose"]["frame_id"] == "base_link" and not undo["carrying"]
     assert [c["op"] for c in commands] == ["home", *["move"] * 4, "grab", "undo", "move", "grab"]
     assert [c["seq"] for c in commands] == list(range(1, 10))
+
+
+def test_an_answer_to_another_command_is_not_taken_for_the_awaited_one(
+    ros_master: Master,
+) -> None:
+    """After a serve that timed out, the arm's late answer to its command satisfied the next
+    serve's home, and every call after returned one command early (the arrival was a bare
+    Bool). An answer now names its command's seq; another seq is ignored."""
+    import rospy
+    from std_msgs.msg import String
+
+    from shared_autonomy.ros.backend import RosBackend
+    from shared_autonomy.ros.messages import arrival_text, parse_command
+
+    answers = rospy.Publisher("/shared_autonomy/arrived", String, queue_size=10)
+
+    def arm(message: Any) -> None:
+        seq = parse_command(message.data).seq
+        answers.publish(String(arrival_text(seq + 100, False)))  # a late one, of a failure
+        answers.publish(String("not json"))
+        time.sleep(0.3)
+        answers.publish(String(arrival_text(seq, True)))
+
+    listener = rospy.Subscriber("/shared_autonomy/command", String, arm)
+    robot = RosBackend("lab", RosConfig(arrival_timeout_s=10.0))
+    try:
+        deadline = time.monotonic() + 20
+        while robot._arrived_in.get_num_connections() < 1 or answers.get_num_connections() < 1:
+            assert time.monotonic() < deadline
+            time.sleep(0.02)
+        began = time.monotonic()
+        robot.home()  # neither the stale failure nor the malformed answer stops it
+        moved = robot.move((0, 0), (1, 0))
+        assert moved.reached and time.monotonic() - began >= 0.55  # each waited for its own
+    finally:
+        robot.close()
+        listener.unregister()
+        answers.unregister()
+
+
+def test_a_second_object_stored_is_released_at_its_own_spot(
+    ros_master: Master, policy_file: str, tmp_path: Path
+) -> None:
+    """Every release went to the storage cell's key point, so a real arm dropped the second
+    object on the first, where the books and the simulated arm put it beside (spot 1)."""
+    import rospy
+    from std_msgs.msg import String
+
+    from shared_autonomy.robot.poses import CellPoses
+    from shared_autonomy.ros.backend import RosBackend
+
+    study = write_study(tmp_path / "study.toml", policy_file, ("EXP-2",))
+    commands: list[dict[str, Any]] = []
+    listener = rospy.Subscriber(
+        "/shared_autonomy/command", String, lambda m: commands.append(json.loads(m.data))
+    )
+    arm = start_arm(ros_master.env, study)
+    robot = RosBackend("lab", load_study_config(study).ros)
+
+    def walk(*cells: tuple[int, int]) -> None:
+        for start, end in itertools.pairwise(cells):
+            robot.move(start, end)
+
+    try:
+        deadline = time.monotonic() + 20
+        while robot._command_out.get_num_connections() < 2:
+            assert time.monotonic() < deadline
+            time.sleep(0.02)
+        robot.home()
+        walk((0, 0), (1, 0), (2, 0), (2, 1), (2, 2))
+        robot.grab((2, 2))
+        walk((2, 2), (1, 2), (0, 2), (0, 3))
+        robot.release((0, 3))
+        walk((0, 3), *((0, t) for t in range(2, -4, -1)), (1, -3))
+        robot.grab((1, -3))
+        walk((1, -3), *((0, t) for t in range(-3, 4)))
+        robot.release((0, 3))
+        deadline = time.monotonic() + 10
+        while sum(c["op"] == "release" for c in commands) < 2:
+            assert time.monotonic() < deadline
+            time.sleep(0.02)
+    finally:
+        robot.close()
+        listener.unregister()
+        arm.stop()
+    first, second = (c for c in commands if c["op"] == "release")
+    poses = CellPoses(robot.layout)
+    height = poses.workspace.grasp_height
+    np.testing.assert_allclose(first["pose"]["position"], poses.slot((0, 3), 0, height), atol=1e-6)
+    np.testing.assert_allclose(second["pose"]["position"], poses.slot((0, 3), 1, height), atol=1e-6)
+    assert not np.allclose(first["pose"]["position"], second["pose"]["position"])

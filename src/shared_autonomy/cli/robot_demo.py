@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from shared_autonomy.cli.flags import renamed
 from shared_autonomy.env import Action, FellerBuncherEnv
 from shared_autonomy.env.greedy import greedy_actions
 from shared_autonomy.errors import ConfigError
@@ -144,7 +145,10 @@ def run(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {str(out)!r} is a file: give a folder for the frames")
     decide, described, encoder = _autonomy(args)
-    env = FellerBuncherEnv(layout=args.layout, encoder=encoder, max_steps=args.max_steps)
+    try:
+        env = FellerBuncherEnv(layout=args.layout, encoder=encoder, max_steps=args.max_steps)
+    except ConfigError as error:
+        raise renamed(error, {"max_steps =": "--max-steps"}) from None
     env.reset(seed=args.seed)
     frames: list[NDArray[np.uint8]] = []
     settings = JacoConfig(image_width=width, image_height=height)

@@ -15,6 +15,7 @@ hooks (``_home``, ``_move``, ``_undo``, ``_grab``, ``_release``).
 
 from __future__ import annotations
 
+import numbers
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
@@ -200,10 +201,10 @@ class CellBackend(ABC):
                 f"(r in 0..{self._layout.rings - 1}, θ in {self._layout.sectors[0]}.."
                 f"{self._layout.sectors[1]})"
             )
-        if from_cell[0] != to_cell[0] and from_cell[1] != to_cell[1]:
+        if abs(from_cell[0] - to_cell[0]) + abs(from_cell[1] - to_cell[1]) != 1:
             raise InvalidActionError(
-                f"move from {list(from_cell)} to {list(to_cell)}: a move runs along one ring "
-                "(same r) or one radius (same θ); split it into two moves"
+                f"move from {list(from_cell)} to {list(to_cell)}: a move goes to a neighbouring "
+                "cell, one ring (r ± 1) or one sector (θ ± 1) away; split it into such moves"
             )
         outcome = self._move(from_cell, to_cell, bool(self._carried))
         self._cell = to_cell
@@ -346,8 +347,12 @@ def _as(outcome: MoveOutcome, motion: Motion, target: Cell) -> MoveOutcome:
 
 
 def _as_cell(cell: Cell) -> Cell:
+    """``cell`` as a pair of Python ints; refused unless both are integers (0.7 was cut to 0,
+    and True read as 1)."""
     try:
         r, theta = cell
-        return (int(r), int(theta))
     except (TypeError, ValueError):
         raise InvalidActionError(f"cell {cell!r} must be a pair (r, θ) of integers") from None
+    if not all(isinstance(v, numbers.Integral) and not isinstance(v, bool) for v in (r, theta)):
+        raise InvalidActionError(f"cell {cell!r} must be a pair (r, θ) of integers")
+    return (int(r), int(theta))

@@ -26,7 +26,9 @@ that chain in simulation:
   picks (EGL, else OSMesa) before MuJoCo is first imported.
 
 Every call returns when the simulated motion is done; ``duration_s`` is simulated time.
-A grab whose weld could not engage (nothing between the fingers) returns ``reached=False``.
+A grab whose weld could not engage (nothing between the fingers) raises
+:class:`~shared_autonomy.errors.RobotLost`, the fingers reopened and the object left standing
+(as in the books, which do not book it carried).
 A pose the arm cannot reach raises :class:`~shared_autonomy.errors.UnreachablePose`; a
 missing ``robot`` extra, :class:`~shared_autonomy.errors.DependencyNotInstalled`.
 
@@ -39,13 +41,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
 
 from shared_autonomy.env.layout import Cell, Layout
-from shared_autonomy.errors import UnreachablePose
+from shared_autonomy.errors import RobotLost, UnreachablePose
 from shared_autonomy.robot._optional import require
 from shared_autonomy.robot.backend import CellBackend, Motion, MoveOutcome, Spot
 from shared_autonomy.robot.gl import OffscreenRenderer, choose_gl
@@ -225,16 +226,31 @@ class MujocoJacoBackend(CellBackend):
         return self._outcome(Motion.UNDO, start, began)
 
     def _grab(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
+        """Grab ``objects`` at ``cell``; a grab that fails part-way (a weld that did not
+        engage, a lift out of reach) lets go of what it welded and reopens the fingers before
+        it raises, so the scene agrees with the books, which then leave the objects standing
+        (the weld stayed on, and an undo carried the object away)."""
         began = self.data.time
-        held = True
-        for k, spot in objects.items():
+        welded: list[int] = []
+        try:
+            for k, spot in objects.items():
+                self._fingers(self.settings.finger_open)
+                self._descend(cell, spot, carrying=False)
+                self._fingers(self.settings.finger_closed)
+                if not self._grasp.attach(k):
+                    raise RobotLost(
+                        f"grab at {list(cell)}: the fingers closed on nothing (object {k} is not "
+                        f"within grasp_radius {self.settings.grasp_radius:g} m of the hand's "
+                        "axis); it is left standing, and the episode stops here"
+                    )
+                welded.append(k)
+                self._ascend(cell, spot, carrying=True)
+        except BaseException:
+            for k in welded:
+                self._grasp.detach(k)
             self._fingers(self.settings.finger_open)
-            self._descend(cell, spot, carrying=False)
-            self._fingers(self.settings.finger_closed)
-            held = self._grasp.attach(k) and held
-            self._ascend(cell, spot, carrying=True)
-        outcome = self._outcome(Motion.GRAB, cell, began, objects=tuple(objects))
-        return replace(outcome, reached=outcome.reached and held)
+            raise
+        return self._outcome(Motion.GRAB, cell, began, objects=tuple(objects))
 
     def _release(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
         began = self.data.time

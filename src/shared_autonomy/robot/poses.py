@@ -81,6 +81,7 @@ class Workspace:
             ("grasp_height", self.grasp_height > 0),
             ("arc_step", self.arc_step > 0),
             ("slot_spacing", self.slot_spacing > 0),
+            ("heading_deg", True),  # any direction, but a number (NaN made invalid JSON)
         )
         for name, ok in checks:
             value = getattr(self, name)

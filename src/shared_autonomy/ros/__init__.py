@@ -28,7 +28,7 @@ topic                           type                        from → to
 ``/shared_autonomy/feedback``   ``std_msgs/String``         study → display / speaker
 ``/shared_autonomy/target_pose`` ``geometry_msgs/PoseStamped`` study → arm
 ``/shared_autonomy/command``    ``std_msgs/String`` (JSON)  study → arm
-``/shared_autonomy/arrived``    ``std_msgs/Bool``           arm → study
+``/shared_autonomy/arrived``    ``std_msgs/String`` (JSON)  arm → study
 ``/joint_states``               ``sensor_msgs/JointState``  MuJoCo stand-in arm → anyone
 ==============================  ==========================  ==================================
 """

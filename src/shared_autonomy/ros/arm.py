@@ -3,8 +3,9 @@ without hardware (and what the tests drive).
 
 :class:`ArmNode` executes each command of ``/shared_autonomy/command`` on a robot backend of
 this package — the instant grid, or the simulated Kinova Jaco in MuJoCo — and reports on
-``/shared_autonomy/arrived``: ``True`` when the call is done, ``False`` when the backend
-refused it (an unreachable pose, books that disagree with the study's). The MuJoCo arm's
+``/shared_autonomy/arrived`` under the command's ``seq`` (``{"seq": 7, "ok": true}``): ``ok``
+true when the call is done, false when the backend refused or failed it (an unreachable pose,
+books that disagree with the study's, a grab that held nothing). The MuJoCo arm's
 joint angles go out on ``/joint_states`` (``sensor_msgs/JointState``) after every call.
 
 A real arm's adapter node does the same with the target pose of
@@ -23,7 +24,7 @@ from shared_autonomy.errors import ConfigError, SharedAutonomyError
 from shared_autonomy.robot.backend import RobotBackend
 
 from .config import RosConfig
-from .messages import Command, layout_identity, parse_command
+from .messages import Command, arrival_text, layout_identity, parse_command, seq_of
 from .node import init_node, load_rospy
 
 log = logging.getLogger(__name__)
@@ -78,12 +79,12 @@ class ArmNode:
         rospy = load_rospy()
         init_node(node)
         from sensor_msgs.msg import JointState
-        from std_msgs.msg import Bool, String
+        from std_msgs.msg import String
 
-        self._rospy, self._bool, self._joint_type = rospy, Bool, JointState
+        self._rospy, self._text, self._joint_type = rospy, String, JointState
         c = self.config
         self._lock = threading.Lock()
-        self._arrived = rospy.Publisher(c.topic("arrived"), Bool, queue_size=10, tcp_nodelay=True)
+        self._arrived = rospy.Publisher(c.topic("arrived"), String, queue_size=10, tcp_nodelay=True)
         self._states = (
             rospy.Publisher(c.joint_states_topic, JointState, queue_size=10, latch=True)
             if joints is not None
@@ -107,7 +108,10 @@ class ArmNode:
                 # rospy takes over logging: its log file is not where a user looks.
                 print(f"ros-arm: command {message.data!r} refused: {error}", file=sys.stderr)
                 ok = False
-        self._arrived.publish(self._bool(data=ok))
+        # Under the command's seq (a refused one's too, when it has one): the study takes an
+        # answer only for the command it waits for.
+        seq = seq_of(str(message.data))
+        self._arrived.publish(self._text(arrival_text(-1 if seq is None else seq, ok)))
         self._publish_joints()
 
     def _publish_joints(self) -> None:

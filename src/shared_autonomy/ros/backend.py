@@ -5,8 +5,10 @@ is carried, where each object lies, what an undo reverses) and turns each call i
 messages — the target end-effector pose of the call's cell (``geometry_msgs/PoseStamped`` on
 ``/shared_autonomy/target_pose``, from :class:`~shared_autonomy.robot.poses.CellPoses`) and
 the operation (``std_msgs/String`` JSON on ``/shared_autonomy/command``, see
-:mod:`~shared_autonomy.ros.messages`) — then waits for the arm's ``std_msgs/Bool`` on
-``/shared_autonomy/arrived``: ``True`` when the motion is done, ``False`` when it failed.
+:mod:`~shared_autonomy.ros.messages`) — then waits for the arm's answer on
+``/shared_autonomy/arrived`` (``std_msgs/String`` JSON ``{"seq", "ok"}``, the command's
+``seq``; an answer to another command is ignored): ``ok`` true when the motion is done, false
+when it failed.
 
 No arrival within :attr:`~shared_autonomy.ros.config.RosConfig.arrival_timeout_s`, or a
 ``False``, raises :class:`~shared_autonomy.errors.RobotLost`. The session executes a
@@ -20,17 +22,25 @@ Kinova Jaco-2 a small adapter node in front of ``kinova-ros`` (the README shows 
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from typing import Any
 
 from shared_autonomy.env.layout import Cell, Layout
-from shared_autonomy.errors import RobotLost
+from shared_autonomy.errors import ConfigError, RobotLost
 from shared_autonomy.robot.backend import CellBackend, Motion, MoveOutcome, Spot, arrived
 from shared_autonomy.robot.poses import CellPoses, Workspace
 
 from .config import RosConfig
-from .messages import Pose, command_text, layout_identity, pose_json, target_pose
+from .messages import (
+    Pose,
+    command_text,
+    layout_identity,
+    parse_arrival,
+    pose_json,
+    target_pose,
+)
 from .node import init_node, load_rospy
 
 
@@ -57,7 +67,7 @@ class RosBackend(CellBackend):
         rospy = load_rospy()
         init_node(node)
         from geometry_msgs.msg import PoseStamped
-        from std_msgs.msg import Bool, String
+        from std_msgs.msg import String
 
         self._rospy = rospy
         self._pose_type = PoseStamped
@@ -68,9 +78,11 @@ class RosBackend(CellBackend):
         self._event = threading.Event()
         self._report = True
         self._arrived_in = rospy.Subscriber(
-            c.topic("arrived"), Bool, self._on_arrived, queue_size=10, tcp_nodelay=True
+            c.topic("arrived"), String, self._on_arrived, queue_size=10, tcp_nodelay=True
         )
         self._seq = 0
+        self._awaited = 0
+        """The command whose arrival :meth:`_send` waits for (0: none)."""
         self._connected = False
         self._undoing = False
         self._reversed: list[tuple[str, Pose]] = []
@@ -87,7 +99,17 @@ class RosBackend(CellBackend):
     # ------------------------------------------------------------------ the arm's side
 
     def _on_arrived(self, message: Any) -> None:
-        self._report = bool(message.data)
+        """The arm's answer: taken only for the command awaited. A late one (of a command
+        that timed out, maybe a study served before) was taken for the next command's, so
+        every call after it returned one command early."""
+        try:
+            arrival = parse_arrival(str(message.data))
+        except ConfigError as error:
+            print(f"shared-autonomy: ignored an arrival: {error}", file=sys.stderr)
+            return
+        if arrival.seq != self._awaited:
+            return
+        self._report = arrival.ok
         self._event.set()
 
     def wait_for_arm(self, timeout_s: float | None = None) -> None:
@@ -109,13 +131,15 @@ class RosBackend(CellBackend):
             "on the same ROS master"
         )
 
-    def _send(self, motion: Motion, cell: Cell, start: Cell | None, carrying: bool) -> MoveOutcome:
+    def _send(
+        self, motion: Motion, cell: Cell, start: Cell | None, carrying: bool, spot: int = 0
+    ) -> MoveOutcome:
         if not self._connected:
             self.wait_for_arm()
         rospy = self._rospy
         self._seq += 1
         op = motion.value
-        position, orientation = target_pose(self.poses, op, cell, carrying)
+        position, orientation = target_pose(self.poses, op, cell, carrying, spot)
         pose = self._pose_type()
         pose.header.stamp = rospy.Time.now()
         pose.header.frame_id = self.config.frame_id
@@ -132,6 +156,7 @@ class RosBackend(CellBackend):
         layout = layout_identity(self.layout) if motion is Motion.HOME else None
         text = command_text(self._seq, op, cell, start, carrying, at, reverse, layout)
         self._event.clear()
+        self._awaited = self._seq
         began = time.monotonic()
         self._pose_out.publish(pose)
         self._command_out.publish(self._text(text))
@@ -144,6 +169,7 @@ class RosBackend(CellBackend):
                 "stops here, its step under way not recorded; check the arm, then serve again "
                 "to resume"
             )
+        self._awaited = 0
         if not self._report:
             raise RobotLost(
                 f"the arm reported that command {self._seq} ({op} to {list(cell)}) failed: "
@@ -168,18 +194,28 @@ class RosBackend(CellBackend):
     def _undo(self, start: Cell, end: Cell, carrying: bool) -> MoveOutcome:
         return self._send(Motion.UNDO, start, end, carrying)
 
+    # A grab or release goes to the object's spot in the cell (the first object's, where a
+    # hand of several moves them together): the second object stored was released on the
+    # first, at the cell's key point, where the books and the simulated arm put it beside.
+
     def _grab(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
+        spot = _first_spot(objects)
         if self._undoing:  # part of the undo command the arm is about to get
-            self._reversal("grab", cell)
+            self._reversal("grab", cell, spot)
             return arrived(Motion.GRAB, cell)
-        return self._send(Motion.GRAB, cell, None, False)
+        return self._send(Motion.GRAB, cell, None, False, spot)
 
     def _release(self, cell: Cell, objects: dict[int, Spot]) -> MoveOutcome:
+        spot = _first_spot(objects)
         if self._undoing:
-            self._reversal("release", cell)
+            self._reversal("release", cell, spot)
             return arrived(Motion.RELEASE, cell)
-        return self._send(Motion.RELEASE, cell, None, True)
+        return self._send(Motion.RELEASE, cell, None, True, spot)
 
-    def _reversal(self, op: str, cell: Cell) -> None:
-        position, orientation = target_pose(self.poses, op, cell, op == "release")
+    def _reversal(self, op: str, cell: Cell, spot: int) -> None:
+        position, orientation = target_pose(self.poses, op, cell, op == "release", spot)
         self._reversed.append((op, pose_json(self.config.frame_id, position, orientation)))
+
+
+def _first_spot(objects: dict[int, Spot]) -> int:
+    return next(iter(objects.values())).index if objects else 0

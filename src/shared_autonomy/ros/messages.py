@@ -1,12 +1,14 @@
 """What goes over the topics, as plain values: commands to the arm, target poses, proposals.
 
 The transport's messages are standard ones (``std_msgs/String`` carrying JSON,
-``geometry_msgs/PoseStamped``, ``std_msgs/Bool``), so that a ROS 2 transport can carry the
-same content; this module makes and reads their content without importing ROS.
+``geometry_msgs/PoseStamped``), so that a ROS 2 transport can carry the same content; this
+module makes and reads their content without importing ROS.
 
 >>> text = command_text(7, "move", (1, 0), start=(0, 0), carrying=False)
 >>> parse_command(text)
 Command(seq=7, op='move', cell=(1, 0), start=(0, 0), carrying=False, layout=None)
+>>> parse_arrival(arrival_text(7, True))   # the arm's answer names the command it answers
+Arrival(seq=7, ok=True)
 >>> from shared_autonomy.robot.poses import CellPoses
 >>> from shared_autonomy.env import load_layout
 >>> position, orientation = target_pose(CellPoses(load_layout("paper")), "grab", (1, 0), False)
@@ -104,6 +106,49 @@ def pose_json(
     }
 
 
+@dataclass(frozen=True)
+class Arrival:
+    """The arm's answer to command ``seq``: done (``ok``), or refused or failed."""
+
+    seq: int
+    ok: bool
+
+
+def arrival_text(seq: int, ok: bool) -> str:
+    """The JSON of ``/shared_autonomy/arrived``: ``{"seq": …, "ok": …}``. The ``seq`` is the
+    command's: a late answer to an earlier command (one that timed out, of a study served
+    before) is then not taken for the answer to the one awaited."""
+    return json.dumps({"seq": int(seq), "ok": bool(ok)}, separators=(",", ":"))
+
+
+def parse_arrival(text: str) -> Arrival:
+    """An arrival message's content.
+
+    Raises:
+        ConfigError: not a JSON object with an integer ``seq`` and a boolean ``ok``.
+    """
+    try:
+        data = json.loads(text)
+    except ValueError:
+        raise ConfigError(f"arrival {text[:80]!r} is not JSON") from None
+    if not isinstance(data, dict) or not isinstance(data.get("ok"), bool):
+        raise ConfigError(
+            f'arrival {text[:80]!r} must be an object {{"seq": <the command\'s>, "ok": true|false}}'
+        )
+    return Arrival(_integer(data, "seq"), data["ok"])
+
+
+def seq_of(text: str) -> int | None:
+    """The ``seq`` of a command's JSON, if it has one, however malformed the rest: a refused
+    command is answered under its own ``seq``."""
+    try:
+        data = json.loads(text)
+    except ValueError:
+        return None
+    seq = data.get("seq") if isinstance(data, dict) else None
+    return seq if isinstance(seq, int) and not isinstance(seq, bool) else None
+
+
 def parse_command(text: str) -> Command:
     """The command in ``text``; a malformed one raises :class:`ConfigError` saying what is wrong."""
     try:
@@ -153,16 +198,17 @@ def _cell(data: dict[str, Any], key: str) -> Cell:
 
 
 def target_pose(
-    poses: CellPoses, op: str, cell: Cell, carrying: bool
+    poses: CellPoses, op: str, cell: Cell, carrying: bool, spot: int = 0
 ) -> tuple[NDArray[np.float64], tuple[float, float, float, float]]:
-    """Where the end-effector is sent for ``op`` ending at ``cell``: the cell's key point at
-    grasp height for a grab or release, at carry or travel height otherwise, hand pointing
-    down; the orientation as a quaternion ``(x, y, z, w)``."""
+    """Where the end-effector is sent for ``op`` ending at ``cell``: for a grab or release,
+    the object's spot ``spot`` of the cell (spot 0 its key point; objects released into one
+    cell take its spots in turn, :meth:`~shared_autonomy.robot.poses.CellPoses.slot`) at grasp
+    height; otherwise the key point at carry or travel height; hand pointing down; the
+    orientation as a quaternion ``(x, y, z, w)``."""
     workspace = poses.workspace
     if op in ("grab", "release"):
-        height = workspace.grasp_height
-    else:
-        height = workspace.carry_height if carrying else workspace.travel_height
+        return poses.slot(cell, spot, workspace.grasp_height), quaternion(poses.approach(cell))
+    height = workspace.carry_height if carrying else workspace.travel_height
     return poses.position(cell, height), quaternion(poses.approach(cell))
 
 
