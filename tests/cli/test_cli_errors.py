@@ -55,6 +55,8 @@ CASES = [
     # current folder (analyze wrote its report there).
     (["study", "--study", ""], "--study '' is empty: give one, or leave --study out"),
     (["study", "--db="], "--db '' is empty"),
+    (["study", "--stud", ""], "--study '' is empty"),  # an abbreviation, as argparse reads it
+    (["export", "{tmp}/none.sqlite", "--ou="], "--out '' is empty"),
     (["analyze", "{tmp}/none.csv", "--out", ""], "--out '' is empty: give one (see"),
     # The folder was made before the input was checked, and stayed behind.
     (["study", "--layout", "nosuch"], "layout 'nosuch' is neither a shipped layout"),

@@ -138,6 +138,9 @@ def test_degenerate_posterior_returns_the_likelihood_with_a_warning() -> None:
         post = posterior([[0.0, 0.0, 0.0, 1.0], PAPER_PRIOR], lik)
     assert post[0].tolist() == (lik / lik.sum()).tolist()
     assert post[0].tolist() == list(posterior_one([0.0, 0.0, 0.0, 1.0], lik.tolist())[0])
+    with pytest.warns(DegeneratePosteriorWarning):  # no evidence either: the prior, not NaN
+        flat = posterior([0.25] * 4, [0.0] * 4)
+    assert flat.tolist() == [0.25] * 4 == posterior_one([0.25] * 4, [0.0] * 4)[0]
     assert np.isfinite(post).all()
     np.testing.assert_allclose(post[1].sum(), 1.0)
 

@@ -403,7 +403,8 @@ def test_an_undo_tells_the_arm_which_grab_it_takes_back_and_where(
     np.testing.assert_allclose(undo["pose"]["position"], travel, atol=1e-6)
     assert undo["pose"]["frame_id"] == "base_link" and not undo["carrying"]
     assert [c["op"] for c in commands] == ["home", *["move"] * 4, "grab", "undo", "move", "grab"]
-    assert [c["seq"] for c in commands] == list(range(1, 10))
+    first = commands[0]["seq"]  # from a random start: no two serves send one seq
+    assert [c["seq"] for c in commands] == list(range(first, first + 9))
 
 
 def test_an_answer_to_another_command_is_not_taken_for_the_awaited_one(
@@ -442,6 +443,19 @@ def test_an_answer_to_another_command_is_not_taken_for_the_awaited_one(
         robot.close()
         listener.unregister()
         answers.unregister()
+
+
+def test_two_serves_number_their_commands_apart(ros_master: Master) -> None:
+    """A serve that timed out on its home (seq 1) was answered late, and the next serve's home,
+    seq 1 again, took that answer: seq counted from 1 in every process."""
+    from shared_autonomy.ros.backend import RosBackend
+
+    starts = []
+    for _ in range(3):
+        robot = RosBackend("lab", RosConfig())
+        starts.append(robot._seq)
+        robot.close()
+    assert len(set(starts)) == 3 and all(0 <= s < 2**30 for s in starts)
 
 
 def test_a_second_object_stored_is_released_at_its_own_spot(

@@ -145,3 +145,23 @@ def test_postgres_holds_one_runner(postgres_url: str) -> None:
     finally:
         first.release()
     hold_study(postgres_url).release()  # released, it can be taken again
+
+
+def test_the_lease_is_held_with_workers_too(policy_path: str, tmp_path: Path) -> None:
+    """`--workers N` closed the store before forking, and closing released the lease: a second
+    study was then let in for the whole run."""
+    db = tmp_path / "study.sqlite"
+    seen: list[object] = []
+
+    def progress(store: object, specs: object, done: object) -> None:
+        seen.append(study_lock_file(db).exists())
+        try:
+            hold_study(db).release()
+            seen.append("granted")
+        except ConfigError:
+            seen.append("refused")
+
+    config = StudyConfig(participants=2, episodes=2, experiments=("EXP-1",), policy=policy_path)
+    run_study(config, db, workers=2, progress=progress)  # type: ignore[arg-type]
+    assert seen == [True, "refused"]
+    assert not study_lock_file(db).exists()

@@ -76,7 +76,12 @@ def _empty_value(parser: argparse.ArgumentParser, argv: Sequence[str]) -> str | 
     options = subparsers.choices[command]._option_string_actions
     tokens = list(argv)
     for index, token in enumerate(tokens):
+        if token == "--":
+            break
         name, given, value = token.partition("=")
+        if name not in options and name.startswith("--"):  # argparse takes unique prefixes
+            matches = [o for o in options if o.startswith(name)]
+            name = matches[0] if len(matches) == 1 else name
         action = options.get(name)
         if action is None or action.nargs == 0:
             continue

@@ -252,7 +252,8 @@ def posterior(prior: ArrayLike, likelihood: ArrayLike) -> FloatArray:
 
     A state where every action has zero joint mass (the prior sits only on actions the
     likelihood rules out) gets the likelihood, renormalised, with a
-    :class:`DegeneratePosteriorWarning`: a distribution on permissible actions only, never NaN.
+    :class:`DegeneratePosteriorWarning`: a distribution on permissible actions only (the prior
+    where the likelihood is all zero too); never NaN.
 
     >>> posterior([0.142, 0.673, 0.087, 0.098], [0.495, 0.009, 0.495, 0.0]).round(2).tolist()
     [0.59, 0.05, 0.36, 0.0]
@@ -262,7 +263,9 @@ def posterior(prior: ArrayLike, likelihood: ArrayLike) -> FloatArray:
     joint = prior_array * lik
     total = sum4(joint)
     good = total > 0
-    fallback = lik / np.where(good, 1.0, sum4(lik))
+    evidence = sum4(lik)
+    with_evidence = evidence > 0  # else no evidence either: the prior as it is
+    fallback = np.where(with_evidence, lik / np.where(with_evidence, evidence, 1.0), prior_array)
     result: FloatArray = np.where(good, joint / np.where(good, total, 1.0), fallback)
     if not good.all():
         bad = int(np.size(good) - np.count_nonzero(good))

@@ -119,13 +119,16 @@ def mix_one(goal_weights: Sequence[float], per_goal: Sequence[Sequence[float]]) 
 
 def posterior_one(prior: Sequence[float], lik: Sequence[float]) -> tuple[list[float], bool]:
     """Eq. 1 for one state; the flag says there was no posterior mass, and the likelihood
-    (renormalised, on permissible actions only) was returned instead."""
+    (renormalised, on permissible actions only) was returned instead (the prior, where the
+    likelihood has no mass either)."""
     j_l, j_r, j_f, j_b = prior[0] * lik[0], prior[1] * lik[1], prior[2] * lik[2], prior[3] * lik[3]
     total = j_l + j_r + j_f + j_b
     if total > 0:
         return [j_l / total, j_r / total, j_f / total, j_b / total], False
     norm = lik[0] + lik[1] + lik[2] + lik[3]
-    return [lik[0] / norm, lik[1] / norm, lik[2] / norm, lik[3] / norm], True
+    if norm > 0:
+        return [lik[0] / norm, lik[1] / norm, lik[2] / norm, lik[3] / norm], True
+    return list(prior), True  # no evidence either: the prior as it is
 
 
 def argmax4(values: Sequence[float]) -> int:

@@ -22,6 +22,7 @@ Kinova Jaco-2 a small adapter node in front of ``kinova-ros`` (the README shows 
 
 from __future__ import annotations
 
+import secrets
 import sys
 import threading
 import time
@@ -80,9 +81,13 @@ class RosBackend(CellBackend):
         self._arrived_in = rospy.Subscriber(
             c.topic("arrived"), String, self._on_arrived, queue_size=10, tcp_nodelay=True
         )
-        self._seq = 0
-        self._awaited = 0
-        """The command whose arrival :meth:`_send` waits for (0: none)."""
+        # Commands are numbered from a random start, so that no two serves send the same seq:
+        # a late answer to a serve's command that timed out is never the next serve's.
+        self._seq = secrets.randbelow(2**30)
+        self._awaited: int | None = None
+        """The command whose arrival :meth:`_send` waits for (``None``: none)."""
+        self._answer = threading.Lock()
+        """Taken to set what is awaited and to match an answer against it, together."""
         self._connected = False
         self._undoing = False
         self._reversed: list[tuple[str, Pose]] = []
@@ -107,10 +112,12 @@ class RosBackend(CellBackend):
         except ConfigError as error:
             print(f"shared-autonomy: ignored an arrival: {error}", file=sys.stderr)
             return
-        if arrival.seq != self._awaited:
-            return
-        self._report = arrival.ok
-        self._event.set()
+        with self._answer:
+            if arrival.seq != self._awaited:
+                return
+            self._awaited = None  # a duplicate answer satisfies nothing more
+            self._report = arrival.ok
+            self._event.set()
 
     def wait_for_arm(self, timeout_s: float | None = None) -> None:
         """Return once an arm listens to the commands and reports arrivals, else raise
@@ -155,13 +162,16 @@ class RosBackend(CellBackend):
         # another one refuses it before the episode's first move.
         layout = layout_identity(self.layout) if motion is Motion.HOME else None
         text = command_text(self._seq, op, cell, start, carrying, at, reverse, layout)
-        self._event.clear()
-        self._awaited = self._seq
+        with self._answer:
+            self._event.clear()
+            self._awaited = self._seq
         began = time.monotonic()
         self._pose_out.publish(pose)
         self._command_out.publish(self._text(text))
         timeout = self.config.arrival_timeout_s
         if not self._event.wait(timeout):
+            with self._answer:
+                self._awaited = None
             self._connected = False
             raise RobotLost(
                 f"the arm did not report arrival on {self.config.topic('arrived')} within "
@@ -169,7 +179,6 @@ class RosBackend(CellBackend):
                 "stops here, its step under way not recorded; check the arm, then serve again "
                 "to resume"
             )
-        self._awaited = 0
         if not self._report:
             raise RobotLost(
                 f"the arm reported that command {self._seq} ({op} to {list(cell)}) failed: "

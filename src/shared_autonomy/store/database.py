@@ -149,6 +149,11 @@ class StudyStore:
         """Hold ``lease`` (:mod:`~shared_autonomy.store.lease`) until :meth:`close`."""
         self._leases.append(lease)
 
+    def disconnect(self) -> None:
+        """Close the connections (the next use opens new ones), keeping the leases: before a
+        fork, so that no connection crosses it."""
+        self.engine.dispose()
+
     def close(self) -> None:
         """Close the connections, then release the leases the store holds."""
         self.engine.dispose()

@@ -136,8 +136,12 @@ def database_url(target: str | Path, create: bool = True) -> URL:
             f"study database {text!r} is an in-memory database, which keeps nothing once the "
             "command ends: give a file path (study.sqlite) or sqlite:///study.sqlite"
         )
-    if url.drivername.startswith("sqlite") and url.database is not None:
-        # The checks of a path (a read-only command given a URL of a missing file made it).
+    uri = str(url.query.get("uri", "")).lower() in ("true", "1") or str(url.database).startswith(
+        "file:"
+    )
+    if url.drivername.startswith("sqlite") and url.database is not None and not uri:
+        # The checks of a path (a read-only command given a URL of a missing file made it); a
+        # SQLite URI (``file:…?mode=ro&uri=true``) is SQLite's to open as it says.
         _check_sqlite_file(text, Path(url.database).expanduser(), create)
     if url.drivername in {"postgresql", "postgres"}:
         url = url.set(drivername="postgresql+psycopg")

@@ -92,7 +92,9 @@ def run_pool(
     bars = dispatcher = None
     try:
         if workers > 1 and len(specs) > 1:
-            store.close()  # no connection crosses a fork; the store reconnects when next used
+            # No connection crosses a fork (the store reconnects when next used); the study
+            # runner's lease stays held (close() would release it for the study's whole run).
+            store.disconnect()
             runs.pool = WorkerPool(min(workers, len(specs)) - 1)
         if progress is not None:
             bars = threading.Thread(
