@@ -356,28 +356,48 @@ def test_without_an_arm_the_first_command_says_which_topics_nobody_serves(
         robot.close()
 
 
-def test_an_undo_tells_the_arm_which_grab_it_takes_back_and_where(
-    ros_master: Master, policy_file: str, tmp_path: Path
-) -> None:
+@contextmanager
+def watched_arm(master: Master, study: Path) -> Iterator[tuple[Any, list[dict[str, Any]]]]:
+    """A study's ``RosBackend`` driving the grid stand-in arm, and every command it sent (as
+    JSON, heard on the topic beside the arm), once both listen; all stopped afterwards."""
     import rospy
     from std_msgs.msg import String
 
-    from shared_autonomy.robot.poses import CellPoses
     from shared_autonomy.ros.backend import RosBackend
-    from shared_autonomy.ros.messages import target_pose
 
-    study = write_study(tmp_path / "study.toml", policy_file, ("EXP-2",))
     commands: list[dict[str, Any]] = []
     listener = rospy.Subscriber(
         "/shared_autonomy/command", String, lambda m: commands.append(json.loads(m.data))
     )
-    arm = start_arm(ros_master.env, study)
+    arm = start_arm(master.env, study)
     robot = RosBackend("lab", load_study_config(study).ros)
     try:
         deadline = time.monotonic() + 20
-        while robot._command_out.get_num_connections() < 2:  # the arm and this listener
+        while robot._command_out.get_num_connections() < 2:  # the arm and the listener
             assert time.monotonic() < deadline
             time.sleep(0.02)
+        yield robot, commands
+    finally:
+        robot.close()
+        listener.unregister()
+        arm.stop()
+
+
+def wait_until(condition: Any, seconds: float = 10.0) -> None:
+    deadline = time.monotonic() + seconds
+    while not condition():
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+
+
+def test_an_undo_tells_the_arm_which_grab_it_takes_back_and_where(
+    ros_master: Master, policy_file: str, tmp_path: Path
+) -> None:
+    from shared_autonomy.robot.poses import CellPoses
+    from shared_autonomy.ros.messages import target_pose
+
+    study = write_study(tmp_path / "study.toml", policy_file, ("EXP-2",))
+    with watched_arm(ros_master, study) as (robot, commands):
         robot.home()
         for start, end in (((0, 0), (1, 0)), ((1, 0), (2, 0)), ((2, 0), (2, 1)), ((2, 1), (2, 2))):
             robot.move(start, end)
@@ -385,14 +405,7 @@ def test_an_undo_tells_the_arm_which_grab_it_takes_back_and_where(
         assert robot.undo().cell == (2, 1) and robot.carried == ()
         robot.move((2, 1), (2, 2))
         assert robot.grab((2, 2)).objects == (0,)  # the arm put it back: it stands again
-        deadline = time.monotonic() + 10
-        while len(commands) < 9:
-            assert time.monotonic() < deadline
-            time.sleep(0.02)
-    finally:
-        robot.close()
-        listener.unregister()
-        arm.stop()
+        wait_until(lambda: len(commands) >= 9)
     undo = commands[6]
     poses = CellPoses(robot.layout)
     grasp, _ = target_pose(poses, "release", (2, 2), True)
@@ -463,29 +476,15 @@ def test_a_second_object_stored_is_released_at_its_own_spot(
 ) -> None:
     """Every release went to the storage cell's key point, so a real arm dropped the second
     object on the first, where the books and the simulated arm put it beside (spot 1)."""
-    import rospy
-    from std_msgs.msg import String
-
     from shared_autonomy.robot.poses import CellPoses
-    from shared_autonomy.ros.backend import RosBackend
 
     study = write_study(tmp_path / "study.toml", policy_file, ("EXP-2",))
-    commands: list[dict[str, Any]] = []
-    listener = rospy.Subscriber(
-        "/shared_autonomy/command", String, lambda m: commands.append(json.loads(m.data))
-    )
-    arm = start_arm(ros_master.env, study)
-    robot = RosBackend("lab", load_study_config(study).ros)
+    with watched_arm(ros_master, study) as (robot, commands):
 
-    def walk(*cells: tuple[int, int]) -> None:
-        for start, end in itertools.pairwise(cells):
-            robot.move(start, end)
+        def walk(*cells: tuple[int, int]) -> None:
+            for start, end in itertools.pairwise(cells):
+                robot.move(start, end)
 
-    try:
-        deadline = time.monotonic() + 20
-        while robot._command_out.get_num_connections() < 2:
-            assert time.monotonic() < deadline
-            time.sleep(0.02)
         robot.home()
         walk((0, 0), (1, 0), (2, 0), (2, 1), (2, 2))
         robot.grab((2, 2))
@@ -495,14 +494,7 @@ def test_a_second_object_stored_is_released_at_its_own_spot(
         robot.grab((1, -3))
         walk((1, -3), *((0, t) for t in range(-3, 4)))
         robot.release((0, 3))
-        deadline = time.monotonic() + 10
-        while sum(c["op"] == "release" for c in commands) < 2:
-            assert time.monotonic() < deadline
-            time.sleep(0.02)
-    finally:
-        robot.close()
-        listener.unregister()
-        arm.stop()
+        wait_until(lambda: sum(c["op"] == "release" for c in commands) >= 2)
     first, second = (c for c in commands if c["op"] == "release")
     poses = CellPoses(robot.layout)
     height = poses.workspace.grasp_height
