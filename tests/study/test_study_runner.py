@@ -759,6 +759,26 @@ def test_export_writes_parquet_beside_csv_where_pyarrow_is_installed(
         assert len(from_parquet) == len(from_csv)
 
 
+def test_an_export_removes_the_earlier_exports_files_it_does_not_write(
+    serial_db: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Parquet files of an export made while pyarrow was installed stayed beside a later
+    CSV-only export, with the earlier figures; a file no export writes is left alone."""
+    import importlib.util
+
+    (tmp_path / "steps.parquet").write_bytes(b"an earlier export's")
+    (tmp_path / "notes.txt").write_text("mine")
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util,
+        "find_spec",
+        lambda name, *a: None if name == "pyarrow" else find_spec(name, *a),
+    )
+    names = {p.name for p in export_study(serial_db, tmp_path)}
+    assert {p.name for p in tmp_path.iterdir()} == names | {"notes.txt"}
+    assert not any(name.endswith(".parquet") for name in names)
+
+
 def test_an_interrupted_export_leaves_the_earlier_export_as_it_was(
     serial_db: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -216,7 +216,9 @@ def export_study(url: str | Path, out_dir: str | Path) -> list[Path]:
 
     The files are written into a staging folder inside ``out_dir`` and moved into place only
     once all are complete: an interrupted export leaves an earlier export's files as they
-    were, never some new and some old or cut short (which ``analyze`` would read as one).
+    were, never some new and some old or cut short (which ``analyze`` would read as one). An
+    earlier export's file this one does not write (its Parquet, pyarrow since removed) is
+    removed; no other file of ``out_dir`` is touched.
     """
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
@@ -231,9 +233,17 @@ def export_study(url: str | Path, out_dir: str | Path) -> list[Path]:
         names = _write_export(frames, staging)
         for name in names:
             os.replace(staging / name, out / name)
+        for name in sorted(EXPORT_NAMES - set(names)):  # an earlier export's, not this one's
+            (out / name).unlink(missing_ok=True)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return [out / name for name in names]
+
+
+EXPORT_NAMES = frozenset(
+    {"study.json"} | {f"{stem}.{kind}" for stem in _FILES.values() for kind in ("csv", "parquet")}
+)
+"""Every file an export may write."""
 
 
 def _write_export(frames: dict[str, Any], folder: Path) -> list[str]:
