@@ -18,7 +18,9 @@ shared_autonomy.errors.ConfigError: --out '...' is a folder: give a file name, e
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+import shutil
+import tempfile
+from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -82,6 +84,37 @@ def replacing(path: str | Path) -> Iterator[Path]:
     except BaseException:
         partial.unlink(missing_ok=True)
         raise
+
+
+@contextmanager
+def staging_folder(out: Path, prefix: str) -> Iterator[Path]:
+    """A fresh folder inside the output folder ``out`` (made if need be) to write a set of
+    files into before :func:`publish` moves them in; removed, with whatever is left in it,
+    when the block ends. An interrupted writer so leaves ``out`` as it was.
+
+    Raises:
+        ConfigError: ``out`` is a file, or cannot be made.
+    """
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {str(out)!r} is a file, not a folder: give a folder to write")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=prefix, dir=out))
+    except OSError as error:
+        raise ConfigError(f"--out {str(out)!r}: cannot create the folder ({error})") from None
+    try:
+        yield staging
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def publish(staging: Path, out: Path, names: Sequence[str], stale: Iterable[str] = ()) -> None:
+    """Move the files ``names`` from ``staging`` into ``out``, in their order, then remove the
+    files ``stale`` names that this set does not (an earlier set's: never one it wrote)."""
+    for name in names:
+        os.replace(staging / name, out / name)
+    for name in sorted(set(stale) - set(names)):
+        (out / name).unlink(missing_ok=True)
 
 
 _SIGNATURES = (

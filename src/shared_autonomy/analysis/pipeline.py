@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -30,6 +27,7 @@ from shared_autonomy.analysis.stats import compute_stats
 from shared_autonomy.analysis.stats_json import json_ready, write_stats_json
 from shared_autonomy.analysis.tables import write_tables
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.files import publish, staging_folder
 
 __all__ = ["Analysis", "analyze", "json_ready"]
 
@@ -65,18 +63,9 @@ def analyze(
     """
     settings = settings or AnalysisConfig(lh_steps=tuple(int(s) for s in lh_steps), pairs=pairs)
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {str(out)!r} is a file, not a folder: give a folder to write")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=".analysis-partial-", dir=out))
-    except OSError as error:
-        raise ConfigError(f"output directory {str(out)!r} cannot be created ({error})") from None
-    try:
+    with staging_folder(out, ".analysis-partial-") as staging:
         analysis = _write_analysis(data, settings, staging)
         _publish(staging, out, analysis.files)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
     return analysis
 
 
@@ -112,10 +101,7 @@ def _publish(staging: Path, out: Path, names: Sequence[str]) -> None:
             "a file: move it away, or give another --out"
         )
     try:
-        for name in sorted(names, key=lambda n: n == "stats.json"):
-            os.replace(staging / name, out / name)
-        for name in sorted(earlier - set(names)):
-            (out / name).unlink(missing_ok=True)
+        publish(staging, out, sorted(names, key=lambda n: n == "stats.json"), earlier)
     except OSError as error:
         raise ConfigError(f"--out {str(out)!r}: cannot write the analysis ({error})") from None
 

@@ -8,13 +8,12 @@ that remade it.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from pathlib import Path
 
 from shared_autonomy import __version__
 from shared_autonomy.errors import ConfigError
-from shared_autonomy.files import check_out
+from shared_autonomy.files import check_out, replacing
 from shared_autonomy.operators.population import PopulationConfig
 from shared_autonomy.study.config import load_study_config
 
@@ -87,13 +86,11 @@ def write_fragment(path: str | Path, header: Sequence[str], population: Populati
     out = check_replaceable(path)
     text = "".join(f"# {line}".rstrip() + "\n" for line in header)
     text += population_section(population)
-    temporary = out.with_name(f".{out.name}.{os.getpid()}.tmp")  # open() keeps the umask's mode
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        temporary.write_text(text, encoding="utf-8")
-        os.replace(temporary, out)
+        with replacing(out) as partial:  # open() keeps the umask's mode
+            partial.write_text(text, encoding="utf-8")
     except OSError as error:
-        temporary.unlink(missing_ok=True)
         raise ConfigError(f"--out {str(out)!r}: cannot write the file ({error})") from None
     if load_study_config(out).population != population:  # the file must say what was fitted
         raise ConfigError(f"--out {str(out)!r}: the written section does not read back the same")

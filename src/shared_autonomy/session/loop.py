@@ -394,14 +394,21 @@ class Session:
 
     def _decide(self, human: int | None, view: WorldView | None) -> Decision:
         env = self.env
-        obs, mask = self._after.observe(env), env.action_masks()
-        prior = np.asarray(self.policy.probabilities(obs, mask), dtype=np.float64)
-        checked_prior(prior, mask, self.policy)
+        obs, mask, prior = self._prior()
         situation = situation_of(env, prior, mask, human, self.shft, view)
         answer = self.arbitration.arbitrate(situation)
         return Decision(
             obs, mask, answer.probs, prior, answer.likelihood, answer.goal, answer.assisted
         )
+
+    def _prior(self) -> tuple[NDArray[np.float32], NDArray[np.bool_], NDArray[np.float64]]:
+        """The encoded state, its mask and π0 there (refused unless a distribution on the
+        permissible actions)."""
+        env = self.env
+        obs, mask = self._after.observe(env), env.action_masks()
+        prior = np.asarray(self.policy.probabilities(obs, mask), dtype=np.float64)
+        checked_prior(prior, mask, self.policy)
+        return obs, mask, prior
 
     def _ask(self, moment: Moment, allowed: Allowed, **shown: object) -> Signals:
         view = self._view if self._view is not None else self.world_view()
@@ -429,8 +436,7 @@ class Session:
         env.set_human_action(action)
         self.shft.open(env.cell, action, env.goal_space)
         if self._learner is not None:
-            obs, mask = self._after.observe(env), env.action_masks()
-            prior = np.asarray(self.policy.probabilities(obs, mask), dtype=np.float64)
+            _, mask, prior = self._prior()
             self._learner.observe(situation_of(env, prior, mask, action, self.shft))
 
     def _robot_move(self, action: int) -> None:

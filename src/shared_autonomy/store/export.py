@@ -12,9 +12,6 @@ the ``shown`` column (now ``n_shown``), in today's metric definitions
 from __future__ import annotations
 
 import importlib.util
-import os
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +20,7 @@ from sqlalchemy import inspect, select
 
 from shared_autonomy import json_values
 from shared_autonomy.errors import ConfigError
+from shared_autonomy.files import publish, staging_folder
 from shared_autonomy.store import schema
 from shared_autonomy.store.database import StudyStore
 from shared_autonomy.store.upgrade import readable_columns, stored_columns
@@ -221,22 +219,12 @@ def export_study(url: str | Path, out_dir: str | Path) -> list[Path]:
     removed; no other file of ``out_dir`` is touched.
     """
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
+    if out.exists() and not out.is_dir():  # before reading the database
         raise ConfigError(f"--out {str(out)!r} is a file, not a folder: give a folder to write")
     frames = read_study_frames(url)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=".export-partial-", dir=out))
-    except OSError as error:
-        raise ConfigError(f"--out {str(out)!r}: cannot create the folder ({error})") from None
-    try:
+    with staging_folder(out, ".export-partial-") as staging:
         names = _write_export(frames, staging)
-        for name in names:
-            os.replace(staging / name, out / name)
-        for name in sorted(EXPORT_NAMES - set(names)):  # an earlier export's, not this one's
-            (out / name).unlink(missing_ok=True)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+        publish(staging, out, names, EXPORT_NAMES)  # and an earlier export's other files go
     return [out / name for name in names]
 
 
