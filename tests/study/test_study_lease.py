@@ -165,3 +165,22 @@ def test_the_lease_is_held_with_workers_too(policy_path: str, tmp_path: Path) ->
     run_study(config, db, workers=2, progress=progress)  # type: ignore[arg-type]
     assert seen == [True, "refused"]
     assert not study_lock_file(db).exists()
+
+
+def test_a_url_is_locked_beside_the_file_sqlalchemy_opens(tmp_path: Path) -> None:
+    """The lock file sits beside the file the URL names as SQLAlchemy reads it: percent-escapes
+    decoded, a SQLite URI's ``file:`` prefix and query dropped (a hand-made parser kept both,
+    so two spellings of one database took two different locks)."""
+    target = tmp_path / "my study.sqlite"
+    spellings = (
+        str(target),
+        f"sqlite:///{str(target).replace(' ', '%20')}",
+        f"sqlite+pysqlite:///file:{target}?mode=rwc&uri=true",
+    )
+    assert {study_lock_file(s) for s in spellings} == {tmp_path / "my study.sqlite.lock"}
+    held = hold_study(spellings[0])
+    try:
+        with pytest.raises(ConfigError, match=BUSY):
+            hold_study(spellings[1])
+    finally:
+        held.release()

@@ -35,6 +35,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from sqlalchemy.engine import URL, make_url
+from sqlalchemy.exc import ArgumentError
+
 from shared_autonomy.errors import ConfigError
 
 try:
@@ -68,22 +71,34 @@ def on_server(db: str | Path) -> bool:
     True
     """
     text = str(db)
-    if "://" not in text:
-        return False
-    scheme = text.split("://", 1)[0].lower()
-    return scheme != "sqlite" and not scheme.startswith("sqlite+")
+    return "://" in text and not _url(text).drivername.startswith("sqlite")
 
 
 def sqlite_path(db: str | Path) -> Path:
-    """The file of a SQLite database given as a path or a ``sqlite[+driver]:///`` URL.
+    """The file of a SQLite database given as a path or a ``sqlite[+driver]:///`` URL (as
+    SQLAlchemy reads it: percent-escapes decoded, the query dropped; a SQLite URI's
+    ``file:`` prefix and query too).
 
     >>> str(sqlite_path("sqlite+pysqlite:////data/study.sqlite?timeout=5"))
     '/data/study.sqlite'
+    >>> str(sqlite_path("sqlite:///file:runs/s.sqlite?mode=ro&uri=true"))
+    'runs/s.sqlite'
     """
     text = str(db)
     if "://" in text:
-        text = text.split("://", 1)[1].removeprefix("/").split("?", 1)[0]
+        database = _url(text).database or ""
+        text = database.removeprefix("file:").split("?", 1)[0]
     return Path(text).expanduser()
+
+
+def _url(text: str) -> URL:
+    try:
+        return make_url(text)
+    except ArgumentError:
+        raise ConfigError(
+            f"study database {text!r} is neither a file path nor a database URL "
+            "(sqlite:///study.sqlite, postgresql://user@host/db)"
+        ) from None
 
 
 def hold_file(path: Path, busy: Busy, what: str, remove: bool = False) -> Lease:
