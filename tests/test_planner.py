@@ -9,6 +9,8 @@ import pytest
 
 from shared_autonomy.env import FellerBuncherEnv, Layout, WorldState, WorldTables, load_layout
 from shared_autonomy.env.greedy import greedy_actions
+from shared_autonomy.env.layout import Geometry
+from shared_autonomy.errors import ConfigError
 from shared_autonomy.planner import (
     actions_toward,
     optimal_actions,
@@ -90,3 +92,48 @@ def test_optimal_actions_cover_every_task_state() -> None:
     assert best.any(axis=1).all()
     tables = WorldTables.of(load_layout("paper"))
     assert not (best & ~tables.masks[state.cell]).any()
+
+
+def _big_layout() -> Layout:
+    """A valid layout the environment plays, too big to plan exactly: 800 cells × 2 loads
+    × 2^12 standing objects over 501 stages (about 27 GB of value table)."""
+    objects = tuple((r, t) for r in range(1, 20) for t in range(-20, 20))[:12]
+    return Layout(
+        name="big", rings=20, sectors=(-20, 19), start=(0, -20), objects=objects,
+        storage=(0, 19), max_steps=500, geometry=Geometry(sector_width_deg=9.0),
+    )  # fmt: skip
+
+
+def test_a_layout_too_big_to_plan_is_refused_before_any_memory_is_taken() -> None:
+    """The planner used to build its tables whatever their size, and ran the machine out of
+    memory on valid layouts; now it names the layout's sizes and the fix up front."""
+    from shared_autonomy.planner import PLANNER_BUDGET_BYTES, planner_bytes
+
+    layout = _big_layout()
+    assert planner_bytes(layout) > PLANNER_BUDGET_BYTES
+    env = FellerBuncherEnv(layout=layout)  # the environment itself plays it
+    env.reset(seed=0)
+    for call in (optimal_plan, optimal_actions, task_states):
+        with pytest.raises(ConfigError, match=r"layout 'big' is too big to plan exactly") as info:
+            call(layout)
+        assert "task.max_steps" in str(info.value) and "GiB" in str(info.value)
+
+
+def test_the_planners_memory_estimate_covers_its_measured_peak() -> None:
+    """``planner_bytes`` is what the budget is judged on: it must not undercount."""
+    import tracemalloc
+
+    from shared_autonomy.planner import planner_bytes
+
+    objects = ((1, -3), (1, 0), (2, 2), (3, -1), (2, -2), (3, 3))
+    layout = Layout(
+        name="mid", rings=4, sectors=(-3, 3), start=(0, -3), objects=objects, storage=(0, 3),
+        capacity=3, max_steps=60,
+    )  # fmt: skip
+    tracemalloc.start()
+    try:
+        optimal_actions(layout)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak <= planner_bytes(layout) <= 2 * peak

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -100,9 +102,28 @@ def test_shaping_is_deterministic() -> None:
 def test_bad_habit_settings_name_the_field() -> None:
     with pytest.raises(ConfigError, match="rank_weights"):
         HabitConfig(rank_weights=(0.1, 0.2, 0.3, 0.4))
+    with pytest.raises(ConfigError, match=r"rank_weights = \(inf, 1, 0\.5, 0\.1\)"):
+        HabitConfig(rank_weights=(math.inf, 1, 0.5, 0.1))  # made 559 of 560 targets NaN
     with pytest.raises(ConfigError, match=r"start_prior = \(0\.5, 0\.5, 0\.0, 0\.1\)"):
         HabitConfig(start_prior=(0.5, 0.5, 0.0, 0.1))
     with pytest.raises(ConfigError, match="swing_ring"):
         HabitConfig(swing_ring=9).ring(load_layout("paper"))
     with pytest.raises(ConfigError, match="swing_penalty"):
         HabitConfig(swing_penalty=-1.0)
+
+
+def test_the_checkpoint_records_every_habit_setting_that_shapes_pi0() -> None:
+    """A π0 made with another start prior or discount could not be told, or remade, from its
+    checkpoint: both shape the imitation's targets and the critic."""
+    from dataclasses import fields
+
+    from shared_autonomy.suboptimal import ShapingReport, SuboptimalResult
+
+    habit = HabitConfig(start_prior=(1.0, 2.0, 3.0, 4.0), gamma=0.9)
+    result = SuboptimalResult(
+        Policy(51, seed=0), 10, True, ShapingReport(0.0, 0.0, (0.25,) * 4), 30, True, 26
+    )
+    recorded = result.metadata(load_layout("paper"), habit)["habit"]
+    assert isinstance(recorded, dict)
+    assert set(recorded) == {f.name for f in fields(HabitConfig)}
+    assert recorded["start_prior"] == [1.0, 2.0, 3.0, 4.0] and recorded["gamma"] == 0.9

@@ -37,6 +37,12 @@ from shared_autonomy.errors import ConfigError
 
 #: Largest number of objects the exact planner enumerates (``2^K`` standing subsets).
 MAX_PLANNER_OBJECTS = 14
+PLANNER_BUDGET_BYTES = 2 * 1024**3
+"""Most memory the exact planner's tables may take: its transition model (states × actions)
+and its finite-horizon value table ((horizon + 1) × states), float64. A layout the
+environment plays can still be too big to plan exactly; the planner refuses it up front
+instead of running the machine out of memory (pre-training, the simulated operators'
+plans and the arbitration baselines' values all need it)."""
 
 
 @dataclass(frozen=True)
@@ -81,6 +87,36 @@ def _index(
     return index
 
 
+def planner_bytes(layout: Layout, horizon: int | None = None) -> int:
+    """The exact planner's peak memory for ``layout`` with ``horizon`` stages (default its
+    ``task.max_steps``), about: the value table (8 bytes per state and stage) and the
+    transition model with the temporaries of building and using it (about 10 entries of 8
+    bytes per state and action; measured with ``tracemalloc``, within 10 % on small layouts).
+
+    >>> planner_bytes(load_layout("paper"))  # 40 cells × 2 loads × 2^3 standing, 101 stages
+    721920
+    """
+    states = layout.n_cells * (layout.capacity + 1) * (1 << len(layout.objects))
+    stages = (layout.max_steps if horizon is None else horizon) + 1
+    return 8 * states * (10 * N_ACTIONS + stages)
+
+
+def _check_budget(layout: Layout, horizon: int | None = None) -> None:
+    need = planner_bytes(layout, horizon)
+    if need > PLANNER_BUDGET_BYTES:
+        states = layout.n_cells * (layout.capacity + 1) * (1 << len(layout.objects))
+        stages = (layout.max_steps if horizon is None else horizon) + 1
+        raise ConfigError(
+            f"layout {layout.name!r} is too big to plan exactly: its {layout.n_cells} cells × "
+            f"{layout.capacity + 1} loads (task.capacity + 1) × 2^{len(layout.objects)} standing "
+            f"objects = {states:,} states over {stages:,} stages (task.max_steps + 1) need "
+            f"{need / 1024**3:.1f} GiB, beyond the planner's {PLANNER_BUDGET_BYTES / 1024**3:g} "
+            "GiB: use fewer objects, a smaller task.capacity or grid, or a lower task.max_steps "
+            "(pre-training, the simulated operators and the arbitration baselines plan exactly; "
+            "the environment itself plays any valid layout)"
+        )
+
+
 @lru_cache(maxsize=16)
 def _state_space(layout: Layout) -> _StateSpace:
     tables = WorldTables.of(layout)
@@ -90,6 +126,7 @@ def _state_space(layout: Layout) -> _StateSpace:
             f"optimal_plan enumerates 2^K subsets of objects; layout {layout.name!r} has "
             f"K = {k} > {MAX_PLANNER_OBJECTS}"
         )
+    _check_budget(layout)  # every use of the model plans over the episode (the values)
     n_states = layout.n_cells * (cap + 1) * (1 << k)
     s = np.arange(n_states)
     bits = s % (1 << k)
@@ -142,6 +179,7 @@ def _values(space: _StateSpace, horizon: int) -> NDArray[np.float64]:
 
 @lru_cache(maxsize=64)
 def _cached_values(layout: Layout, horizon: int) -> NDArray[np.float64]:
+    _check_budget(layout, horizon)
     values = _values(_state_space(layout), horizon)
     values.setflags(write=False)
     return values

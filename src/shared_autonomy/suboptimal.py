@@ -101,7 +101,11 @@ class HabitConfig:
 
     def __post_init__(self) -> None:
         weights = self.rank_weights
-        if len(weights) != N_ACTIONS or min(weights) <= 0 or list(weights) != sorted(weights)[::-1]:
+        if (
+            len(weights) != N_ACTIONS
+            or not all(math.isfinite(w) and w > 0 for w in weights)
+            or list(weights) != sorted(weights)[::-1]
+        ):
             raise ConfigError(
                 f"HabitConfig.rank_weights = {weights!r} must be 4 positive numbers, largest first"
             )
@@ -315,6 +319,8 @@ class SuboptimalResult:
                 "coverage": habit.coverage,
                 "steps": habit.steps,
                 "learning_rate": habit.learning_rate,
+                "start_prior": list(habit.start_prior),
+                "gamma": habit.gamma,
             },
             "pretrain_steps": self.pretrain_steps,
             "pretrain_solved": self.pretrain_solved,

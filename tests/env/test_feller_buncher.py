@@ -157,6 +157,25 @@ def test_rgb_render_draws_the_world(layout: str) -> None:
     assert not np.array_equal(image, env.render())
 
 
+@pytest.mark.parametrize("sectors", [10, 12, 16, 20])
+def test_rgb_render_draws_every_cell_of_a_band_wider_than_180_degrees(sectors: int) -> None:
+    """Every cell of an 18°-wide band up to the full 360° has pixels (the angle was read in
+    arctan2's (−180°, 180°], which cut the band's far sectors off, and whatever was in them:
+    at 216° sector 11 was never drawn)."""
+    from shared_autonomy.env import layout_from_dict
+    from shared_autonomy.env.render import _pixel_map
+
+    layout = layout_from_dict(
+        {
+            "name": "wrap",
+            "grid": {"rings": 2, "sectors": [0, sectors - 1]},
+            "task": {"start": [0, 0], "objects": [[1, sectors - 1]], "storage": [0, 2]},
+        }
+    )
+    drawn = np.unique(_pixel_map(layout, 320).cell)
+    assert set(drawn.tolist()) == {-1, *range(layout.n_cells)}
+
+
 def test_ansi_render_marks_cells() -> None:
     env = FellerBuncherEnv(render_mode="ansi")
     env.reset(seed=0)

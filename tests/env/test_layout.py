@@ -90,6 +90,8 @@ BAD_CASES = [
     ("reward.time_cost", "x", r"'reward\.time_cost' = 'x' must be a number"),
     ("extra", 1, r"unknown field 'extra'"),
     ("grid", 3, r"'grid' must be a table \[grid\] \(rings, sectors\), got 3"),
+    ("geometry.speed", 10**400, r"'geometry\.speed' = 1000.* is too large for a number"),
+    ("geometry.speed", "1e0", r"'geometry\.speed' = '1e0' must be a number \(YAML reads 1e0"),
 ]
 
 
@@ -175,3 +177,55 @@ def test_a_yaml_layout_is_the_same_layout_as_its_toml(tmp_path: Path) -> None:
     path.write_text(yaml.safe_dump(bad), encoding="utf-8")
     with pytest.raises(LayoutError, match=r"'task\.capacity' = 0 must be in 1\.\.12"):
         load_layout(path)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        ("rings", 4.5, r"'grid\.rings' = 4\.5 must be an integer"),
+        ("rings", "4", r"'grid\.rings' = '4' must be an integer"),
+        ("max_steps", 2.5, r"'task\.max_steps' = 2\.5 must be an integer"),
+        ("capacity", True, r"'task\.capacity' = True must be an integer"),
+        ("start", (0,), r"'task\.start' = \(0,\) must be 2 integers"),
+        ("objects", ((1, 1), (1, "a")), r"'task\.objects\[1\]' = \(1, 'a'\) must be a cell"),
+        ("geometry", {"speed": 1.0}, r"'geometry' = \{'speed': 1\.0\} must be a Geometry"),
+    ],
+)
+def test_a_layout_built_in_code_names_a_field_of_the_wrong_type(
+    field: str, value: Any, message: str
+) -> None:
+    """Construction validates every field (the class says so): a wrong type was Python's
+    own TypeError, or accepted (rings = 4.5, then a crash in the environment)."""
+    fields = {"name": "x", "rings": 4, "sectors": (-3, 6), "start": (0, 0),
+              "objects": ((1, 1),), "storage": (0, -2)}  # fmt: skip
+    with pytest.raises(LayoutError, match=message):
+        Layout(**{**fields, field: value})
+
+
+def test_cells_given_as_lists_make_a_hashable_layout_equal_to_the_tuple_one() -> None:
+    as_lists = Layout(
+        name="x", rings=4, sectors=[-3, 6], start=[0, 0], objects=[[1, 1]], storage=[0, -2]
+    )  # type: ignore[arg-type]
+    as_tuples = Layout(
+        name="x", rings=4, sectors=(-3, 6), start=(0, 0), objects=((1, 1),), storage=(0, -2)
+    )
+    assert as_lists == as_tuples and hash(as_lists) == hash(as_tuples)
+
+
+def test_a_file_without_a_name_whose_file_name_is_not_one_says_so(tmp_path: Path) -> None:
+    data = _paper_dict()
+    del data["name"]
+    with pytest.raises(LayoutError, match=r"has no field 'name', and the name taken from its "
+                       r"file name, '_site', is not one .* add name = "):  # fmt: skip
+        layout_from_dict(data, source=str(tmp_path / "_site.toml"))
+
+
+def test_an_error_names_its_file_once() -> None:
+    message = str(_error_of(_with("geometry.sped", 1.0)))
+    assert message.count("bad.toml") == 1, message
+
+
+def _error_of(data: dict[str, Any]) -> LayoutError:
+    with pytest.raises(LayoutError) as info:
+        layout_from_dict(data, source="bad.toml")
+    return info.value

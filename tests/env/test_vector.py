@@ -109,3 +109,30 @@ def test_random_agents_draw_permissible_actions_in_every_copy(mode: str | None) 
         mask=tuple(np.array([1, 0, 0, 0], np.int8) for _ in range(4))
     )
     assert explicit.tolist() == [0, 0, 0, 0]  # an explicit mask behaves as in MultiDiscrete
+
+
+@pytest.mark.parametrize("copy_of", ["pickle", "deepcopy"])
+def test_a_copied_vector_env_samples_from_its_own_masks(copy_of: str) -> None:
+    """The batch sampler's link to its environment is a weak reference, dropped when
+    pickled: a copy's sample() drew masked actions and step() raised (the single env already
+    rebound it)."""
+    import copy
+    import pickle
+
+    vec = FellerBuncherVectorEnv(num_envs=3)
+    vec.reset(seed=0)
+    twin = pickle.loads(pickle.dumps(vec)) if copy_of == "pickle" else copy.deepcopy(vec)
+    for _ in range(200):
+        twin.step(twin.action_space.sample())  # raises on a masked action
+
+
+@pytest.mark.parametrize("name", ["SAME_STEP", "same_step", "SameStep", "same-step"])
+def test_autoreset_mode_by_its_name_in_any_case(name: str) -> None:
+    from gymnasium.vector import AutoresetMode
+
+    assert FellerBuncherVectorEnv(autoreset_mode=name).autoreset_mode is AutoresetMode.SAME_STEP
+
+
+def test_an_unknown_autoreset_mode_names_the_valid_ones() -> None:
+    with pytest.raises(ValueError, match=r"autoreset_mode = 'later' .* NEXT_STEP or SAME_STEP"):
+        FellerBuncherVectorEnv(autoreset_mode="later")

@@ -51,6 +51,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from shared_autonomy.errors import DependencyNotInstalled, LayoutError
 from shared_autonomy.files import read_text
 
@@ -134,6 +136,12 @@ class Layout:
     description: str = ""
 
     def __post_init__(self) -> None:
+        _check_types(self)
+        # Cells as tuples of ints, whatever sequence they came as: a layout is hashable (the
+        # planner and the world tables cache on it) and compares by value.
+        for name in ("sectors", "start", "storage"):
+            object.__setattr__(self, name, tuple(int(v) for v in getattr(self, name)))
+        object.__setattr__(self, "objects", tuple(tuple(int(v) for v in c) for c in self.objects))
         _validate(self)
 
     @property
@@ -165,8 +173,10 @@ class Layout:
 
 
 MAX_RINGS = 64
-"""Largest ``grid.rings``: with :data:`MAX_SECTORS` and :data:`MAX_OBJECTS` the planner's
-state space stays within a few hundred MB (cells × (capacity + 1) × 2^objects)."""
+"""Largest ``grid.rings``. The environment plays any valid layout; the exact planner (cells ×
+(capacity + 1) × 2^objects states over ``max_steps + 1`` stages), which pre-training, the
+simulated operators and the arbitration baselines need, refuses a layout beyond its memory
+budget (:data:`shared_autonomy.planner.PLANNER_BUDGET_BYTES`)."""
 MAX_SECTORS = 72
 """Largest number of sectors ``θ_max − θ_min + 1``."""
 MAX_OBJECTS = 12
@@ -175,6 +185,59 @@ MAX_STEPS = 10_000
 """Largest ``task.max_steps``."""
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 """A layout name: it becomes part of file names (cached base policies), so no path parts."""
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
+
+
+def _is_cell(value: Any) -> bool:
+    return (
+        isinstance(value, tuple | list | np.ndarray)
+        and len(value) == 2
+        and all(_is_int(v) for v in value)
+    )
+
+
+def _check_types(layout: Layout) -> None:
+    """Every field of a layout built in code is of its type (a file's fields are checked as
+    they are read): otherwise the checks below fail with Python's own ``TypeError``."""
+    where = f"layout {layout.name!r}"  # the name is _validate's to check
+    numbers: tuple[tuple[str, Any], ...] = (
+        ("grid.rings", layout.rings),
+        ("task.capacity", layout.capacity),
+        ("task.max_steps", layout.max_steps),
+    )
+    for name, value in numbers:
+        if not _is_int(value):
+            raise LayoutError(f"{where}: field '{name}' = {value!r} must be an integer")
+    cells: tuple[tuple[str, Any], ...] = (
+        ("grid.sectors", layout.sectors),
+        ("task.start", layout.start),
+        ("task.storage", layout.storage),
+    )
+    for name, value in cells:
+        if not _is_cell(value):
+            raise LayoutError(f"{where}: field '{name}' = {value!r} must be 2 integers")
+    if not isinstance(layout.objects, tuple | list):
+        raise LayoutError(
+            f"{where}: field 'task.objects' = {layout.objects!r} must be a sequence of cells"
+        )
+    for k, cell in enumerate(layout.objects):
+        if not _is_cell(cell):
+            raise LayoutError(
+                f"{where}: field 'task.objects[{k}]' = {cell!r} must be a cell [r, θ] of 2 integers"
+            )
+    sections: tuple[tuple[str, Any, type], ...] = (
+        ("geometry", layout.geometry, Geometry),
+        ("durations", layout.durations, Durations),
+        ("reward", layout.reward, TaskReward),
+    )
+    for name, value, cls in sections:
+        if not isinstance(value, cls):
+            raise LayoutError(f"{where}: field '{name}' = {value!r} must be a {cls.__name__}")
+    if not isinstance(layout.description, str):
+        raise LayoutError(f"{where}: field 'description' = {layout.description!r} must be a string")
 
 
 def _validate(layout: Layout) -> None:
@@ -306,9 +369,25 @@ def _section(
     values = {}
     for name, value in raw.items():
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise LayoutError(f"{where}: field '{key}.{name}' = {value!r} must be a number")
-        values[name] = float(value)
+            hint = ""
+            if isinstance(value, str) and _reads_as_number(value):
+                hint = " (YAML reads 1e0 as text: write 1.0e+0, or 1.0)"
+            raise LayoutError(f"{where}: field '{key}.{name}' = {value!r} must be a number{hint}")
+        try:
+            values[name] = float(value)
+        except OverflowError:
+            raise LayoutError(
+                f"{where}: field '{key}.{name}' = {value} is too large for a number"
+            ) from None
     return cls(**values)
+
+
+def _reads_as_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _grid_and_task(
@@ -356,6 +435,12 @@ def layout_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Layout:
     """Build a :class:`Layout` from the parsed contents of a layout file."""
     name = data.get("name", re.sub(r"[^A-Za-z0-9_.-]", "_", Path(source).stem) or "layout")
     where = f"layout {name!r} ({source})"
+    if "name" not in data and not NAME_PATTERN.fullmatch(name):
+        raise LayoutError(
+            f"{where}: the layout has no field 'name', and the name taken from its file name, "
+            f"{name!r}, is not one (1 to 64 letters, digits, '_', '.' or '-', starting with a "
+            'letter or digit): add name = "..." to the file, or rename the file'
+        )
     grid, task = _grid_and_task(data, where)
     rings = grid["rings"]
     if not isinstance(rings, int) or isinstance(rings, bool):
@@ -376,19 +461,26 @@ def layout_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Layout:
     description = data.get("description", "")
     if not isinstance(description, str):
         raise LayoutError(f"{where}: field 'description' = {description!r} must be a string")
+    # Everything read before the layout is built: the errors of reading name the source in
+    # ``where`` already; only the layout's own checks need it added.
+    start = _cell(task["start"], "task.start", where)
+    storage = _cell(task["storage"], "task.storage", where)
+    geometry = _section(data, "geometry", Geometry, where)
+    durations = _section(data, "durations", Durations, where)
+    reward = _section(data, "reward", TaskReward, where)
     try:
         return Layout(
             name=name,
             rings=rings,
             sectors=sectors,
-            start=_cell(task["start"], "task.start", where),
+            start=start,
             objects=objects,
-            storage=_cell(task["storage"], "task.storage", where),
+            storage=storage,
             capacity=ints["capacity"],
             max_steps=ints["max_steps"],
-            geometry=_section(data, "geometry", Geometry, where),
-            durations=_section(data, "durations", Durations, where),
-            reward=_section(data, "reward", TaskReward, where),
+            geometry=geometry,
+            durations=durations,
+            reward=reward,
             description=description,
         )
     except LayoutError as error:

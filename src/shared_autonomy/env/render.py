@@ -55,7 +55,11 @@ def _pixel_map(layout: Layout, size: int) -> _PixelMap:
     rho = np.hypot(x, y)
     phi = np.arctan2(y, x)
     ring = np.floor((rho - g.inner_radius) / g.ring_width).astype(np.int64)
-    offset = (phi - math.pi / 2) / width + mid
+    # The angle from the band's centre line (straight up), in (−π, π]: arctan2's own range
+    # would cut a band wider than 180° at the negative x axis (its far sectors never drawn).
+    from_centre = phi - math.pi / 2
+    from_centre = np.where(from_centre <= -math.pi, from_centre + 2 * math.pi, from_centre)
+    offset = from_centre / width + mid
     sector = np.round(offset).astype(np.int64)
     inside = (
         (ring >= 0)

@@ -94,7 +94,7 @@ class FellerBuncherVectorEnv(VectorEnv[ObsArray, NDArray[np.int64], NDArray[Any]
         )
         self.random_start = bool(random_start)
         self.render_mode = render_mode
-        self.autoreset_mode = AutoresetMode(autoreset_mode)
+        self.autoreset_mode = _autoreset_mode(autoreset_mode)
         if self.autoreset_mode is AutoresetMode.DISABLED:
             raise ConfigError(
                 "autoreset_mode = DISABLED is not supported: use NEXT_STEP or SAME_STEP"
@@ -106,7 +106,9 @@ class FellerBuncherVectorEnv(VectorEnv[ObsArray, NDArray[np.int64], NDArray[Any]
         self.observation_space = spaces.Box(
             np.tile(low, (self.num_envs, 1)), np.tile(high, (self.num_envs, 1)), dtype=np.float32
         )
-        self.action_space = MaskedMultiDiscrete(np.full(self.num_envs, N_ACTIONS))
+        self.action_space: MaskedMultiDiscrete = MaskedMultiDiscrete(
+            np.full(self.num_envs, N_ACTIONS)
+        )
         self.action_space.bind(self)
         self.state = WorldState.initial(self.tables, self.num_envs)
         self._rngs = [seeding.np_random(None)[0] for _ in range(self.num_envs)]
@@ -189,6 +191,10 @@ class FellerBuncherVectorEnv(VectorEnv[ObsArray, NDArray[np.int64], NDArray[Any]
 
     # ------------------------------------------------------------------ helpers
 
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.action_space.bind(self)  # a copy's sampler draws from the copy's masks
+
     def _starts(self, rows: NDArray[np.bool_] | None) -> NDArray[np.int64] | None:
         if not self.random_start:
             return None
@@ -222,3 +228,18 @@ class FellerBuncherVectorEnv(VectorEnv[ObsArray, NDArray[np.int64], NDArray[Any]
             step=state.steps.copy(),
         )
         return info
+
+
+def _autoreset_mode(value: str | AutoresetMode) -> AutoresetMode:
+    """``value`` as Gymnasium's mode: the member, its value (``"NextStep"``) or its name in
+    any case (``"NEXT_STEP"``, ``"same_step"``)."""
+    if isinstance(value, AutoresetMode):
+        return value
+    key = str(value).replace("_", "").replace("-", "").lower()
+    for mode in AutoresetMode:
+        if key in (mode.name.replace("_", "").lower(), str(mode.value).lower()):
+            return mode
+    raise ConfigError(
+        f"autoreset_mode = {value!r} is not an autoreset mode: use NEXT_STEP or SAME_STEP "
+        "(gymnasium.vector.AutoresetMode)"
+    )
