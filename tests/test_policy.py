@@ -307,6 +307,32 @@ def test_copy_is_independent() -> None:
     assert not np.allclose(policy.probabilities(obs, mask), other.probabilities(obs, mask))
 
 
+def test_damaged_and_foreign_checkpoints_are_named_with_a_fix(tmp_path: Path) -> None:
+    """Each refusal names the file and says what to do (a folder read "does not exist", a
+    format-1 file without weights was a KeyError traceback, a NaN policy loaded and failed at
+    its first decision, blaming its mask)."""
+    good = Policy(47, seed=0)
+    data = good.to_bytes()
+    (tmp_path / "cut.pt").write_bytes(data[: len(data) // 2])
+    torch.save(good.state_dict(), tmp_path / "state_dict.pt")
+    torch.save({"format": "shared-autonomy-policy", "format_version": 1}, tmp_path / "v1.pt")
+    (tmp_path / "folder.pt").mkdir()
+    broken = good.copy()
+    with torch.no_grad():
+        next(broken.net.parameters())[0, 0] = float("nan")
+    broken.save(tmp_path / "nan.pt")
+    cases = {
+        "cut.pt": r"'.*cut\.pt' is not readable .* damaged .* restore it",
+        "state_dict.pt": r"is not a shared-autonomy-policy archive .*: re-create it with",
+        "v1.pt": r"field 'weights' must map parameter names to tensors, it is NoneType",
+        "folder.pt": r"is a folder: give the checkpoint file in it",
+        "nan.pt": r"'.*nan\.pt' holds weights that are NaN or infinite",
+    }
+    for name, message in cases.items():
+        with pytest.raises(CheckpointError, match=message):
+            Policy.load(tmp_path / name)
+
+
 def test_a_checkpoint_is_read_once_and_handed_out_as_copies(tmp_path: Path) -> None:
     """Every run of a study starts from the same π0: it is read once per process, each caller
     gets its own copy, and a file rewritten since is read again."""
@@ -370,6 +396,8 @@ def test_from_sb3_reproduces_sb3_probabilities(
         )
     model.learn(total_timesteps=256)
     model.save(tmp_path / "model.zip")
+    with pytest.raises(CheckpointError, match=r"is a Stable-Baselines3 model, .* Policy\.from_sb3"):
+        Policy.load(tmp_path / "model.zip")  # said "it is not an archive", with no way on
     policy = Policy.from_sb3(tmp_path / "model.zip", layout="paper", encoder="paper")
     assert policy.config.temperature == 5.0 and policy.metadata["source"] == f"sb3:{algo}"
     obs, mask = random_batch(64, seed=4)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -155,3 +156,28 @@ def test_cli_smoke_run_writes_a_loadable_checkpoint(tmp_path) -> None:
         check=False,
     )
     assert bad.returncode == 2 and "degrade" in bad.stderr
+
+
+def test_an_interrupted_pretrain_says_that_nothing_was_written(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Ctrl-C in training said only "interrupted": the user could not tell whether a
+    checkpoint was kept, or whether a rerun resumes."""
+    import shared_autonomy.pretrain as pretrain_module
+    from shared_autonomy.cli import main
+
+    real = pretrain_module.pretrain
+
+    def ctrl_c_after_the_first_batch(config: Any, progress: Any = None) -> Any:
+        def interrupt(steps: int, evaluation: Any) -> None:
+            raise KeyboardInterrupt
+
+        return real(config, interrupt)
+
+    monkeypatch.setattr(pretrain_module, "pretrain", ctrl_c_after_the_first_batch)
+    out = tmp_path / "pi0.pt"
+    args = ["pretrain", "--steps", "2048", "--num-envs", "16", "--rollout-steps", "16"]
+    assert main([*args, "--out", str(out)]) == 130
+    assert not out.exists()
+    err = capsys.readouterr().err
+    assert f"'{out}' not written. A pre-training run does not resume: rerun" in err

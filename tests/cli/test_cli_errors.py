@@ -35,8 +35,8 @@ CASES = [
     # A policy that cannot be read left --out (and its parents) behind.
     (["power", "--policy", "{tmp}/none.pt"], "is not a checkpoint file"),
     # pretrain checks its seed and --out before it trains (a bad --out lost the policy).
-    (["pretrain", "--seed", "-1", "--steps", "64"], "PretrainConfig.seed = -1 must be"),
-    (["pretrain", "--steps", "64", "--out", "{tmp}"], "is a folder: give a file name, e.g. pi0.pt"),
+    (["pretrain", "--seed", "-1", "--steps", "2048"], "PretrainConfig.seed = -1 must be"),
+    (["pretrain", "--steps", "2048", "--out", "{tmp}"], "is a folder: give a file name, e.g."),
     (
         ["pretrain", "--suboptimal", "--num-envs", "0", "--steps", "64"],
         "--suboptimal is a whole recipe (no operators, random starts, 64 × 32 steps per update, "
@@ -60,7 +60,7 @@ CASES = [
     (["analyze", "{tmp}/none.csv", "--out", ""], "--out '' is empty: give one (see"),
     # The folder was made before the input was checked, and stayed behind.
     (["study", "--layout", "nosuch"], "layout 'nosuch' is neither a shipped layout"),
-    (["pretrain", "--steps", "64", "--layout", "nosuch", "--out", "{tmp}/out/p.pt"], "nosuch"),
+    (["pretrain", "--steps", "2048", "--layout", "nosuch", "--out", "{tmp}/out/p.pt"], "nosuch"),
     (
         ["calibrate", "--from-db", "{tmp}/none.sqlite", "--out", "{tmp}/out/p.toml"],
         "--from-db '{tmp}/none.sqlite': no such file",
@@ -71,6 +71,11 @@ CASES = [
     # Flags named by their flag, not the setting behind it.
     (["study", "--participants", "0"], "--participants 0 must be an integer >= 1"),
     (["pretrain", "--steps", "0", "--out", "{tmp}/out/p.pt"], "--steps 0 must be >= 1"),
+    # A budget below one batch trained a whole batch (--steps 10 ran 2048 steps).
+    (["pretrain", "--steps", "10"], "--steps 10 is less than one batch: the budget is spent a"),
+    (["pretrain", "--degrade", "0.99", "--steps", "2048"], "--degrade 0.99 must be in (0, 0.95)"),
+    (["pretrain", "--suboptimal", "--steps", "0"], "--steps 0 must be >= 1"),
+    (["pretrain", "--encoder", "nosuch", "--steps", "2048"], "--encoder: encoder 'nosuch' is"),
     (
         ["calibrate", "--seeds", str(10**23), "--out", "{tmp}/out/p.toml"],
         "--seeds '100000000000000000000000' must be distinct integers from 0 to 2**63 - 1",
@@ -407,7 +412,7 @@ def test_pretrain_replaces_only_a_checkpoint(
 
     study = tmp_path / "study.toml"
     study.write_text("[study]\nepisodes = 3\n")
-    assert main(["pretrain", "--steps", "64", "--out", str(study)]) == 2
+    assert main(["pretrain", "--steps", "2048", "--out", str(study)]) == 2
     assert "exists and is not a policy checkpoint" in capsys.readouterr().err
     assert study.read_text() == "[study]\nepisodes = 3\n"
 

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -94,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
         config = _config(args, defaults)
     except ConfigError as error:
         raise renamed(error, _FLAGS) from None
+    _check_world(config.layout, config.encoder)
     layout_name = Path(str(args.layout)).stem
     out = _checkpoint_out(args.out or Path(f"pretrained_{layout_name}.pt"))
     console = Console(stderr=True)
@@ -111,7 +115,8 @@ def run(args: argparse.Namespace) -> int:
             share = "–" if evaluation is None else f"{100 * evaluation.fraction:.1f}% of optimal"
             bar.update(task, completed=min(steps, config.total_steps), share=share)
 
-        result = pretrain(config, progress)
+        with _nothing_written_if_interrupted(out):
+            result = pretrain(config, progress)
     agreement = optimal_agreement(result.policy, config.layout)
     metadata = {**result.metadata(), "optimal_agreement": agreement}
     result.policy.save(out, metadata=metadata)
@@ -151,11 +156,16 @@ def _run_suboptimal(args: argparse.Namespace) -> int:
         )
     from shared_autonomy.pretrain import PretrainConfig
 
-    PretrainConfig(seed=args.seed, total_steps=args.steps)  # the recipe's checks, before training
+    try:  # the recipe's checks, before training
+        PretrainConfig(seed=args.seed, total_steps=args.steps)
+    except ConfigError as error:
+        raise renamed(error, _FLAGS) from None
     habit = HabitConfig()
     layout = load_layout(args.layout)
+    _check_world(args.layout, args.encoder or "rich")
     out = _checkpoint_out(args.out or Path(f"pretrained_{layout.name}.pt"))
-    with Console(stderr=True).status("pre-training without a human, then the handicap"):
+    status = Console(stderr=True).status("pre-training without a human, then the handicap")
+    with status, _nothing_written_if_interrupted(out):
         result = pretrain_suboptimal(
             args.layout,
             seed=args.seed,
@@ -173,6 +183,32 @@ def _run_suboptimal(args: argparse.Namespace) -> int:
         f"{'' if result.pretrain_solved else ' (not solved within --steps)'}"
     )
     return 0
+
+
+def _check_world(layout: str, encoder: str) -> None:
+    """The layout and the encoder exist, before the progress bar is drawn."""
+    from shared_autonomy.env import get_encoder, load_layout
+
+    load_layout(layout)
+    try:
+        get_encoder(encoder)
+    except ConfigError as error:
+        raise ConfigError(f"--encoder: {error}") from None
+
+
+@contextmanager
+def _nothing_written_if_interrupted(out: Path) -> Iterator[None]:
+    """Ctrl-C during training: say that nothing was written (a run does not resume)."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        kept = "left as it was" if out.exists() else "not written"
+        print(
+            f"pretrain: interrupted before training ended; {str(out)!r} {kept}. A pre-training "
+            "run does not resume: rerun the command (the same seed trains the same policy)",
+            file=sys.stderr,
+        )
+        raise
 
 
 def _checkpoint_out(path: Path) -> Path:
@@ -196,6 +232,7 @@ _FLAGS = {
     "PretrainConfig.total_steps": "--steps",
     "PretrainConfig.num_envs": "--num-envs",
     "PretrainConfig.rollout_steps": "--rollout-steps",
+    "PretrainConfig.degrade": "--degrade",
 }
 """The recipe's fields the flags set, by the name its checks give them."""
 

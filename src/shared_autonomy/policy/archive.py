@@ -125,14 +125,17 @@ def read_archive(data: bytes, what: str) -> tuple[dict[str, Any], dict[str, NDAr
         with np.load(io.BytesIO(data), allow_pickle=False) as archive:
             names = set(archive.files)
             if HEADER not in names:
-                raise CheckpointError(f"{what} has no {HEADER} member: it is not an archive")
+                raise CheckpointError(_no_header(what, names))
             arrays = {name: archive[name] for name in sorted(names - {HEADER})}
             text = bytes(archive[HEADER]).decode("utf-8")
         header = json.loads(text)
     except CheckpointError:
         raise
     except Exception as error:
-        raise CheckpointError(f"{what} is not readable ({type(error).__name__}: {error})") from None
+        raise CheckpointError(
+            f"{what} is not readable ({type(error).__name__}: {error}): the file is damaged "
+            "(cut short by a full disk or an interrupted copy?): restore it, or write it again"
+        ) from None
     if not isinstance(header, dict):
         raise CheckpointError(f"{what}: its header is {type(header).__name__}, not an object")
     return header, arrays
@@ -144,7 +147,9 @@ def check_format(
     """Refuse a header of another format, or of a version of this one not in ``version``
     (one version, or the tuple of those still read)."""
     if header.get("format") != name:
-        raise CheckpointError(f"{what} is not a {name} archive (field 'format' should be {name!r})")
+        raise CheckpointError(
+            f"{what} is not a {name} archive (field 'format' should be {name!r}): {fix}"
+        )
     versions = (version,) if isinstance(version, int) else version
     found = header.get("format_version")
     if isinstance(found, bool) or found not in versions:
@@ -153,6 +158,21 @@ def check_format(
             f"{what} has format_version = {found!r}; this version of shared-autonomy reads "
             f"format_version {shown}: {fix}"
         )
+
+
+def _no_header(what: str, names: set[str]) -> str:
+    """Why a zip without a header is refused, and what to do: a Stable-Baselines3 model
+    (``policy.pth`` beside ``data``) is converted, anything else is not a checkpoint."""
+    if {"data", "policy.pth"} <= names:
+        return (
+            f"{what} is a Stable-Baselines3 model, not a shared-autonomy checkpoint: convert it "
+            "once with Policy.from_sb3(PATH).save('pi0.pt') and give that file (README, "
+            '"Plug in your own policy")'
+        )
+    return (
+        f"{what} is a zip archive without a {HEADER} member, not a shared-autonomy checkpoint: "
+        "give a file written by `shared-autonomy pretrain` or Policy.save"
+    )
 
 
 def _text_array(text: str) -> NDArray[np.uint8]:

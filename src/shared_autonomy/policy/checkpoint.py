@@ -50,6 +50,7 @@ CHECKPOINT_FORMAT = "shared-autonomy-policy"
 CHECKPOINT_VERSION = 2
 _TORCH_VERSION = 1
 _FIX = "re-create it with Policy.save or `shared-autonomy pretrain`"
+"""The fix every refusal of a checkpoint file offers."""
 
 
 def policy_parts(
@@ -104,9 +105,16 @@ def policy_from_bytes(data: bytes, what: str = "policy checkpoint") -> Policy:
         CheckpointError: unreadable bytes, another format or version, or a failed hash.
     """
     if _is_torch_file(data):
-        return _from_torch(data, what)
-    header, arrays = read_archive(data, what)
-    return policy_from_parts(header, arrays, what)
+        policy = _from_torch(data, what)
+    else:
+        header, arrays = read_archive(data, what)
+        policy = policy_from_parts(header, arrays, what)
+    if not policy.parameters_finite():  # it would fail at its first decision, blaming the mask
+        raise CheckpointError(
+            f"{what} holds weights that are NaN or infinite, so its every decision would be "
+            f"too: restore the file, or {_FIX}"
+        )
+    return policy
 
 
 def save_policy(
@@ -135,6 +143,10 @@ def save_policy(
 def load_policy(path: str | Path) -> Policy:
     """Read the checkpoint file at ``path`` (see :func:`policy_from_bytes`)."""
     path = Path(path)
+    if path.is_dir():
+        raise CheckpointError(
+            f"policy checkpoint {str(path)!r} is a folder: give the checkpoint file in it"
+        )
     if not path.is_file():
         raise CheckpointError(f"policy checkpoint {str(path)!r} does not exist")
     return policy_from_bytes(path.read_bytes(), f"policy checkpoint {str(path)!r}")
@@ -160,7 +172,15 @@ def _from_torch(data: bytes, what: str) -> Policy:
     if not isinstance(payload, dict):
         raise CheckpointError(f"{what} is not a shared-autonomy policy checkpoint")
     check_format(payload, CHECKPOINT_FORMAT, _TORCH_VERSION, what, _FIX)
-    return _build(payload, payload["weights"], what)
+    weights = payload.get("weights")
+    if not isinstance(weights, Mapping) or not all(
+        isinstance(v, torch.Tensor) for v in weights.values()
+    ):
+        raise CheckpointError(
+            f"{what}: field 'weights' must map parameter names to tensors, it is "
+            f"{type(weights).__name__}; the file is damaged: restore it, or {_FIX}"
+        )
+    return _build(payload, weights, what)
 
 
 def _build(header: Mapping[str, Any], weights: Mapping[str, torch.Tensor], what: str) -> Policy:

@@ -86,6 +86,13 @@ class PretrainConfig(PPOConfig):
             raise ConfigError(
                 f"PretrainConfig.seed = {seed!r} must be an integer in 0..2**63 - 1 (--seed)"
             )
+        batch = self.num_envs * self.rollout_steps
+        if self.total_steps < batch:  # the loop spends whole batches: a smaller one overran it
+            raise ConfigError(
+                f"PretrainConfig.total_steps = {self.total_steps} is less than one batch: the "
+                f"budget is spent a batch of num_envs × rollout_steps = {batch} steps at a time; "
+                f"give at least {batch}"
+            )
         if self.num_envs * self.rollout_steps < 2 * self.minibatches:
             raise ConfigError(
                 f"PretrainConfig: batch num_envs × rollout_steps = "
@@ -99,8 +106,8 @@ class PretrainConfig(PPOConfig):
             )
         if self.degrade is not None and not 0 < self.degrade < self.solved_fraction:
             raise ConfigError(
-                f"PretrainConfig.degrade = {self.degrade} must be in (0, solved_fraction = "
-                f"{self.solved_fraction}): the share of the optimal return to stop at"
+                f"PretrainConfig.degrade = {self.degrade} must be in (0, {self.solved_fraction}) "
+                "(below solved_fraction): the share of the optimal return to stop at"
             )
 
     @property
