@@ -185,6 +185,7 @@ def test_a_replicates_first_participants_are_the_smaller_study(
 
 def test_rerun_continues_and_extends(first_run: tuple[Path, PowerConfig, str]) -> None:
     out, config, text = first_run
+    table = (out / "power.csv").read_text()
     # A folder an earlier version wrote, with Python's bare Infinity and without the policy's
     # hash and the package version, continues as well (and keeps both from then on).
     settings = out / "power_settings.json"
@@ -195,6 +196,9 @@ def test_rerun_continues_and_extends(first_run: tuple[Path, PowerConfig, str]) -
     assert "Infinity" in settings.read_text()
     again = run_power(config, out)
     assert again.ran == 0 and (out / "power.json").read_text() == text
+    # Read back, the records' tests came in their JSON's sorted order, and so did the CSV's
+    # rows: the same seed gave another file.
+    assert (out / "power.csv").read_text() == table
     kept = json_values.loads(settings.read_text())
     assert kept["study"]["policy_sha256"] == sha and kept["version"] == __version__
     # An interrupted replicate: its record lost, its database kept. It resumes, and one more

@@ -124,7 +124,14 @@ def replicate_record(config: PowerConfig, data: StudyData, index: int, seed: int
 
 
 def outcomes(stats: StudyStats, config: PowerConfig) -> dict[str, bool]:
-    """Every test of one analysis, significant or not, by its power-analysis name."""
+    """Every test of one analysis, significant or not, by its power-analysis name.
+
+    Power is the chance that *this analysis* reports a test significant, so a test it cannot
+    run counts as not significant, as its report would show it: e.g. an RM-ANOVA without
+    within-subject error variance, which an integer metric (episode length) can give with 2
+    or 3 participants although the experiments' means differ (F is undefined there, where
+    pingouin reports F = inf). With the default protocol's 6 or more participants it did not
+    occur in 36 ANOVAs the power review counted."""
     verdicts = assess(stats)
     out = {h: verdicts[h].verdict == "supported" for h in config.judged}
     alpha = stats.settings.alpha

@@ -16,7 +16,7 @@ normal errors; where the two disagree, the simulation is the one that ran the te
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import stats as scipy_stats
 
+from shared_autonomy.analysis.metrics import METRICS, PER_LENGTH_METRICS
 from shared_autonomy.analysis.numeric import covariance
 from shared_autonomy.power.config import PowerConfig
 
@@ -166,12 +167,40 @@ class PowerResult:
         return out
 
 
+def ordered_tests(tests: Iterable[str], judged: Sequence[str] = ()) -> tuple[str, ...]:
+    """``tests`` in the order one analysis gives them, whatever order they came in (a record
+    read back from its JSON file has its keys sorted): the judged hypotheses, then per LH
+    step each metric's ANOVA and its post-hoc pairs, then the interactions.
+
+    >>> ordered_tests(["interaction/satisfaction", "anova/task_return/lh1", "H1a",
+    ...                "anova/satisfaction/lh1"], ["H1a"])
+    ('H1a', 'anova/satisfaction/lh1', 'anova/task_return/lh1', 'interaction/satisfaction')
+    """
+    metrics = (*METRICS, *PER_LENGTH_METRICS)
+
+    def rank(metric: str) -> tuple[int, str]:
+        return (metrics.index(metric), "") if metric in metrics else (len(metrics), metric)
+
+    def key(test: str) -> tuple[Any, ...]:
+        if test in judged:
+            return (0, list(judged).index(test))
+        parts = test.split("/")
+        if parts[0] in ("anova", "posthoc") and len(parts) >= 3 and parts[2][2:].isdigit():
+            pair = "/".join(parts[3:])
+            return (1, int(parts[2][2:]), rank(parts[1]), parts[0] == "posthoc", pair)
+        if parts[0] == "interaction" and len(parts) == 2:
+            return (2, rank(parts[1]))
+        return (3, test)
+
+    return tuple(sorted(tests, key=key))
+
+
 def summarise(config: PowerConfig, records: Sequence[Mapping[str, Any]]) -> PowerResult:
     """The power of every test from the replicates' records (the first ``replicates``)."""
     records = list(records)[: config.replicates]
     if len(records) < config.replicates:
         raise ValueError(f"{len(records)} replicate records for {config.replicates} replicates")
-    tests = tuple(records[0]["significant"][str(config.participants[0])])
+    tests = ordered_tests(records[0]["significant"][str(config.participants[0])], config.judged)
     effects = {}
     for test in records[0]["cells"]:
         pooled = [np.asarray(r["cells"][test], dtype=float) for r in records]
