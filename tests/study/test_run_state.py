@@ -237,10 +237,39 @@ def test_the_command_line_refuses_a_pickled_state_with_exit_2(
         con.execute("DELETE FROM episode WHERE lh_step = 1")
         con.execute("UPDATE run SET status = 'running'")
         con.execute("UPDATE checkpoint SET state = ?", (pickle.dumps((1, 2, 3)),))
+        con.execute("ALTER TABLE step RENAME COLUMN rating TO satisfaction")  # an older name
         con.commit()
+        tables = con.execute("SELECT sql FROM sqlite_master ORDER BY name").fetchall()
     assert main([*args, "--quiet"]) == 2
     err = capsys.readouterr().err
     assert "earlier shared-autonomy" in err and "new database" in err
+    # Refused before the database was opened to write: its older tables were brought to
+    # today's first, so the version that wrote it could no longer read it.
+    with closing(sqlite3.connect(db)) as con:
+        assert con.execute("SELECT sql FROM sqlite_master ORDER BY name").fetchall() == tables
+
+
+def test_a_database_of_a_newer_schema_is_refused_unchanged(
+    policy_path: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``study.schema_version`` was written and never read: a newer version's database was
+    resumed, and written, by this one."""
+    from shared_autonomy.cli import main
+
+    db = tmp_path / "new.sqlite"
+    args = ["study", "--participants", "1", "--episodes", "2", "--experiments", "1"]
+    args += ["--policy", policy_path, "--db", str(db), "--out", str(tmp_path), "--no-analysis"]
+    assert main([*args, "--quiet"]) == 0
+    with closing(sqlite3.connect(db)) as con:
+        con.execute("DELETE FROM questionnaire")
+        con.execute("DELETE FROM episode WHERE lh_step = 1")
+        con.execute("UPDATE run SET status = 'running'")
+        con.execute("UPDATE study SET schema_version = 99")
+        con.commit()
+    before = StudyStore(db, create=False).counts()
+    assert main([*args, "--quiet"]) == 2
+    assert "written by a newer shared-autonomy (schema version 99" in capsys.readouterr().err
+    assert StudyStore(db, create=False).counts() == before
 
 
 def _same_state(a: RunState, b: RunState) -> None:

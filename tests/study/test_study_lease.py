@@ -167,16 +167,19 @@ def test_the_lease_is_held_with_workers_too(policy_path: str, tmp_path: Path) ->
     assert not study_lock_file(db).exists()
 
 
-def test_a_url_is_locked_beside_the_file_sqlalchemy_opens(tmp_path: Path) -> None:
-    """The lock file sits beside the file the URL names as SQLAlchemy reads it: percent-escapes
-    decoded, a SQLite URI's ``file:`` prefix and query dropped (a hand-made parser kept both,
-    so two spellings of one database took two different locks)."""
+def test_every_spelling_of_one_database_takes_one_lock(tmp_path: Path) -> None:
+    """The lock file sits beside the file the URL names as SQLAlchemy reads it (percent-escapes
+    decoded, a SQLite URI's ``file:`` prefix and query dropped: a hand-made parser kept both)
+    and beside the file a symbolic link points to: two spellings took two locks."""
     target = tmp_path / "my study.sqlite"
     spellings = (
         str(target),
         f"sqlite:///{str(target).replace(' ', '%20')}",
         f"sqlite+pysqlite:///file:{target}?mode=rwc&uri=true",
     )
+    link = tmp_path / "link.sqlite"
+    link.symlink_to(target)
+    spellings += (str(link),)  # a second runner on the link played every run twice
     assert {study_lock_file(s) for s in spellings} == {tmp_path / "my study.sqlite.lock"}
     held = hold_study(spellings[0])
     try:

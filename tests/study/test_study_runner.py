@@ -286,6 +286,42 @@ def test_a_different_study_on_the_same_database_is_refused(
         run_study(small(policy_path, seed=1), serial_db)
 
 
+def test_a_different_study_given_by_a_tilde_path_is_refused_unchanged(
+    policy_path: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``--db '~/s.sqlite'`` skipped the read-only refusal (``~`` not expanded), so an older
+    database was brought to today's tables before the writer refused it."""
+    monkeypatch.setenv("HOME", str(tmp_path))
+    run_study(small(policy_path), tmp_path / "s.sqlite")
+    with closing(sqlite3.connect(tmp_path / "s.sqlite")) as con:  # as an earlier version wrote it
+        con.execute("ALTER TABLE step RENAME COLUMN rating TO satisfaction")
+        con.commit()
+        tables = con.execute("SELECT sql FROM sqlite_master ORDER BY name").fetchall()
+    with pytest.raises(ConfigError, match="already holds study"):
+        run_study(small(policy_path, seed=1), "~/s.sqlite")
+    with closing(sqlite3.connect(tmp_path / "s.sqlite")) as con:
+        assert con.execute("SELECT sql FROM sqlite_master ORDER BY name").fetchall() == tables
+
+
+def test_an_interrupted_study_without_db_or_out_names_the_db_to_resume(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """ "Rerun the same command to resume" was false without --db and --out (``make demo``):
+    the same command writes into a new ``runs/<timestamp>`` and starts over."""
+    import shared_autonomy.study.runner as runner
+
+    def interrupted(*args: Any, **kwargs: Any) -> Any:
+        raise KeyboardInterrupt
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(runner, "run_study", interrupted)
+    assert main(["study", "--participants", "2", "--episodes", "2", "--quiet"]) == 130
+    out = capsys.readouterr().out
+    shown = out.split("database: ", 1)[1].split("  ", 1)[0]
+    assert f"rerun with --db {shown} to resume" in out
+    assert "rerun the same command" not in out
+
+
 def _rows(db: str, table: str, where: str = "1") -> int:
     """Rows in ``table`` (those ``where`` holds) of a SQLite file another process is writing
     (0 before it exists)."""

@@ -118,8 +118,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenProcessPool:  # a worker ended from outside: out of memory, or kill -9
         print(
             f"shared-autonomy {args.command}: error: a worker process ended unexpectedly "
-            "(out of memory, or killed?); rerun the same command: study and power continue "
-            "from what is stored",
+            f"(out of memory, or killed?); rerun the same command{_resume_hint(args)}: study "
+            "and power continue from what is stored",
             file=sys.stderr,
         )
         return 1
@@ -128,12 +128,21 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(
             f"shared-autonomy {args.command}: error: the disk is full ({error.__class__.__name__}"
-            "): free some space and rerun the same command; what was committed is kept (study "
-            "and power continue from it)",
+            f"): free some space and rerun the same command{_resume_hint(args)}; what was "
+            "committed is kept (study and power continue from it)",
             file=sys.stderr,
         )
         return 1
     return code
+
+
+def _resume_hint(args: argparse.Namespace) -> str:
+    """What to add to "rerun the same command" for it to resume: a study given neither --db
+    nor --out writes into a new ``runs/<timestamp>`` folder each time, so the same command
+    would start over; it resumes with the --db its first line printed."""
+    if getattr(args, "command", None) == "study" and not args.db and not args.out:
+        return " with the --db its first line printed"
+    return ""
 
 
 def _disk_full(error: BaseException) -> bool:

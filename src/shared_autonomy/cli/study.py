@@ -126,10 +126,10 @@ def run(args: argparse.Namespace) -> int:
             steps=args.steps,
         )
     except KeyboardInterrupt:
-        print(
-            f"interrupted: {_stored_episodes(db)} episodes are stored in {shown}; rerun the same "
-            "command to resume"
-        )
+        # Without --db and --out the same command would write into a new runs/<timestamp>.
+        again = "the same command" if args.db or args.out else f"with --db {shown}"
+        stored = _stored_episodes(db)
+        print(f"interrupted: {stored} episodes are stored in {shown}; rerun {again} to resume")
         return 130
     resumed = [s for s in outcome.runs if s.resumed_from is not None or s.replayed]
     print(f"done in {outcome.wall_s:.1f} s: {len(outcome.runs)} runs", end="")

@@ -55,8 +55,9 @@ def _digest(participant: str) -> str:
 
 
 def lock_file(db: str | Path, participant: str) -> Path:
-    """The lock file of ``participant`` beside a SQLite database file."""
-    path = sqlite_path(db)
+    """The lock file of ``participant`` beside a SQLite database file (symbolic links
+    followed: one lock for every path to the file)."""
+    path = sqlite_path(db).resolve()
     return path.with_name(f"{path.stem}.serving-{_digest(participant)}.lock")
 
 

@@ -136,6 +136,14 @@ class StudyStore:
             raise ConfigError(f"cannot open the study database {shown}: {error.orig}") from None
         except DatabaseError as error:  # e.g. a text file named study.sqlite
             self.engine.dispose()
+            if getattr(error.orig, "sqlstate", None) == "42501":  # insufficient_privilege
+                why = str(error.orig).splitlines()[0]
+                raise ConfigError(
+                    f"the database role of {shown} may not create the study's tables ({why}): "
+                    "grant it CREATE on the schema, e.g. GRANT CREATE ON SCHEMA public TO "
+                    "<role> (PostgreSQL 15 and later grant it to the database's owner only), "
+                    "or use a database the role owns"
+                ) from None
             raise ConfigError(
                 f"{shown} is not a study database ({error.orig}): give the file `study` wrote"
             ) from None
@@ -194,6 +202,37 @@ class StudyStore:
             existing = s.scalars(select(schema.Study)).first()
             if existing is not None:
                 _check_same(existing, record)
+
+    def check_resumable(self) -> None:
+        """Refuse, without writing anything, a database today's runner must not open to write
+        (opening it so brings an older database's tables to today's): one of a newer schema
+        than this version writes, and one whose unfinished runs would resume from an earlier
+        version's pickled state (:data:`~shared_autonomy.store.checkpoint.PICKLED_STATE`).
+
+        Raises:
+            ConfigError: a newer schema.
+            CheckpointError: a pickled state (as resuming from it would raise).
+        """
+        from shared_autonomy.policy.archive import CheckpointError, is_pickle
+        from shared_autonomy.store.checkpoint import PICKLED_STATE
+
+        with self.session() as s:
+            newest = s.scalar(select(func.max(schema.Study.schema_version)))
+            if newest is not None and int(newest) > schema.SCHEMA_VERSION:
+                raise ConfigError(
+                    f"this study database was written by a newer shared-autonomy (schema "
+                    f"version {int(newest)}; this one writes {schema.SCHEMA_VERSION}): install "
+                    "the version that wrote it to resume it, or rerun the study into a new "
+                    "database (another --db)"
+                )
+            heads = s.scalars(
+                select(func.substr(schema.Checkpoint.state, 1, 1))
+                .join(schema.Episode, schema.Checkpoint.episode_id == schema.Episode.id)
+                .join(schema.Run, schema.Episode.run_id == schema.Run.id)
+                .where(schema.Run.status != "done")
+            )
+            if any(is_pickle(bytes(head)) for head in heads if head is not None):
+                raise CheckpointError(PICKLED_STATE)
 
     def participant(
         self, study_id: int, name: str, kind: str, seed: int, params: dict[str, Any]

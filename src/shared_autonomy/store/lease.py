@@ -192,8 +192,10 @@ def _study_busy(holder: str) -> ConfigError:
 
 
 def study_lock_file(db: str | Path) -> Path:
-    """The study runner's lock file beside a SQLite database file (there while it runs)."""
-    path = sqlite_path(db)
+    """The study runner's lock file beside a SQLite database file (there while it runs):
+    beside the file itself, symbolic links followed, so that every path to one database takes
+    one lock (a hard link is another name the lock cannot see)."""
+    path = sqlite_path(db).resolve()
     return path.with_name(f"{path.name}.lock")
 
 

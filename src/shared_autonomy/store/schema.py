@@ -14,6 +14,7 @@ from typing import Any
 
 from sqlalchemy import (
     JSON,
+    BigInteger,
     Boolean,
     DateTime,
     Float,
@@ -41,10 +42,12 @@ class Study(Base):
     __tablename__ = "study"
 
     id: Mapped[int] = mapped_column(primary_key=True)
-    name: Mapped[str] = mapped_column(String(200))
-    seed: Mapped[int] = mapped_column(Integer)
+    # The study's own name, seed and policy path are as long as its settings allow: a seed
+    # up to 2**63 - 1 (PostgreSQL's INTEGER held 2**31 - 1), any name and path.
+    name: Mapped[str] = mapped_column(Text)
+    seed: Mapped[int] = mapped_column(BigInteger)
     layout: Mapped[str] = mapped_column(String(200))
-    policy: Mapped[str] = mapped_column(String(500))
+    policy: Mapped[str] = mapped_column(Text)
     policy_sha256: Mapped[str] = mapped_column(String(64))
     experiments: Mapped[list[Any]] = mapped_column(JSON)
     participants: Mapped[int] = mapped_column(Integer)

@@ -109,6 +109,30 @@ def _check_sqlite_file(text: str, path: Path, create: bool) -> None:
     _not_foreign(text, path)
 
 
+def _reading(text: str, path: Path) -> URL:
+    """The URL that reads the SQLite file ``path`` as it is. A study's database is in WAL
+    mode, whose readers create ``-shm`` (and ``-wal``) beside it: in a folder they cannot
+    write (a read-only mount, an archive) a plain open fails, so there it is opened read-only,
+    ``immutable`` when no ``-wal`` holds commits beyond the file (a clean close), else with
+    the ``-shm`` the writer left."""
+    folder = path.parent if str(path.parent) else Path(".")
+    if os.access(folder, os.W_OK):
+        return URL.create("sqlite", database=str(path))
+    wal, shm = (path.with_name(path.name + suffix) for suffix in ("-wal", "-shm"))
+    if wal.is_file() and wal.stat().st_size > 0:
+        if not shm.is_file():
+            raise ConfigError(
+                f"study database {text!r} has a -wal file of commits not yet in the database "
+                f"file, and its folder {str(folder)!r} is read-only, so SQLite cannot read them: "
+                "copy the database and its -wal file together into a folder you can write, "
+                "and give that copy"
+            )
+        query = {"mode": "ro", "uri": "true"}
+    else:
+        query = {"immutable": "1", "uri": "true"}
+    return URL.create("sqlite", database=path.resolve().as_uri(), query=query)
+
+
 def database_url(target: str | Path, create: bool = True) -> URL:
     """A SQLAlchemy URL from a path (SQLite) or a URL; ``postgresql://`` uses psycopg 3.
 
@@ -123,7 +147,7 @@ def database_url(target: str | Path, create: bool = True) -> URL:
     if "://" not in text:
         path = Path(text).expanduser()
         _check_sqlite_file(text, path, create)
-        return URL.create("sqlite", database=str(path))
+        return URL.create("sqlite", database=str(path)) if create else _reading(text, path)
     try:
         url = make_url(text)
     except ArgumentError:
@@ -143,9 +167,18 @@ def database_url(target: str | Path, create: bool = True) -> URL:
         # The checks of a path (a read-only command given a URL of a missing file made it); a
         # SQLite URI (``file:…?mode=ro&uri=true``) is SQLite's to open as it says.
         _check_sqlite_file(text, Path(url.database).expanduser(), create)
+        if not create and not url.query:
+            return _reading(text, Path(url.database).expanduser())
     if url.drivername in {"postgresql", "postgres"}:
         url = url.set(drivername="postgresql+psycopg")
-    if not url.drivername.startswith(("sqlite", "postgresql")):
+    if url.drivername not in {"sqlite", "sqlite+pysqlite", "postgresql+psycopg"}:
+        driver = url.drivername.partition("+")[2]
+        if url.drivername.startswith(("sqlite", "postgres")) and driver:
+            raise ConfigError(
+                f"study database {text!r}: the driver {driver!r} is not the one shared-autonomy "
+                f"installs: write {url.drivername.partition('+')[0]}:// (SQLite's own module, "
+                "or psycopg 3 for PostgreSQL)"
+            )
         raise ConfigError(
             f"study database {text!r}: {url.drivername!r} is not supported; use a SQLite path "
             "or a postgresql:// URL"

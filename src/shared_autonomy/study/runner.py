@@ -107,7 +107,7 @@ def _refuse_another_study(db: str | Path, record: StudyRecord) -> None:
     brings an older database's tables to today's, and a refused command changed nothing else.
     A database this cannot read (new, empty, of another program, or too old to hold today's
     study columns) is left to the writer's own checks and messages."""
-    if "://" not in str(db) and not Path(db).is_file():
+    if "://" not in str(db) and not Path(db).expanduser().is_file():
         return
     database_url(db)  # refuses a read-only or another program's file first, changing nothing
     try:
@@ -116,6 +116,7 @@ def _refuse_another_study(db: str | Path, record: StudyRecord) -> None:
         return
     try:
         reader.check_study(record)
+        reader.check_resumable()
     except SQLAlchemyError:
         return
     finally:
