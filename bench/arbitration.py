@@ -2,13 +2,13 @@
 
 For study seeds 0, 1, 2 (``--quick``: seed 0 and 5 episodes) it runs one simulated study whose
 experiments differ only in arbitration — ``EXP-5`` (the paper's policy adapting), ``EXP-5:blend``,
-``EXP-5:hindsight``, ``EXP-5:copilot``, ``EXP-5:adapting-marginal`` and ``EXP-5:none`` (π0
-alone) — with the default population (10 people, the calibrated one) and the default episodes,
-then prints per method the means over participants (and over the seeds) of satisfaction,
-override rate, task return and episode length at LH step 1 and at the last LH step, and the
-per-decision cost: p99 of ``Session.decide`` in µs at the §7.1 moment (a short-horizon step
-open at ``[0, 0]`` after a direct action L), measured side by side in one process, with its
-ratio to the paper's method.
+``EXP-5:hindsight``, ``EXP-5:copilot``, ``EXP-5:route``, ``EXP-5:adapting-marginal`` and
+``EXP-5:none`` (π0 alone) — with the default population (10 people, the calibrated one) and the
+default episodes, then prints per method the means over participants (and over the seeds) of
+satisfaction, override rate, task return and episode length at LH step 1 and at the last LH step,
+and the per-decision cost: p99 of ``Session.decide`` in µs at the §7.1 moment (a short-horizon step
+open at ``[0, 0]`` after a direct action L), measured side by side in one process, with its ratio to
+the paper's method.
 
 Targets (issue 14): every arbitration's decision p99 ≤ 2× the paper's; beyond the paper, the best
 method ≥ 0.90 satisfaction and ≤ 0.005 override rate at LH step 1. The benchmark reports whichever
@@ -17,7 +17,7 @@ wins; nothing is tuned to it.
 ``--json`` prints one object on the last line: ``{"seeds", "methods": {NAME: {"satisfaction_lh1",
 "overrides_lh1", "task_return_lh1", "episode_length_lh1", "satisfaction_last", "overrides_last",
 "decision_p99_us"}}, "best", "targets"}`` (means over the seeds), NAME one of ``adapting``,
-``blend``, ``hindsight``, ``copilot``, ``adapting-marginal``, ``none``.
+``blend``, ``hindsight``, ``copilot``, ``route``, ``adapting-marginal``, ``none``.
 
     python bench/arbitration.py [--quick] [--json] [--workers N]
 """

@@ -63,7 +63,10 @@ def add_parser(commands: Any) -> None:
         help="questionnaire answers (participant, experiment, item, score[, synthetic])",
     )
     parser.add_argument(
-        "--reference", metavar="EXP", help="experiment compared with all others (default: last)"
+        "--reference",
+        metavar="EXP",
+        help="experiment compared with all others (default: the last without an :arbitration "
+        "suffix)",
     )
     parser.add_argument(
         "--kind",

@@ -21,7 +21,9 @@ def add_parser(commands: Any) -> None:
             "cell world as text after each step and a summary line at the end."
         ),
     )
-    parser.add_argument("--layout", default="paper", help="shipped layout name or TOML file")
+    parser.add_argument(
+        "--layout", default="paper", help="shipped layout name, or a TOML or YAML file"
+    )
     parser.add_argument("--seed", type=int, default=0, help="reset seed")
     parser.set_defaults(run=run)
 

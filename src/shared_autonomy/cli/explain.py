@@ -80,7 +80,7 @@ def add_parser(commands: Any) -> None:
     parser.add_argument(
         "--layout",
         metavar="NAME|FILE",
-        help="shipped layout name or TOML file (default: paper, or the checkpoint's)",
+        help="shipped layout name, or a TOML or YAML file (default: paper, or the checkpoint's)",
     )
     parser.add_argument(
         "--carried",

@@ -12,8 +12,9 @@ def add_parser(commands: Any) -> None:
         help="write a study database as CSV files (and Parquet where pyarrow is installed)",
         description=(
             "Write one CSV per table of a study database (study, participants, runs, episodes, "
-            "steps, updates, checkpoints, questionnaire) and study.json; every row carries its "
-            "participant, experiment and LH step. The folder is also a valid `analyze` input."
+            "steps, updates, checkpoints, questionnaire, workload, comments) and study.json; "
+            "every row carries its participant, experiment and LH step. The folder is also a "
+            "valid `analyze` input."
         ),
     )
     parser.add_argument("db", metavar="DB", help="study database path or URL")

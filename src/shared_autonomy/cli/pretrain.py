@@ -44,7 +44,9 @@ def add_parser(commands: Any) -> None:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--layout", default="paper", help="shipped layout name or TOML file")
+    parser.add_argument(
+        "--layout", default="paper", help="shipped layout name, or a TOML or YAML file"
+    )
     parser.add_argument(
         "--encoder",
         default=None,

@@ -50,7 +50,9 @@ def add_parser(commands: Any) -> None:
         ),
     )
     parser.add_argument("--out", type=Path, default=Path("robot-demo"), help="output folder")
-    parser.add_argument("--layout", default="paper", help="shipped layout name or TOML file")
+    parser.add_argument(
+        "--layout", default="paper", help="shipped layout name, or a TOML or YAML file"
+    )
     parser.add_argument(
         "--policy",
         type=Path,

@@ -24,7 +24,9 @@ def add_parser(commands: Any) -> None:
     parser.add_argument(
         "--backend", choices=("grid", "mujoco"), default="grid", help="the arm (default grid)"
     )
-    parser.add_argument("--layout", help="shipped layout name or TOML file (default: the study's)")
+    parser.add_argument(
+        "--layout", help="shipped layout name, or a TOML or YAML file (default: the study's)"
+    )
     parser.add_argument("--study", metavar="FILE", help="study file: its layout and [ros] section")
     parser.set_defaults(run=run)
 

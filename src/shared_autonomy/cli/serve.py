@@ -58,7 +58,9 @@ def add_parser(commands: Any) -> None:
         action="store_true",
         help="write no analysis report when the participant has finished (analyze writes it)",
     )
-    parser.add_argument("--layout", help="shipped layout name or TOML file (default paper)")
+    parser.add_argument(
+        "--layout", help="shipped layout name, or a TOML or YAML file (default paper)"
+    )
     parser.add_argument(
         "--transport",
         choices=("web", "ros"),

@@ -59,7 +59,9 @@ def add_protocol_arguments(parser: argparse.ArgumentParser, seed: str) -> None:
         "--experiments", help="which experiments, e.g. 1,5 or EXP-1,EXP-5 (default all five)"
     )
     parser.add_argument("--seed", type=int, help=seed)
-    parser.add_argument("--layout", help="shipped layout name or TOML file (default paper)")
+    parser.add_argument(
+        "--layout", help="shipped layout name, or a TOML or YAML file (default paper)"
+    )
     parser.add_argument("--policy", help="base policy checkpoint (default: the shipped one)")
 
 
