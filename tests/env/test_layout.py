@@ -91,7 +91,7 @@ BAD_CASES = [
     ("extra", 1, r"unknown field 'extra'"),
     ("grid", 3, r"'grid' must be a table \[grid\] \(rings, sectors\), got 3"),
     ("geometry.speed", 10**400, r"'geometry\.speed' = 1000.* is too large for a number"),
-    ("geometry.speed", "1e0", r"'geometry\.speed' = '1e0' must be a number \(YAML reads 1e0"),
+    ("geometry.speed", "2.0", r"'geometry\.speed' = '2\.0' must be a number \(a number, not t"),
 ]
 
 
@@ -229,3 +229,11 @@ def _error_of(data: dict[str, Any]) -> LayoutError:
     with pytest.raises(LayoutError) as info:
         layout_from_dict(data, source="bad.toml")
     return info.value
+
+
+def test_yamls_exponent_without_a_dot_gets_its_own_hint() -> None:
+    """PyYAML reads 1e0 as text; in a TOML file a quoted number is just quoted."""
+    with pytest.raises(LayoutError, match=r"= '1e0' must be a number \(YAML reads 1e0 as text"):
+        layout_from_dict(_with("geometry.speed", "1e0"), source="site.yaml")
+    with pytest.raises(LayoutError, match=r"= '1e0' must be a number \(a number, not text"):
+        layout_from_dict(_with("geometry.speed", "1e0"), source="site.toml")

@@ -82,6 +82,41 @@ def test_postgresql_holds_every_seed_and_name_a_study_may_have(
     assert StudyStore(url, create=False).counts()["episode"] == 4
 
 
+def test_an_earlier_versions_narrow_study_columns_are_widened_in_place(
+    postgres_url: str, tmp_path: Path
+) -> None:
+    """``create_all`` changes no existing column: a database an earlier version made kept
+    INTEGER and VARCHAR, and a large seed still failed there."""
+    import psycopg
+
+    from shared_autonomy.env import WorldTables, get_encoder, load_layout
+    from shared_autonomy.policy import Policy
+    from shared_autonomy.store import StudyStore
+    from shared_autonomy.study import StudyConfig, run_study
+
+    url = _new_database(postgres_url)
+    StudyStore(url).close()
+    with psycopg.connect(url, autocommit=True) as connection:  # as an earlier version made it
+        connection.execute(
+            "ALTER TABLE study ALTER COLUMN seed TYPE INTEGER, ALTER COLUMN name TYPE "
+            "VARCHAR(200), ALTER COLUMN policy TYPE VARCHAR(500)"
+        )
+    tables = WorldTables.of(load_layout("paper"))
+    policy = str(Policy(get_encoder("paper").size(tables), seed=7).save(tmp_path / "pi0.pt"))
+    config = StudyConfig(
+        seed=2**40, participants=2, episodes=1, experiments=("EXP-1", "EXP-5"), policy=policy
+    )
+    run_study(config, url)
+    with psycopg.connect(url) as connection:
+        types = dict(
+            connection.execute(
+                "SELECT column_name, data_type FROM information_schema.columns "
+                "WHERE table_name = 'study' AND column_name IN ('seed', 'name', 'policy')"
+            ).fetchall()
+        )
+    assert types == {"seed": "bigint", "name": "text", "policy": "text"}
+
+
 def test_a_postgresql_role_that_may_not_create_tables_is_told_so(postgres_url: str) -> None:
     """PostgreSQL 15 grants CREATE on ``public`` to the database's owner only: the refusal
     read "not a study database … give the file `study` wrote"."""
@@ -139,6 +174,10 @@ def test_a_finished_study_in_a_read_only_folder_is_exported_and_analysed(
     assert main(["export", db, "--out", str(tmp_path / "export")]) == 0
     assert main(["analyze", db, "--out", str(tmp_path / "report"), "--lh-steps", "1"]) == 0
     assert (tmp_path / "export" / "episodes.csv").is_file()
+    # Through a link in a folder it can write: the file's own folder is what counts.
+    link = tmp_path / "link.sqlite"
+    link.symlink_to(read_only_folder / "study.sqlite")
+    assert main(["export", str(link), "--out", str(tmp_path / "export2")]) == 0
     assert (read_only_folder / "study.sqlite").read_bytes() == before
     assert sorted(p.name for p in read_only_folder.iterdir()) == ["study.sqlite"]
 

@@ -249,6 +249,30 @@ def test_the_command_line_refuses_a_pickled_state_with_exit_2(
         assert con.execute("SELECT sql FROM sqlite_master ORDER BY name").fetchall() == tables
 
 
+def test_a_person_joins_though_another_run_holds_a_pickled_state(
+    policy_path: str, tmp_path: Path
+) -> None:
+    """Only the study runner resumes every unfinished run; a person joining at the console
+    resumes only their own, so another participant's earlier-version state is no reason to
+    refuse them (it is refused when that run is resumed)."""
+    from shared_autonomy.study.runner import prepare_human
+
+    db = tmp_path / "study.sqlite"
+    config = StudyConfig(participants=1, episodes=2, experiments=("EXP-1",), policy=policy_path)
+    run_study(config, db)
+    with closing(sqlite3.connect(db)) as con:
+        con.execute("DELETE FROM questionnaire")
+        con.execute("DELETE FROM episode WHERE lh_step = 1")
+        con.execute("UPDATE run SET status = 'running'")
+        con.execute("UPDATE checkpoint SET state = ?", (pickle.dumps((1, 2, 3)),))
+        con.commit()
+    store, _, runs = prepare_human(config, db, "H01")
+    store.close()
+    assert [r.experiment for r in runs] == ["EXP-1"]
+    with pytest.raises(CheckpointError, match="Python pickle"):
+        run_study(config, db)
+
+
 def test_a_database_of_a_newer_schema_is_refused_unchanged(
     policy_path: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -265,11 +289,14 @@ def test_a_database_of_a_newer_schema_is_refused_unchanged(
         con.execute("DELETE FROM episode WHERE lh_step = 1")
         con.execute("UPDATE run SET status = 'running'")
         con.execute("UPDATE study SET schema_version = 99")
+        # ... which changed the study row too: read first, the version is what is refused
+        con.execute("ALTER TABLE study RENAME COLUMN settings TO configuration")
         con.commit()
-    before = StudyStore(db, create=False).counts()
+        tables = con.execute("SELECT sql FROM sqlite_master ORDER BY name").fetchall()
     assert main([*args, "--quiet"]) == 2
     assert "written by a newer shared-autonomy (schema version 99" in capsys.readouterr().err
-    assert StudyStore(db, create=False).counts() == before
+    with closing(sqlite3.connect(db)) as con:
+        assert con.execute("SELECT sql FROM sqlite_master ORDER BY name").fetchall() == tables
 
 
 def _same_state(a: RunState, b: RunState) -> None:

@@ -139,9 +139,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _resume_hint(args: argparse.Namespace) -> str:
     """What to add to "rerun the same command" for it to resume: a study given neither --db
     nor --out writes into a new ``runs/<timestamp>`` folder each time, so the same command
-    would start over; it resumes with the --db its first line printed."""
+    would start over; it resumes with the --db its ``database:`` line printed."""
     if getattr(args, "command", None) == "study" and not args.db and not args.out:
-        return " with the --db its first line printed"
+        return " with the --db it printed (its `database:` line)"
     return ""
 
 

@@ -350,7 +350,12 @@ def _cell(value: Any, name: str, where: str) -> Cell:
 
 
 def _section(
-    data: Mapping[str, Any], key: str, cls: type[Any], where: str, required: bool = False
+    data: Mapping[str, Any],
+    key: str,
+    cls: type[Any],
+    where: str,
+    required: bool = False,
+    yaml: bool = False,
 ) -> Any:
     raw = data.get(key)
     if raw is None:
@@ -371,7 +376,12 @@ def _section(
         if isinstance(value, bool) or not isinstance(value, int | float):
             hint = ""
             if isinstance(value, str) and _reads_as_number(value):
-                hint = " (YAML reads 1e0 as text: write 1.0e+0, or 1.0)"
+                # YAML 1.1 reads an exponent without a dot (1e0) as text; elsewhere it is quoted
+                hint = (
+                    " (YAML reads 1e0 as text: write 1.0e+0, or 1.0)"
+                    if yaml and not re.fullmatch(r"[-+]?\d+(\.\d*)?", value.strip())
+                    else " (a number, not text: write it without quotes)"
+                )
             raise LayoutError(f"{where}: field '{key}.{name}' = {value!r} must be a number{hint}")
         try:
             values[name] = float(value)
@@ -465,9 +475,10 @@ def layout_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Layout:
     # ``where`` already; only the layout's own checks need it added.
     start = _cell(task["start"], "task.start", where)
     storage = _cell(task["storage"], "task.storage", where)
-    geometry = _section(data, "geometry", Geometry, where)
-    durations = _section(data, "durations", Durations, where)
-    reward = _section(data, "reward", TaskReward, where)
+    yaml = Path(source).suffix.lower() in (".yaml", ".yml")
+    geometry = _section(data, "geometry", Geometry, where, yaml=yaml)
+    durations = _section(data, "durations", Durations, where, yaml=yaml)
+    reward = _section(data, "reward", TaskReward, where, yaml=yaml)
     try:
         return Layout(
             name=name,

@@ -167,7 +167,7 @@ def _no_header(what: str, names: set[str]) -> str:
         return (
             f"{what} is a Stable-Baselines3 model, not a shared-autonomy checkpoint: convert it "
             "once with Policy.from_sb3(PATH).save('pi0.pt') and give that file (README, "
-            '"Plug in your own policy")'
+            '"Plugging in your own task, policy or robot")'
         )
     return (
         f"{what} is a zip archive without a {HEADER} member, not a shared-autonomy checkpoint: "

@@ -167,27 +167,40 @@ class PowerResult:
         return out
 
 
-def ordered_tests(tests: Iterable[str], judged: Sequence[str] = ()) -> tuple[str, ...]:
+def ordered_tests(
+    tests: Iterable[str], judged: Sequence[str] = (), experiments: Sequence[str] = ()
+) -> tuple[str, ...]:
     """``tests`` in the order one analysis gives them, whatever order they came in (a record
     read back from its JSON file has its keys sorted): the judged hypotheses, then per LH
-    step each metric's ANOVA and its post-hoc pairs, then the interactions.
+    step each metric's ANOVA and its post-hoc pairs (in the order of ``experiments``), then the
+    interactions.
 
     >>> ordered_tests(["interaction/satisfaction", "anova/task_return/lh1", "H1a",
     ...                "anova/satisfaction/lh1"], ["H1a"])
     ('H1a', 'anova/satisfaction/lh1', 'anova/task_return/lh1', 'interaction/satisfaction')
+    >>> pairs = ["posthoc/task_return/lh1/E2 vs E3", "posthoc/task_return/lh1/E10 vs E3"]
+    >>> ordered_tests(pairs, experiments=["E2", "E10", "E3"])[0]  # not alphabetical
+    'posthoc/task_return/lh1/E2 vs E3'
     """
     metrics = (*METRICS, *PER_LENGTH_METRICS)
 
     def rank(metric: str) -> tuple[int, str]:
         return (metrics.index(metric), "") if metric in metrics else (len(metrics), metric)
 
+    def pair_rank(parts: list[str]) -> tuple[Any, ...]:
+        """A post-hoc pair by its experiments' places in the study (``pairs_for``'s order)."""
+        pair = "/".join(parts[3:])
+        a, _, b = pair.partition(" vs ")
+        if a in experiments and b in experiments:
+            return (0, experiments.index(a), experiments.index(b))
+        return (1, pair)
+
     def key(test: str) -> tuple[Any, ...]:
         if test in judged:
             return (0, list(judged).index(test))
         parts = test.split("/")
         if parts[0] in ("anova", "posthoc") and len(parts) >= 3 and parts[2][2:].isdigit():
-            pair = "/".join(parts[3:])
-            return (1, int(parts[2][2:]), rank(parts[1]), parts[0] == "posthoc", pair)
+            return (1, int(parts[2][2:]), rank(parts[1]), parts[0] == "posthoc", pair_rank(parts))
         if parts[0] == "interaction" and len(parts) == 2:
             return (2, rank(parts[1]))
         return (3, test)
@@ -200,7 +213,11 @@ def summarise(config: PowerConfig, records: Sequence[Mapping[str, Any]]) -> Powe
     records = list(records)[: config.replicates]
     if len(records) < config.replicates:
         raise ValueError(f"{len(records)} replicate records for {config.replicates} replicates")
-    tests = ordered_tests(records[0]["significant"][str(config.participants[0])], config.judged)
+    tests = ordered_tests(
+        records[0]["significant"][str(config.participants[0])],
+        config.judged,
+        config.study.experiments,
+    )
     effects = {}
     for test in records[0]["cells"]:
         pooled = [np.asarray(r["cells"][test], dtype=float) for r in records]

@@ -34,6 +34,7 @@ from sqlalchemy import (
     insert,
     inspect,
     select,
+    text,
     update,
 )
 from sqlalchemy.exc import DatabaseError, OperationalError
@@ -48,7 +49,7 @@ from shared_autonomy.store.rows import FINISH_EPISODE, insert_steps, update_row
 from shared_autonomy.store.upgrade import ADDED_EPISODE_COLUMNS as ADDED_EPISODE_COLUMNS
 from shared_autonomy.store.upgrade import upgrade
 from shared_autonomy.store.url import database_url as database_url
-from shared_autonomy.store.url import sqlite_pragmas, sqlite_read_pragmas
+from shared_autonomy.store.url import shown_url, sqlite_pragmas, sqlite_read_pragmas
 from shared_autonomy.transitions import Transition
 
 
@@ -123,7 +124,7 @@ class StudyStore:
         )  # fmt: skip
         if self.url.drivername.startswith("sqlite"):
             event.listen(self.engine, "connect", sqlite_pragmas if create else sqlite_read_pragmas)
-        shown = self.url.render_as_string(hide_password=True)
+        shown = shown_url(target)  # as the user gave it (not the read-only URI made of it)
         try:
             if create:
                 schema.Base.metadata.create_all(self.engine)
@@ -203,28 +204,38 @@ class StudyStore:
             if existing is not None:
                 _check_same(existing, record)
 
-    def check_resumable(self) -> None:
-        """Refuse, without writing anything, a database today's runner must not open to write
-        (opening it so brings an older database's tables to today's): one of a newer schema
-        than this version writes, and one whose unfinished runs would resume from an earlier
-        version's pickled state (:data:`~shared_autonomy.store.checkpoint.PICKLED_STATE`).
+    def check_schema_version(self) -> None:
+        """Refuse, without writing anything, a database of a newer schema than this version
+        writes (read alone, before anything else of the study: a newer schema may have
+        changed the rest).
 
         Raises:
-            ConfigError: a newer schema.
-            CheckpointError: a pickled state (as resuming from it would raise).
+            ConfigError: naming both versions.
+        """
+        table = self.engine.dialect.identifier_preparer.quote(schema.Study.__tablename__)
+        with self.engine.connect() as connection:
+            newest = connection.execute(text(f"SELECT max(schema_version) FROM {table}")).scalar()
+        if newest is not None and int(newest) > schema.SCHEMA_VERSION:
+            raise ConfigError(
+                f"this study database was written by a newer shared-autonomy (schema version "
+                f"{int(newest)}; this one writes {schema.SCHEMA_VERSION}): install the version "
+                "that wrote it to resume it, or rerun the study into a new database (another "
+                "--db)"
+            )
+
+    def check_resumable(self) -> None:
+        """Refuse, without writing anything, a database whose unfinished runs would resume
+        from an earlier version's pickled state
+        (:data:`~shared_autonomy.store.checkpoint.PICKLED_STATE`): the study runner would
+        bring its tables to today's first, and then refuse it.
+
+        Raises:
+            CheckpointError: as resuming from the pickle would.
         """
         from shared_autonomy.policy.archive import CheckpointError, is_pickle
         from shared_autonomy.store.checkpoint import PICKLED_STATE
 
         with self.session() as s:
-            newest = s.scalar(select(func.max(schema.Study.schema_version)))
-            if newest is not None and int(newest) > schema.SCHEMA_VERSION:
-                raise ConfigError(
-                    f"this study database was written by a newer shared-autonomy (schema "
-                    f"version {int(newest)}; this one writes {schema.SCHEMA_VERSION}): install "
-                    "the version that wrote it to resume it, or rerun the study into a new "
-                    "database (another --db)"
-                )
             heads = s.scalars(
                 select(func.substr(schema.Checkpoint.state, 1, 1))
                 .join(schema.Episode, schema.Checkpoint.episode_id == schema.Episode.id)

@@ -65,6 +65,32 @@ def upgrade(engine: Engine) -> None:
     add_prompt_times(engine)
     add_empty_columns(engine, schema.Episode, ADDED_EPISODE_MARKS)
     allow_rejected_updates(engine)
+    widen_study_columns(engine)
+
+
+WIDENED_STUDY_COLUMNS = {"seed": "BIGINT", "name": "TEXT", "policy": "TEXT"}
+"""Columns of ``study`` earlier versions declared narrower (INTEGER, VARCHAR(200), VARCHAR(500))
+than the settings they hold allow: a seed up to 2**63 - 1, any name and policy path."""
+
+
+def widen_study_columns(engine: Engine) -> None:
+    """Widen an older ``study`` table's seed, name and policy columns in place (PostgreSQL;
+    SQLite enforces neither an integer's width nor a VARCHAR's length, so it needs nothing)."""
+    table = schema.Study.__tablename__
+    if engine.dialect.name != "postgresql" or table not in inspect(engine).get_table_names():
+        return
+    declared = {c["name"]: str(c["type"]).upper() for c in inspect(engine).get_columns(table)}
+    narrow = [
+        (name, wide)
+        for name, wide in WIDENED_STUDY_COLUMNS.items()
+        if name in declared and declared[name] != wide
+    ]
+    if not narrow:
+        return
+    quote = engine.dialect.identifier_preparer.quote
+    changes = ", ".join(f"ALTER COLUMN {quote(name)} TYPE {wide}" for name, wide in narrow)
+    with atomic(engine) as connection:
+        connection.execute(text(f"ALTER TABLE {quote(table)} {changes}"))
 
 
 NULLABLE_UPDATE_COLUMNS = ("policy_loss", "value_loss", "approx_kl")

@@ -115,9 +115,11 @@ def _reading(text: str, path: Path) -> URL:
     write (a read-only mount, an archive) a plain open fails, so there it is opened read-only,
     ``immutable`` when no ``-wal`` holds commits beyond the file (a clean close), else with
     the ``-shm`` the writer left."""
-    folder = path.parent if str(path.parent) else Path(".")
+    real = path.resolve()  # the folder and siblings of the file itself, links followed
+    folder = real.parent
     if os.access(folder, os.W_OK):
         return URL.create("sqlite", database=str(path))
+    path = real
     wal, shm = (path.with_name(path.name + suffix) for suffix in ("-wal", "-shm"))
     if wal.is_file() and wal.stat().st_size > 0:
         if not shm.is_file():
@@ -130,7 +132,7 @@ def _reading(text: str, path: Path) -> URL:
         query = {"mode": "ro", "uri": "true"}
     else:
         query = {"immutable": "1", "uri": "true"}
-    return URL.create("sqlite", database=path.resolve().as_uri(), query=query)
+    return URL.create("sqlite", database=path.as_uri(), query=query)
 
 
 def database_url(target: str | Path, create: bool = True) -> URL:

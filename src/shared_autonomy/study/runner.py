@@ -56,7 +56,11 @@ class StudyOutcome:
 
 
 def _open_study(
-    config: StudyConfig, db: str | Path, record_steps: bool = True, exclusive: bool = False
+    config: StudyConfig,
+    db: str | Path,
+    record_steps: bool = True,
+    exclusive: bool = False,
+    every_run: bool = True,
 ) -> tuple[StudyStore, int, int]:
     """Open (or create) the study ``config`` describes; return its store, id, object count.
 
@@ -85,7 +89,7 @@ def _open_study(
         episodes=config.episodes,
         settings={**config.settings(), "steps": "all" if record_steps else "none"},
     )
-    _refuse_another_study(db, record)
+    _refuse_another_study(db, record, every_run)
     database_url(db)  # the --db checks (and its folder made) before the lease beside it
     lease = hold_study(db) if exclusive else Lease()
     try:
@@ -102,11 +106,14 @@ def _open_study(
     return store, study_id, len(layout.objects)
 
 
-def _refuse_another_study(db: str | Path, record: StudyRecord) -> None:
-    """Refuse a study of other settings before the database is opened to write: opening it so
-    brings an older database's tables to today's, and a refused command changed nothing else.
-    A database this cannot read (new, empty, of another program, or too old to hold today's
-    study columns) is left to the writer's own checks and messages."""
+def _refuse_another_study(db: str | Path, record: StudyRecord, every_run: bool = True) -> None:
+    """Refuse, before the database is opened to write (opening it so brings an older
+    database's tables to today's, and a refused command changed nothing else): a database of
+    a newer schema, a study of other settings, and with ``every_run`` (the study runner, which
+    resumes every unfinished run; not a person joining at the console) unfinished runs that
+    would resume from an earlier version's pickled state. A database this cannot read (new,
+    empty, of another program, or too old to hold today's study columns) is left to the
+    writer's own checks and messages."""
     if "://" not in str(db) and not Path(db).expanduser().is_file():
         return
     database_url(db)  # refuses a read-only or another program's file first, changing nothing
@@ -115,8 +122,13 @@ def _refuse_another_study(db: str | Path, record: StudyRecord) -> None:
     except ConfigError:
         return
     try:
+        try:
+            reader.check_schema_version()  # first: a newer schema may have changed the rest
+        except SQLAlchemyError:
+            return
         reader.check_study(record)
-        reader.check_resumable()
+        if every_run:
+            reader.check_resumable()
     except SQLAlchemyError:
         return
     finally:
@@ -181,7 +193,7 @@ def prepare_human(
     if not text or len(text) > 100:
         raise ConfigError(f"--participant {name!r} must be a name of 1 to 100 characters, e.g. H01")
     config = with_base_policy(config)
-    store, study_id, _ = _open_study(config, db)
+    store, study_id, _ = _open_study(config, db, every_run=False)  # resumes only their runs
     key = human_key(text)
     person = HumanParticipant(text, key)
     try:
