@@ -10,7 +10,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import ModuleType
 
@@ -19,6 +19,30 @@ import pytest
 
 matplotlib.use("Agg")
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+@pytest.fixture
+def make_unwritable() -> Iterator[Callable[[Path], None]]:
+    """Make a file or folder unwritable to this process, until the test ends: its mode without
+    write bits, and for root (whom modes do not stop) the immutable attribute as well (the
+    test is skipped where the file system has none)."""
+    done: list[tuple[Path, int]] = []
+    root = os.geteuid() == 0
+
+    def unwritable(path: Path) -> None:
+        mode = path.stat().st_mode & 0o7777
+        path.chmod(mode & ~0o222)
+        done.append((path, mode))
+        if root and subprocess.run(["chattr", "+i", str(path)], check=False).returncode != 0:
+            pytest.skip("running as root, and this file system has no immutable attribute")
+
+    try:
+        yield unwritable
+    finally:
+        for path, mode in reversed(done):
+            if root:
+                subprocess.run(["chattr", "-i", str(path)], check=False)
+            path.chmod(mode)
 
 
 def _binary(name: str) -> str | None:

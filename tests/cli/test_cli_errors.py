@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -200,24 +200,15 @@ def test_the_command_line_loads_without_torch() -> None:
 
 
 @pytest.fixture
-def read_only_database(tmp_path: Path) -> Iterator[Path]:
-    """A study database its user cannot write: mode 0444, and for root (whom modes do not
-    stop) the immutable attribute as well."""
+def read_only_database(tmp_path: Path, make_unwritable: Callable[[Path], None]) -> Path:
+    """A study database its user cannot write."""
     from shared_autonomy.cli import main
 
     db = tmp_path / "study.sqlite"
     argv = ["study", "--participants", "1", "--episodes", "1", "--experiments", "1"]
     assert main([*argv, "--db", str(db), "--quiet", "--no-analysis"]) == 0
-    db.chmod(0o444)
-    immutable = os.geteuid() == 0
-    if immutable and subprocess.run(["chattr", "+i", str(db)], check=False).returncode != 0:
-        pytest.skip("running as root, and this file system has no immutable attribute")
-    try:
-        yield db
-    finally:
-        if immutable:
-            subprocess.run(["chattr", "-i", str(db)], check=True)
-        db.chmod(0o644)
+    make_unwritable(db)
+    return db
 
 
 def test_a_read_only_database_is_refused_before_anything_runs(

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import sqlite3
-from collections.abc import Iterator
+from collections.abc import Callable
 from contextlib import closing
 from pathlib import Path
 
@@ -135,30 +135,17 @@ def test_a_postgresql_role_that_may_not_create_tables_is_told_so(postgres_url: s
 
 
 @pytest.fixture
-def read_only_folder(tmp_path: Path) -> Iterator[Path]:
+def read_only_folder(tmp_path: Path, make_unwritable: Callable[[Path], None]) -> Path:
     """A folder holding a finished study's database (closed cleanly: no ``-wal``, no
-    ``-shm``), which its user cannot write: mode 0555, and for root (whom modes do not stop)
-    the immutable attribute."""
-    import os
-    import subprocess
-
+    ``-shm``), which its user cannot write."""
     from shared_autonomy.cli import main
 
     folder = tmp_path / "archive"
     argv = ["study", "--participants", "2", "--episodes", "2", "--experiments", "1,5"]
     assert main([*argv, "--db", str(folder / "study.sqlite"), "--quiet", "--no-analysis"]) == 0
     assert sorted(p.name for p in folder.iterdir()) == ["study.sqlite"]
-    folder.chmod(0o555)
-    root = os.geteuid() == 0
-    if root and subprocess.run(["chattr", "+i", str(folder)], check=False).returncode != 0:
-        folder.chmod(0o755)
-        pytest.skip("running as root, and this file system has no immutable attribute")
-    try:
-        yield folder
-    finally:
-        if root:
-            subprocess.run(["chattr", "-i", str(folder)], check=True)
-        folder.chmod(0o755)
+    make_unwritable(folder)
+    return folder
 
 
 def test_a_finished_study_in_a_read_only_folder_is_exported_and_analysed(
