@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import itertools
+import sqlite3
+from contextlib import closing
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -238,3 +241,39 @@ def test_route_style_decides_satisfaction_with_the_shipped_pi0() -> None:
         shares[arc_first].append(ratings.count(1) / len(ratings))
     assert all(0.70 <= s <= 0.75 for s in shares[True]), shares
     assert all(0.25 <= s <= 0.30 for s in shares[False]), shares
+
+
+def test_skipped_feedback_and_myopia_can_be_drawn_for_a_study(tmp_path: Path) -> None:
+    """The operator had both irrationalities, but a population could not give them: every
+    participant had 0, and a study file's ``myopia`` was an unknown field. Their default
+    ranges draw nothing, so the default's people are those drawn before they existed."""
+    from shared_autonomy.study import run_study
+    from shared_autonomy.study.config import load_study_config
+
+    default = draw_population(10, n_objects=3, seed=4)
+    assert draw_population(10, 3, seed=4, config=PopulationConfig()) == default
+    study = tmp_path / "study.toml"
+    study.write_text(
+        "[study]\nparticipants = 3\nepisodes = 2\nexperiments = ['EXP-1']\n"
+        "[population]\nskip_rate = [0.4, 0.6]\nmyopia = [1.0, 1.0]\n",
+        encoding="utf-8",
+    )
+    config = load_study_config(study)
+    people = draw_population(3, 3, seed=config.seed, config=config.population)
+    assert all(0.4 <= p.params.skip_rate <= 0.6 and p.params.myopia == 1.0 for p in people)
+    assert set(config.population.settings()) >= {"skip_rate", "myopia"}
+    run_study(config, tmp_path / "study.sqlite")
+    with closing(sqlite3.connect(tmp_path / "study.sqlite")) as con:
+        shown, unrated = con.execute(
+            "SELECT count(*), sum(rating = 0) FROM step WHERE source != 'human'"
+        ).fetchone()
+    assert 0.25 < unrated / shown < 0.75  # about half the actions left unrated
+
+
+def test_a_myopic_person_heads_for_the_nearest_object() -> None:
+    """Myopia 1: at every plan's start the nearest standing object, whatever the order."""
+    at = _world((1, 2))  # [1, 1] one step Right; the preferred [1, 4] two steps Left
+    for myopia, expected in ((0.0, Action.L), (1.0, Action.R)):
+        op = _operator(replace(EXACT, myopia=myopia), order=(2, 0, 1))
+        start = Prompt(Moment.PLAN_START, Allowed(direct=True), at, "EXP-3", 0, 0)
+        assert op.respond(start).direct_action == expected

@@ -31,8 +31,9 @@ def _toml(value: object) -> str:
 
 
 def population_section(population: PopulationConfig) -> str:
-    """``[population]`` with every field of ``population`` (``direct_rate`` only when it is not
-    the default: :meth:`PopulationConfig.settings`, so the file reads in earlier versions)."""
+    """``[population]`` with every field of ``population`` (those added later, e.g.
+    ``direct_rate``, only when not the default: :meth:`PopulationConfig.settings`, so the file
+    reads in earlier versions)."""
     lines = ["[population]"]
     lines += [f"{name} = {_toml(value)}" for name, value in population.settings().items()]
     return "\n".join(lines) + "\n"

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
 
 import numpy as np
 
@@ -62,6 +63,13 @@ class PopulationConfig:
     the paper's people steered at each plan start). ``calibrate --from-db`` fits it from the
     people's windows. A range of one value draws nothing (the default's people are those
     drawn before it existed)."""
+    skip_rate: Range = (0.0, 0.0)
+    """Chance of leaving an autonomous action unrated (skipped feedback, one of the SPEC's
+    documented irrationalities): none by default, since the paper's people rated every action
+    (§6.3). Like ``direct_rate``, a range of one value draws nothing."""
+    myopia: Range = (0.0, 0.0)
+    """Chance per plan of heading for the nearest standing object instead of the next one of
+    the person's own order (myopia): none by default; a range of one value draws nothing."""
 
     def __post_init__(self) -> None:
         for item in fields(self):
@@ -75,11 +83,13 @@ class PopulationConfig:
             _check_range(item.name, value)
 
     def settings(self) -> dict[str, object]:
-        """The fields as a study's settings keep them: ``direct_rate`` only when it is not the
-        default, so that studies stored before it existed resume (their people had 1)."""
+        """The fields as a study's settings keep them: those added later (``direct_rate``,
+        ``skip_rate``, ``myopia``) only when they are not the default, so that studies stored
+        before they existed resume (their people had the default)."""
         kept = asdict(self)
-        if self.direct_rate == PopulationConfig.direct_rate:
-            del kept["direct_rate"]
+        for name in LATER_FIELDS:
+            if getattr(self, name) == getattr(PopulationConfig, name):
+                del kept[name]
         return kept
 
     def ranges(self) -> dict[str, Range]:
@@ -88,6 +98,10 @@ class PopulationConfig:
             f.name: getattr(self, f.name) for f in fields(self) if not f.name.endswith("_share")
         }
 
+
+LATER_FIELDS = ("direct_rate", "skip_rate", "myopia")
+"""Fields added after studies were stored: drawn last, and only from a range of two values,
+so that the default draws what it drew before they existed."""
 
 _UPPER = {"rationality": math.inf}
 
@@ -143,7 +157,10 @@ def draw_population(
             goal_change_rate=between(config.goal_change_rate),
             order=tuple(int(k) for k in rng.permutation(n_objects)),
         )
-        low, high = config.direct_rate  # drawn last: a range of one value draws nothing
-        params = replace(params, direct_rate=low if low == high else between((low, high)))
+        later: dict[str, Any] = {}
+        for name in LATER_FIELDS:  # drawn last: a range of one value draws nothing
+            low, high = getattr(config, name)
+            later[name] = low if low == high else between((low, high))
+        params = replace(params, **later)
         people.append(Participant(f"P{index + 1:02d}", int(rng.integers(0, 2**31 - 1)), params))
     return people
