@@ -21,6 +21,25 @@ matplotlib.use("Agg")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 
+MISSING_DEPENDENCY = ("could not import", "No module named")
+"""How a skip for a missing package reads (``pytest.importorskip``; ROS's import error)."""
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Iterator[None]:
+    """In CI (``CI`` set), a test skipped for a missing package fails instead: ``make test``
+    installs every package the tests use (the dev extras, ROS, Chromium, PostgreSQL), so a
+    skip there hides a broken install, as the PostgreSQL and Chromium fixtures already say."""
+    outcome = yield
+    report = outcome.get_result()  # type: ignore[attr-defined]
+    if not os.environ.get("CI") or not report.skipped:
+        return
+    reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+    if any(mark in reason for mark in MISSING_DEPENDENCY):
+        report.outcome = "failed"
+        report.longrepr = f"skipped in CI for a missing package (`make test` installs it): {reason}"
+
+
 @pytest.fixture
 def make_unwritable() -> Iterator[Callable[[Path], None]]:
     """Make a file or folder unwritable to this process, until the test ends: its mode without

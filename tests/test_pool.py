@@ -82,7 +82,9 @@ def test_at_a_shutdown_the_task_running_ends_and_none_queued_starts(tmp_path: Pa
     started = tmp_path / "started"
     first = pool.submit(os.system, f"touch {shlex.quote(str(started))} && sleep 1")
     second = pool.submit(os.getpid)  # already handed to the worker, or still queued
+    deadline = time.monotonic() + 120
     while not started.exists():
+        assert time.monotonic() < deadline, "the first task did not start in 120 s"
         time.sleep(0.01)
     pool.shutdown()
     assert first.result() == 0
@@ -94,7 +96,9 @@ def test_terminate_ends_a_running_task_and_the_pool_shuts_down() -> None:
     pool = WorkerPool(1)
     assert pool.submit(os.getpid).result() != os.getpid()  # the worker is up
     long = pool.submit(time.sleep, 600)
+    deadline = time.monotonic() + 120
     while not long.running():
+        assert time.monotonic() < deadline, "the long task did not start in 120 s"
         time.sleep(0.01)
     pool.terminate()
     pool.shutdown()

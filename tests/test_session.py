@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import time
+from typing import Any
 
 import numpy as np
 import pytest
@@ -15,6 +15,7 @@ from shared_autonomy.errors import ConfigError
 from shared_autonomy.operators import ScriptedOperator, draw_population
 from shared_autonomy.operators.base import EpisodeStart
 from shared_autonomy.session import Session, UniformPolicy
+from shared_autonomy.session.timing import PromptClock
 from shared_autonomy.transitions import Source
 
 L, R, F, B = (int(a) for a in Action)
@@ -161,6 +162,24 @@ def test_out_of_range_direct_action_after_override_rolls_back_the_whole_step() -
     assert session.transitions == []
 
 
+def test_a_refused_step_also_rolls_back_the_short_horizon_step_it_opened() -> None:
+    """Only the records and the world were checked: a refused step that left open the SH step
+    its first (accepted) direct action opened made the retry propose SHFT's choice."""
+    session = _session(
+        "EXP-5", [Signals(direct_action=L), Signals(direct_action=L)],
+        moments=[Moment.PLAN_START, Moment.PROPOSAL],
+    )  # fmt: skip
+    session.reset(seed=0)
+    before = dict(vars(session.shft))
+    with pytest.raises(SignalRefused):  # a direct action at the proposal, outside its window
+        session.step()
+    assert vars(session.shft) == before and session.transitions == []
+    session.operator.script = [Signals(), Signals()]  # type: ignore[attr-defined]
+    session.operator.moments = None  # type: ignore[attr-defined]
+    [retry] = session.step()
+    assert (retry.source, retry.action) == (Source.AUTONOMY, R)  # π0's argmax, no SH step
+
+
 def test_the_overridden_direction_is_refused_as_the_direct_action() -> None:
     """It would be stored both as the rejected proposal and as the expert's choice."""
     session = _session("EXP-3", [Signals(override=True, rating=-1), Signals(direct_action=R)])
@@ -297,16 +316,24 @@ def test_a_wait_inside_begin_episode_is_not_counted_into_the_prompts_times() -> 
     """A console's gate waits inside ``begin_episode`` (after a replay): that wait was counted
     into every ``shown_s`` of the episode, "seconds since the episode began"."""
 
+    now = [0.0]  # the session's clock, moved by hand: the gate waits 100 s, a prompt 1 s
+
     class Gated(ScriptedOperator):
         def begin_episode(self, start: EpisodeStart) -> None:
-            time.sleep(0.5)
+            now[0] += 100.0
             super().begin_episode(start)
 
+        def respond(self, prompt: Any) -> Signals:
+            now[0] += 1.0
+            return super().respond(prompt)
+
     session = Session(FellerBuncherEnv(), UniformPolicy(), Gated(), EXPERIMENTS["EXP-1"])
+    session.clock = PromptClock(monotonic=lambda: now[0])
     session.reset(seed=0)
     session.step()
-    shown = [t.shown_s for t in session.timings if t is not None]
-    assert shown and shown[0] < 0.25
+    session.step()
+    times = [(t.shown_s, t.decision_s) for t in session.timings if t is not None]
+    assert times == [(0.0, 1.0), (1.0, 1.0)]  # from the gate's end, not 100 s earlier
 
 
 def test_unseeded_episodes_go_on_from_the_seeded_generator() -> None:

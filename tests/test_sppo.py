@@ -21,6 +21,7 @@ from shared_autonomy.sppo import (
     SPPOConfig,
     UpdateRejectedWarning,
     UpdateSamples,
+    UpdateStats,
     gae,
     update_samples,
 )
@@ -543,6 +544,36 @@ def test_update_stats_and_buffer_after_update() -> None:
     assert 0.0 <= stats.clip_fraction <= 1.0 and stats.duration_s > 0
     assert set(stats.as_dict()) >= {"epochs", "approx_kl", "policy_loss", "value_loss"}
     assert buffer.episode == [] and len(buffer.retained) == 2
+
+
+def _update(**settings: object) -> UpdateStats:
+    policy = Policy(47, seed=0)
+    buffer = SharedRolloutBuffer()
+    for t in override_episode(policy, 0, Action.R, Action.F):
+        buffer.add(t)
+    return SharedPPO(SPPOConfig(**settings)).update(policy, buffer)  # type: ignore[arg-type]
+
+
+def test_each_stop_rule_ends_the_update_where_it_says() -> None:
+    """The stop reason was only checked to be one of the three: an update that never stopped
+    on a loss plateau (6 in 20 of a small study's updates do) passed every test."""
+    # Any pass that does not halve the loss is a plateau at tolerance 0.5: it stops after one.
+    flat = _update(plateau_tol=0.5)
+    assert (flat.stop_reason, flat.epochs) == ("plateau", 1)
+    # Without the plateau rule and the KL stop, the epoch cap ends it.
+    capped = _update(plateau_tol=0.0, max_epochs=4)
+    assert (capped.stop_reason, capped.epochs) == ("max_epochs", 4)
+    # A KL stop below any pass's KL ends it after the first pass (backtracked within it).
+    tight = _update(plateau_tol=0.0, target_kl=1e-12)
+    assert (tight.stop_reason, tight.epochs) == ("target_kl", 1) and tight.approx_kl <= 1e-12
+
+
+def test_the_clip_fraction_counts_the_samples_the_clip_cut_off() -> None:
+    """It was only checked to lie in [0, 1]: a fraction never summed up (always 0) passed."""
+    assert _update(clip_range=0.999, max_epochs=1).clip_fraction == 0.0  # one pass: none cut
+    tight = _update(clip_range=1e-9, plateau_tol=0.0, max_epochs=4)
+    # After the first step every ratio has moved off 1 by more than 1e-9: most samples cut.
+    assert 0.5 < tight.clip_fraction < 1.0
 
 
 def test_a_nan_behaviour_probability_rejects_one_update_and_is_not_kept() -> None:

@@ -415,3 +415,26 @@ def test_answers_of_real_and_simulated_people_are_not_called_synthetic() -> None
     assert any("mixes 60 synthetic answers" in m and "60 real" in m for m in stats.messages)
     every = StudyData.from_frames(study.episodes, pd.DataFrame(rows).assign(synthetic=True))
     assert compute_stats(every).likert.synthetic is True  # type: ignore[union-attr]
+
+
+def test_a_metric_figure_draws_each_experiments_means_and_band() -> None:
+    """Only the PNG header was checked: a curve drawn at 0 passed every report test."""
+    from shared_autonomy.analysis.figures import metric_figure
+
+    summary = pd.DataFrame(
+        {
+            "metric": "satisfaction",
+            "experiment": ["E1", "E1", "E2", "E2"],
+            "lh_step": [1, 0, 0, 1],
+            "mean": [0.6, 0.4, 0.5, 0.7],
+            "ci_low": [0.5, 0.3, 0.4, 0.6],
+            "ci_high": [0.7, 0.5, 0.6, 0.8],
+        }
+    )
+    axes = metric_figure(summary, "satisfaction", ["E1", "E2"], marked=[1]).axes[0]
+    curves = [line for line in axes.lines if line.get_label() in ("E1", "E2")]
+    assert [list(line.get_xdata()) for line in curves] == [[0, 1], [0, 1]]  # by LH step
+    assert [list(line.get_ydata()) for line in curves] == [[0.4, 0.6], [0.5, 0.7]]
+    bands = [c.get_paths()[0].vertices[:, 1] for c in axes.collections]
+    assert [(min(b), max(b)) for b in bands] == [(0.3, 0.7), (0.4, 0.8)]
+    assert [line.get_xdata()[0] for line in axes.lines if line.get_linestyle() == ":"] == [1]

@@ -189,6 +189,13 @@ def test_recursive_bayes_by_hand() -> None:
     np.testing.assert_allclose(
         update_goal_belief([1.0, 0.0], [0.25, 0.75], 0.0, goal_mask=[False, True]), [0.0, 1.0]
     )
+    # a switch goes only to goals still in the space: 0.5 · [1, 0, 0] + 0.5 · [½, ½, 0]
+    # = [0.75, 0.25, 0], times the evidence [½, ½, 0] and renormalised (not [0.8, 0.2, 0], the
+    # switch spread over all three)
+    np.testing.assert_allclose(
+        update_goal_belief([1.0, 0.0, 0.0], [0.5, 0.5, 0.0], 0.5, goal_mask=[True, True, False]),
+        [0.75, 0.25, 0.0],
+    )
 
 
 def test_helpers() -> None:

@@ -48,7 +48,8 @@ def test_errors_name_the_argument() -> None:
     with pytest.raises(LayoutError, match=r"goal = \[9, 9\] is outside the band"):
         likelihoods(PAPER, (0, 0), (9, 9))
     # a repeated cell that the goal mask leaves out is no goal of that state
-    goal_probabilities([(0, 1)], [[(1, 1), (1, 1)]], goal_mask=[[True, False]])
+    probabilities = goal_probabilities([(0, 1)], [[(1, 1), (1, 1)]], goal_mask=[[True, False]])
+    assert probabilities.tolist() == [[1.0, 0.0]]
 
 
 @pytest.mark.parametrize(

@@ -277,3 +277,19 @@ def test_a_myopic_person_heads_for_the_nearest_object() -> None:
         op = _operator(replace(EXACT, myopia=myopia), order=(2, 0, 1))
         start = Prompt(Moment.PLAN_START, Allowed(direct=True), at, "EXP-3", 0, 0)
         assert op.respond(start).direct_action == expected
+
+
+@pytest.mark.parametrize(("field", "rate"), [("feedback_noise", 0.2), ("skip_rate", 0.3)])
+def test_rating_noise_and_skipped_ratings_happen_at_their_rates(field: str, rate: float) -> None:
+    """Every other test ran without noise: a rating never flipped, or never skipped, passed
+    them all (only the golden study's recording noticed)."""
+    world = _world((0, 0))
+    left = int(Action.L)
+    quiet = replace(EXACT, override_propensity=0.0)
+    exact = _operator(quiet).respond(_proposal(world, left)).rating
+    assert exact != 0
+    op = _operator(replace(EXACT, override_propensity=0.0, **{field: rate}))
+    ratings = [op.respond(_proposal(world, left)).rating for _ in range(4000)]
+    changed = np.mean([r == (-exact if field == "feedback_noise" else 0) for r in ratings])
+    assert changed == pytest.approx(rate, abs=0.03)
+    assert set(ratings) == {exact, -exact if field == "feedback_noise" else 0}

@@ -332,27 +332,33 @@ def test_parallel_engines_give_the_serial_figures(
 
 
 def test_an_interrupted_power_run_keeps_its_finished_replicates(tmp_path: Path) -> None:
-    """Ctrl-C mid-way: a message, exit 130, no traceback; rerunning reads the finished back."""
+    """Ctrl-C mid-way: a message, exit 130, no traceback; rerunning reads the finished back.
+
+    The run is paused (SIGSTOP) as soon as its first record exists, so the signal lands
+    mid-run whatever the machine's speed (it used to be skipped when the run finished first)."""
     out = tmp_path / "power"
+    replicates = 6
     command = [
         sys.executable, "-m", "shared_autonomy", "power", "--participants", "2,3",
-        "--replicates", "3", "--experiments", "1,5", "--episodes", "2", "--steps", "none",
-        "--quiet", "--out", str(out),
+        "--replicates", str(replicates), "--experiments", "1,5", "--episodes", "2", "--steps",
+        "none", "--quiet", "--out", str(out),
     ]  # fmt: skip
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 300
-    while not (out / "replicates" / "r001.json").exists() and time.monotonic() < deadline:
-        time.sleep(0.1)
+    while not (out / "replicates" / "r001.json").exists():
+        assert time.monotonic() < deadline and process.poll() is None, "no replicate in 300 s"
+        time.sleep(0.005)
+    process.send_signal(signal.SIGSTOP)  # mid-run: five replicates of seconds each to go
     process.send_signal(signal.SIGINT)
+    process.send_signal(signal.SIGCONT)
     stdout, stderr = process.communicate(timeout=120)
-    if process.returncode == 0:  # it finished before the signal landed: nothing to check
-        pytest.skip("the run finished before it could be interrupted")
     assert process.returncode == 130, stderr
     assert "rerun the same command to continue" in stdout and "Traceback" not in stderr
     finished = {p.name for p in (out / "replicates").glob("r*.json")}
-    assert "r001.json" in finished
+    assert "r001.json" in finished and len(finished) < replicates
     again = subprocess.run(command, capture_output=True, text=True, timeout=600, check=True)
-    assert f"{3 - len(finished)} replicates run, {len(finished)} read back" in again.stdout
+    ran = replicates - len(finished)
+    assert f"{ran} replicates run, {len(finished)} read back" in again.stdout
 
 
 def test_the_workers_fork_though_the_progress_bar_is_drawn(

@@ -208,7 +208,9 @@ def test_the_display_topic_carries_the_participants_blinded_view() -> None:
 
         waiting = threading.Thread(target=respond, daemon=True)
         waiting.start()
+        deadline = time.monotonic() + 60
         while op.snapshot()["prompt"] is None:
+            assert time.monotonic() < deadline, "no prompt was shown in 60 s"
             time.sleep(0.002)
         text = proposal_text(op.snapshot())
         data = json.loads(text)

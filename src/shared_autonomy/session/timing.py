@@ -40,13 +40,21 @@ class PromptTime:
 
 
 class PromptClock:
-    """Times prompts against the episode's start (:meth:`restart` at each reset)."""
+    """Times prompts against the episode's start (:meth:`restart` at each reset).
 
-    def __init__(self) -> None:
-        self.origin = time.monotonic()
+    ``monotonic`` and ``wall`` are the clocks it reads (:func:`time.monotonic` and
+    :func:`time.time`; another pair in tests, to time by hand)."""
+
+    def __init__(
+        self,
+        monotonic: Callable[[], float] = time.monotonic,
+        wall: Callable[[], float] = time.time,
+    ) -> None:
+        self._monotonic, self._wall = monotonic, wall
+        self.origin = monotonic()
 
     def restart(self) -> None:
-        self.origin = time.monotonic()
+        self.origin = self._monotonic()
 
     def timed(
         self, respond: Callable[[], T], paused: Callable[[], float] | None = None
@@ -54,15 +62,19 @@ class PromptClock:
         """``respond()`` and the time it took, less the time ``paused()`` (cumulative seconds
         paused, if given) grew meanwhile.
 
-        >>> pauses = iter([2.0, 2.5])
-        >>> _, time = PromptClock().timed(lambda: None, paused=lambda: next(pauses))
-        >>> time.decision_s >= 0
-        True
+        Shown at 5 s, answered at 12 s, with the study paused 0.5 s of it (2.0 s paused
+        before, 2.5 s after): a decision time of 6.5 s, shown 5 s after the episode began.
+
+        >>> ticks, pauses = iter([0.0, 5.0, 12.0]), iter([2.0, 2.5])
+        >>> clock = PromptClock(monotonic=lambda: next(ticks), wall=lambda: 1e9)
+        >>> _, time = clock.timed(lambda: None, paused=lambda: next(pauses))
+        >>> time.shown_s, time.decision_s, time.shown_wall
+        (5.0, 6.5, 1000000000.0)
         """
-        wall, shown = time.time(), time.monotonic()
+        wall, shown = self._wall(), self._monotonic()
         before = paused() if paused is not None else 0.0
         answer = respond()
-        taken = time.monotonic() - shown
+        taken = self._monotonic() - shown
         if paused is not None:
             taken = max(0.0, taken - (paused() - before))
         return answer, PromptTime(wall, shown - self.origin, taken)
