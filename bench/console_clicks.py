@@ -7,7 +7,8 @@ committed as a person's is), the participant's page in headless Chromium (Debian
 Playwright). The participant heads for the nearest standing object (then storage): Good for a
 proposal that approaches it, else Override (Bad where nothing is left to override); at an open
 direct-action window the first direction that approaches it (not the one just overridden),
-else Continue. A click's latency is measured in the page: from the button's ``click()`` to
+else Continue, at most 12 clicks a second (:data:`CLICK_PERIOD_S`). A click's latency is
+measured in the page: from the button's ``click()`` to
 the moment the page has drawn the next state (its ``data-prompt`` or ``data-phase`` changes:
 the answer went over the WebSocket, the robot moved, the step was committed, the next decision
 was made and pushed, and the page rendered it). Clicks that end an episode are not counted (the
@@ -29,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shutil
 import sys
 import tempfile
@@ -97,6 +99,14 @@ def _approaches(world: dict[str, Any], action: int, goal: tuple[int, int]) -> bo
     return bool(abs(r + dr - goal[0]) + abs(t + dt - goal[1]) < abs(r - goal[0]) + abs(t - goal[1]))
 
 
+CLICK_PERIOD_S = 1 / 12
+"""Clicks are at least this far apart (12 a second at most): the console refuses a page's
+messages beyond 20 a second (bursts of 40), and a person never clicks faster than a few a
+second; clicked as fast as the page answers (about 60 a second), one was dropped within a
+hundred clicks and the run stalled. The latency is timed from the click, so the pacing is
+not in it."""
+
+
 def study(episodes: int) -> StudyConfig:
     return StudyConfig(name="console-clicks", participants=1, episodes=episodes)
 
@@ -106,6 +116,7 @@ def in_the_browser(console: Console) -> list[float]:
     from playwright.sync_api import sync_playwright
 
     times: list[float] = []
+    last = -math.inf
     with sync_playwright() as playwright:
         browser = playwright.chromium.launch(
             executable_path=CHROMIUM, headless=True, args=["--no-sandbox", "--disable-gpu"]
@@ -136,6 +147,10 @@ def in_the_browser(console: Console) -> list[float]:
                 'name => !document.querySelector(`button[data-button="${name}"]`).disabled',
                 arg=choose(state),
             )
+            wait = last + CLICK_PERIOD_S - time.monotonic()
+            if wait > 0:  # paced as a person clicks, within the console's message rate limit
+                time.sleep(wait)
+            last = time.monotonic()
             elapsed = page.evaluate(CLICK, [choose(state), old])
             after = page.evaluate("window.saConsole.state")
             if after["prompt"] is not None or after["phase"] not in ENDED:

@@ -64,7 +64,7 @@ def sb3(n: int) -> list[float]:
     from stable_baselines3 import PPO
 
     torch.set_num_threads(1)
-    env = FellerBuncherEnv()
+    env = FellerBuncherEnv(encoder=load_base_policy("paper").encoder_name)  # ours reads it too
     model = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [64, 64]}, device="cpu", seed=0)
     obs, _ = env.reset(seed=0)
     samples = []

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import statistics
 import time
 from typing import Any
@@ -62,10 +63,27 @@ def run_sb3(algo: str, seed: int, budget: int) -> tuple[float, int, bool]:
     threshold = SOLVED * optimal_return("paper")
 
     class Solved(BaseCallback):
+        """Evaluates the policy at each rollout's end. SB3 calls that before it trains on
+        the rollout just collected, so the policy evaluated is the one trained on the steps
+        before it, and the time it took is that until this rollout began: the solve is
+        charged there (learn() itself goes on for this rollout's update and one more step,
+        work the policy evaluated never had, which charged SB3 about a fifth too much)."""
+
         def __init__(self) -> None:
             super().__init__()
             self.eval_s = 0.0
+            self.began = self.rollout_began = 0.0
+            self.eval_before = 0.0
+            self.steps_before = 0
             self.solved_at: int | None = None
+            self.solved_s = math.nan
+
+        def _on_training_start(self) -> None:
+            self.began = time.perf_counter()
+
+        def _on_rollout_start(self) -> None:
+            self.rollout_began, self.eval_before = time.perf_counter(), self.eval_s
+            self.steps_before = self.num_timesteps
 
         def _on_step(self) -> bool:
             return self.solved_at is None  # False ends learn() at the next step
@@ -73,8 +91,9 @@ def run_sb3(algo: str, seed: int, budget: int) -> tuple[float, int, bool]:
         def _on_rollout_end(self) -> None:
             start = time.perf_counter()
             policy = Policy.from_sb3(self.model, layout="paper", encoder="paper")
-            if evaluate_greedy(policy, "paper", 100) >= threshold:
-                self.solved_at = self.num_timesteps
+            if self.solved_at is None and evaluate_greedy(policy, "paper", 100) >= threshold:
+                self.solved_at = self.steps_before
+                self.solved_s = self.rollout_began - self.began - self.eval_before
             self.eval_s += time.perf_counter() - start
 
     env: Any = FellerBuncherEnv(random_start=True)
@@ -89,7 +108,7 @@ def run_sb3(algo: str, seed: int, budget: int) -> tuple[float, int, bool]:
     model.learn(total_timesteps=budget, callback=callback)
     wall = time.perf_counter() - start - callback.eval_s
     if callback.solved_at is not None:
-        return wall, callback.solved_at, True
+        return callback.solved_s, callback.solved_at, True
     return wall, int(model.num_timesteps), False
 
 

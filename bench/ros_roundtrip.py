@@ -1,16 +1,16 @@
 """A decision's round trip over ROS 1 (a press on ``/joy`` → the next proposal published),
 beside the same round trip inside the console's process.
 
-Setup, all on 127.0.0.1: ``rosmaster`` on a free port; ``shared-autonomy ros-arm --backend
-grid`` (the stand-in arm); ``shared-autonomy serve --transport ros`` on the default study's
-``paper`` layout and shipped π0, EXP-5 (SHFT live: the most work per decision) and EXP-2, in
-its own process with a fresh database (every step committed as a person's is). This process
-is the participant: it watches ``/shared_autonomy/proposal`` and answers each prompt by
-publishing ``sensor_msgs/Joy`` (Good, or Override; Continue at a direct window). A
-round trip is the time from publishing the press that answers a prompt to receiving the next
-prompt, which includes the robot's move over ``/shared_autonomy/command`` → ``arrived``, the
-step's commit, the next decision and its publication. Answers that end an episode (the
-long-horizon update follows) are not counted.
+Setup, all on 127.0.0.1: ``rosmaster`` on a free port; ``shared-autonomy ros-arm --backend grid``
+(the stand-in arm); ``shared-autonomy serve --transport ros`` on the default study's ``paper``
+layout and shipped π0, EXP-5 (SHFT live: the most work per decision; 200 episodes, more than the
+presses ever reach), in its own process with a fresh database (every step committed as a person's
+is). This process is the participant: it watches ``/shared_autonomy/proposal`` and answers each
+prompt by publishing ``sensor_msgs/Joy`` (Good, or Override; Continue at a direct window). A round
+trip is the time from publishing the press that answers a prompt to receiving the next prompt, which
+includes the robot's move over ``/shared_autonomy/command`` → ``arrived``, the step's commit, the
+next decision and its publication. Answers that end an episode (the long-horizon update follows) are
+not counted.
 
 Beside it, the same study and answers in this process through the console's operator
 (``WebOperator.press`` → the next prompt's snapshot, the in-process grid robot): the part
@@ -47,7 +47,7 @@ CLI = [sys.executable, "-m", "shared_autonomy"]
 STUDY = """[study]
 name = "ros-roundtrip"
 layout = "paper"
-experiments = ["EXP-5", "EXP-2"]
+experiments = ["EXP-5"]
 participants = 1
 episodes = 200
 """
@@ -221,7 +221,7 @@ def main() -> None:
         ros = np.array(over_ros(n, folder)) * 1e3
     l50, l99 = (float(np.percentile(local, q)) for q in (50, 99))
     r50, r99 = (float(np.percentile(ros, q)) for q in (50, 99))
-    print(f"decision round trip, press → next prompt ({n:,} each; paper layout, EXP-5 + EXP-2)")
+    print(f"decision round trip, press → next prompt ({n:,} each; paper layout, EXP-5)")
     print(f"{'path':<44}{'p50 ms':>9}{'p99 ms':>9}{'× in-process p99':>18}")
     print(f"{'in-process: WebOperator.press → snapshot':<44}{l50:>9.2f}{l99:>9.2f}{1.0:>18.2f}")
     print(f"{'ROS: /joy → /shared_autonomy/proposal':<44}{r50:>9.2f}{r99:>9.2f}{r99 / l99:>18.2f}")

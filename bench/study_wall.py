@@ -4,6 +4,11 @@ The default study is the paper's: 10 simulated participants × EXP-1..EXP-5 × 1
 the `paper` layout from the shipped base policy, then the analysis (tables, figures,
 report). Target: ≤ 60 s on a 2-core machine. ``--quick`` runs 2 participants × 3 episodes.
 
+A warm-up study (2 participants, EXP-1 and EXP-5, one episode, and its analysis) runs first,
+untimed, in the same process: whichever study ran first paid the imports, numba's cache load
+and the analysis's first figures (1–1.4 s here, and some 12 s with an empty numba cache),
+which made the serial run look slower than ``--workers 2`` by that much.
+
     python bench/study_wall.py [--quick] [--json] [--policy CHECKPOINT]
 """
 
@@ -40,6 +45,8 @@ def main() -> None:
         config = config.with_overrides(participants=2, episodes=3)
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
+        warm = config.with_overrides(participants=2, episodes=1, experiments=("EXP-1", "EXP-5"))
+        one_study(warm, 1, folder / "warm-up")
         figures = {
             "serial_s": one_study(config, 1, folder),
             "workers2_s": one_study(config, 2, folder),

@@ -3,8 +3,9 @@
 The case of the issue: a 30-step episode just ended and the shared rollout buffer retains
 300 human-signalled samples of earlier episodes (four times the default capacity of 75: the
 cost of a generous buffer; at the defaults an update sees at most 30 + 75 samples), each
-weighted by its priority. Each repetition starts from the same policy and buffer, so every
-repetition does the same work. The table also shows the
+weighted by its priority. The repetitions cycle over three such cases (seeds 0–2), each
+starting from its own policy and buffer, so a case's repetitions do the same work. After a
+warm-up run of each engine, the table also shows the
 same update with torch autograd doing the minibatch steps, measured in the same run, to
 show why the update runs on its own compiled engine.
 
@@ -207,7 +208,8 @@ def main() -> None:
     capped = SPPOConfig(target_kl=float("inf"), plateau_tol=0.0)  # no early stop
     worst = [run_ours(*cases[r % 3], capped)[0] * 1e3 for r in range(max(3, repeats // 5))]
     torch_epochs = max(1, round(statistics.median(epochs)))
-    torch_times = [run_torch(*cases[r % 3], config, torch_epochs) * 1e3 for r in range(3)]
+    run_torch(*cases[0], config, torch_epochs)  # warm-up (its first run was the table's p95)
+    torch_times = [run_torch(*cases[r % 3], config, torch_epochs) * 1e3 for r in range(6)]
     n = len(cases[0][2]) + args.retained
     p50, p95 = percentile(times, 50), percentile(times, 95)
     rows = [

@@ -44,8 +44,7 @@ def run(args: argparse.Namespace) -> int:
     available = {p.stem: p for p in sorted(folder.glob("*.py"))}
     if args.list:
         for name, path in available.items():
-            doc = path.read_text(encoding="utf-8").split('"""')[1].strip().splitlines()[0]
-            print(f"{name:<20} {doc}")
+            print(f"{name:<20} {_summary(path)}")
         return 0
     unknown = [n for n in args.names if n not in available]
     if unknown:
@@ -59,3 +58,10 @@ def run(args: argparse.Namespace) -> int:
         code = subprocess.run([sys.executable, str(available[name]), *flags], check=False)
         failed += code.returncode != 0
     return 1 if failed else 0
+
+
+def _summary(path: Path) -> str:
+    """A benchmark's docstring's first paragraph, on one line (its first line alone was cut
+    where the paragraph wraps: "… beside")."""
+    doc = path.read_text(encoding="utf-8").split('"""')[1].strip()
+    return " ".join(doc.split("\n\n", 1)[0].split())
