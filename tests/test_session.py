@@ -509,3 +509,34 @@ def test_a_run_that_stops_mid_step_leaves_the_robot_where_it_is() -> None:
         session.step()  # EXP-1 moves the arm to show the proposal, then asks
     assert backend.undone == 0 and backend.cell != env.cell == (0, 0)
     assert session.transitions == [] and int(env.state.steps[0]) == 0
+
+
+def test_an_operator_that_shows_the_plan_gets_one_with_each_proposal() -> None:
+    """The plan (SPEC §4) is computed only for an operator that shows it: the proposal's cell,
+    then π0's most likely moves on a copy of the world, which itself does not move."""
+
+    class Showing(ScriptedOperator):
+        shows_plan = True
+
+        def __init__(self) -> None:
+            super().__init__([])
+            self.seen: list[Any] = []
+
+        def respond(self, prompt: Any) -> Signals:
+            self.seen.append(prompt)
+            return super().respond(prompt)
+
+    for operator, shown in ((Showing(), True), (ScriptedOperator(), False)):
+        session = Session(
+            FellerBuncherEnv(), FixedPolicy(PAPER_PRIOR), operator, EXPERIMENTS["EXP-5"]
+        )
+        session.reset(seed=0)
+        session.step()
+        if not shown:
+            continue
+        plan_start, proposal = operator.seen  # type: ignore[attr-defined]
+        assert plan_start.plan == ()
+        # R at [0, 0] (the prior's argmax), then R on to θ = −3, where R leaves the band and L
+        # is the next best: the fixed prior's own continuation, six moves.
+        assert proposal.plan == ((0, -1), (0, -2), (0, -3), (0, -2), (0, -3), (0, -2))
+        assert session.env.cell == (0, -1) and session.env.state.steps[0] == 1

@@ -145,6 +145,10 @@ class Prompt:
     """The inferred goal g* of the open short-horizon step, if any."""
     overridden: tuple[int, ...] = field(default=())
     """Actions already overridden at this state."""
+    plan: tuple[Cell, ...] = field(default=())
+    """At a proposal, for an operator that shows it: the cells the robot would move through
+    from here if nobody stepped in, the proposal's first (:mod:`~shared_autonomy.session.plan`);
+    empty otherwise."""
 
 
 def overridden_reason(action: int) -> str:

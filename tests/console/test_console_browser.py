@@ -384,3 +384,29 @@ def test_a_page_from_another_origin_cannot_open_the_socket(
         url,
     )
     assert (code, reason) == (1008, "origin is not this console's own")
+
+
+def test_the_page_draws_the_robots_plan_with_each_proposal(
+    make_console: Any, new_page: Any
+) -> None:
+    """SPEC §4: the autonomy-to-human channel shows the proposed action and the plan. The
+    page drew the proposal's arrow only; now also the plan, from the end-effector through the
+    cells the session planned (the proposal's first), and none where nothing is proposed."""
+    console = make_console("EXP-1")
+    page = new_page()
+    state = open_console(page, console)
+    assert state["prompt"]["moment"] == "proposal"
+    plan = state["prompt"]["plan"]
+    cell, proposal = state["world"]["cell"], state["prompt"]["proposal"]
+    delta = ((0, 1), (0, -1), (1, 0), (-1, 0))[proposal]
+    assert plan and plan[0] == [cell[0] + delta[0], cell[1] + delta[1]]
+    assert all(abs(a[0] - b[0]) + abs(a[1] - b[1]) == 1 for a, b in itertools.pairwise(plan))
+    drawn = page.locator("svg#world polyline.plan")
+    assert drawn.count() == 1
+    assert drawn.get_attribute("data-cells") == " ".join(f"{r},{t}" for r, t in plan)
+    assert len(drawn.get_attribute("points").split()) == len(plan) + 1  # from the effector
+    state = press(page, "Override")  # EXP-1: the next best is proposed, with its own plan
+    assert state["prompt"]["moment"] == "proposal" and state["prompt"]["plan"] != plan
+    assert page.locator("svg#world polyline.plan").get_attribute("data-cells") == " ".join(
+        f"{r},{t}" for r, t in state["prompt"]["plan"]
+    )

@@ -158,6 +158,7 @@ def prompt_state(prompt: Prompt, prompt_id: int) -> dict[str, Any]:
         "shft": bool(shft),
         "goal": None if prompt.goal is None else cell(prompt.goal),
         "overridden": [int(a) for a in prompt.overridden],
+        "plan": [cell(c) for c in prompt.plan],
         "allowed": {
             "rating": prompt.allowed.rating,
             "override": prompt.allowed.override,

@@ -115,6 +115,9 @@ class WebOperator:
         procedure: what the questionnaire asks besides Table 3 (NASA-TLX, a comment).
     """
 
+    shows_plan = True
+    """The page draws the autonomy's plan with each proposal (the session computes it)."""
+
     def __init__(
         self,
         layout: Layout,

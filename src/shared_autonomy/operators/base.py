@@ -72,3 +72,14 @@ class Pausable(Protocol):
 
     def paused_s(self) -> float:
         """Seconds spent paused so far (monotonic, cumulative)."""
+
+
+@runtime_checkable
+class ShowsPlan(Protocol):
+    """An operator that shows the person the autonomy's plan with each proposal (the
+    console's, when ``shows_plan`` is true): the session then puts it in the prompt
+    (:attr:`~shared_autonomy.channels.Prompt.plan`, :mod:`~shared_autonomy.session.plan`).
+    Others, the simulated operators among them, are not given one (it costs a few policy
+    evaluations a proposal)."""
+
+    shows_plan: bool

@@ -67,9 +67,11 @@ from shared_autonomy.operators.base import (
     Operator,
     OperatorGone,
     Pausable,
+    ShowsPlan,
 )
 from shared_autonomy.robot.backend import RobotBackend
 from shared_autonomy.session.decision import Decision, PolicyLike, behaviour_prob, checked_prior
+from shared_autonomy.session.plan import planned_cells
 from shared_autonomy.session.records import (
     LastObservation,
     make_transition,
@@ -147,6 +149,8 @@ class Session:
         self._times: list[PromptTime | None] = []
         self._asked: PromptTime | None = None
         self._paused: Callable[[], float] | None = None
+        self._plans = False
+        """Whether the operator shows the autonomy's plan (then each proposal carries one)."""
 
     # ------------------------------------------------------------------ episode
 
@@ -166,6 +170,7 @@ class Session:
         self.timings = []
         operator = self.operator
         self._paused = operator.paused_s if isinstance(operator, Pausable) else None
+        self._plans = isinstance(operator, ShowsPlan) and bool(operator.shows_plan)
         self.n_direct = 0
         self._after.clear()
         self._plan_start = True
@@ -301,6 +306,7 @@ class Session:
         while True:
             remaining = [a for a in range(N_ACTIONS) if mask[a] and a not in overridden]
             last = len(remaining) == 1
+            route = planned_cells(self.env, self.policy, proposal) if self._plans else ()
             self._robot_move(proposal)
             signals = self._ask(
                 Moment.PROPOSAL,
@@ -311,6 +317,7 @@ class Session:
                 prior=shown.prior,
                 goal=shown.goal,
                 overridden=tuple(overridden),
+                plan=route,
             )
             asked = self._asked
             if plan is not None and asked is not None:  # the plan's time, on its first record

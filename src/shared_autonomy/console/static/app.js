@@ -335,7 +335,7 @@
       drawnScene = null;
     }
     const prompt = state.prompt;
-    const scene = { world: state.world, prompt: prompt && { moment: prompt.moment, proposal: prompt.proposal, overridden: prompt.overridden, goal: prompt.goal } };
+    const scene = { world: state.world, prompt: prompt && { moment: prompt.moment, proposal: prompt.proposal, overridden: prompt.overridden, goal: prompt.goal, plan: prompt.plan } };
     const sceneKey = JSON.stringify(scene);
     if (sceneKey === drawnScene) return;
     drawnScene = sceneKey;
@@ -398,6 +398,20 @@
       node("circle", { cx: x, cy: y, r: unit * 0.34, class: "goal", "stroke-width": unit * 0.05, "stroke-dasharray": `${unit * 0.12} ${unit * 0.08}` }, svg);
     }
     const [ex, ey] = g.centre(world.cell);
+    // The autonomy's plan: where the robot goes from here if nobody steps in (the proposal's
+    // cell first), a dotted line through the cell centres, under the arrows.
+    if (prompt && prompt.moment === "proposal" && prompt.plan && prompt.plan.length > 0) {
+      const points = [[ex, ey], ...prompt.plan.map((c) => g.centre(c))];
+      const plan = node("polyline", {
+        points: points.map(([x, y]) => `${x},${y}`).join(" "),
+        class: "plan",
+        "stroke-width": unit * 0.05,
+        "stroke-dasharray": `${unit * 0.02} ${unit * 0.1}`,
+        "data-cells": prompt.plan.map((c) => `${c[0]},${c[1]}`).join(" "),
+      }, svg);
+      node("title", {}, plan).textContent = "the robot's plan: " +
+        prompt.plan.map((c) => `ring ${c[0]}, sector ${c[1]}`).join(" → ");
+    }
     const arrow = (code, cls) => {
       const delta = [[0, 1], [0, -1], [1, 0], [-1, 0]][code];
       const [tx, ty] = g.centre([world.cell[0] + delta[0], world.cell[1] + delta[1]]);
