@@ -540,3 +540,52 @@ def test_an_operator_that_shows_the_plan_gets_one_with_each_proposal() -> None:
         # is the next best: the fixed prior's own continuation, six moves.
         assert proposal.plan == ((0, -1), (0, -2), (0, -3), (0, -2), (0, -3), (0, -2))
         assert session.env.cell == (0, -1) and session.env.state.steps[0] == 1
+
+
+@pytest.mark.parametrize(
+    "experiment", ["EXP-1", "EXP-4", "EXP-5", "EXP-5:blend", "EXP-5:hindsight"]
+)
+def test_the_robot_keeps_to_its_drawn_plan_while_no_one_steps_in(experiment: str) -> None:
+    """The plan's next cell is where the next step's proposal goes, in every condition: the
+    plan showed π0's own moves, which SHFT and the blends then left (1 in 98 kept under a
+    blend), so a person could have read the condition from the page."""
+    from shared_autonomy.channels import get_experiment
+    from shared_autonomy.env.geometry import next_cell
+    from shared_autonomy.policy import load_base_policy
+
+    class Steering(ScriptedOperator):  # a direct action at each plan start, then Good, and an
+        shows_plan = True  # override at every third proposal
+
+        def __init__(self) -> None:
+            super().__init__([])
+            self.seen: list[Any] = []
+
+        def respond(self, prompt: Any) -> Signals:
+            self.seen.append(prompt)
+            if prompt.moment is Moment.PLAN_START:
+                allowed = [a for a in range(4) if prompt.world.mask[a]]
+                return Signals(direct_action=allowed[len(self.seen) % len(allowed)])
+            if prompt.moment is Moment.PROPOSAL:
+                third = len(self.seen) % 3 == 0 and prompt.allowed.override
+                return Signals(override=True) if third else Signals(rating=1)
+            return Signals()
+
+    policy = load_base_policy("paper")
+    operator = Steering()
+    session = Session(
+        FellerBuncherEnv(encoder=policy.encoder_name), policy, operator, get_experiment(experiment)
+    )
+    session.reset(seed=2)
+    executed, following = [], []
+    while not session.done:
+        before = len(operator.seen)
+        session.step()
+        shown = [p for p in operator.seen[before:] if p.moment is Moment.PROPOSAL]
+        following.append(shown[0])
+        executed.append(shown[-1])
+    pairs = [
+        (shown.plan[1], next_cell(after.world.cell, after.proposal))
+        for shown, after in zip(executed, following[1:], strict=False)
+        if len(shown.plan) > 1
+    ]
+    assert len(pairs) > 20 and all(planned == went for planned, went in pairs)

@@ -306,7 +306,11 @@ class Session:
         while True:
             remaining = [a for a in range(N_ACTIONS) if mask[a] and a not in overridden]
             last = len(remaining) == 1
-            route = planned_cells(self.env, self.policy, proposal) if self._plans else ()
+            route = (
+                planned_cells(self.env, self.policy, self.arbitration, self.shft, proposal)
+                if self._plans
+                else ()
+            )
             self._robot_move(proposal)
             signals = self._ask(
                 Moment.PROPOSAL,

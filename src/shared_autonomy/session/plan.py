@@ -2,55 +2,82 @@
 nobody stepped in (SPEC §4: "the autonomy-to-human channel shows the proposed action and the
 plan").
 
-The plan is the proposed action, then at each state it reaches the policy's most likely
-action there, played on a copy of the world (the world itself and the robot do not move), up
-to :data:`PLAN_STEPS` moves or the first grab, unload or end of the episode: the next leg of
-the task as the autonomy sees it now. Beyond the proposal it is π0's own continuation; an
-open short-horizon step shapes the proposal, not the moves after it. The console draws it;
-the simulated operators do not read it, and it is computed only for an operator that shows
-it (:attr:`~shared_autonomy.operators.base.Operator.shows_plan`).
+The plan is the proposed action, then at each state it reaches the action the session itself
+would propose there without any human input: π0's probabilities, through the run's
+arbitration with the short-horizon step as it stands (a copy of it: an SH step closes when
+its goal is reached, as it would). It is played on a copy of the world (the world itself, the
+robot, the arbitration's learning and the session's records do not move), up to
+:data:`PLAN_STEPS` moves or the first grab, unload or end of the episode: the next leg of the
+task as the autonomy sees it now. So the robot keeps to its drawn plan in every condition
+while no one steps in; a plan that showed π0's own moves under SHFT or a blend was wrong
+there only, which a person could have read the condition from.
 
+The console draws it; the simulated operators do not read it, and it is computed only for an
+operator that shows it (:class:`~shared_autonomy.operators.base.ShowsPlan`).
+
+>>> from shared_autonomy.arbitration import make_arbitration
 >>> from shared_autonomy.env import Action, FellerBuncherEnv
+>>> from shared_autonomy.inference import ShortHorizonStep
 >>> from shared_autonomy.session import UniformPolicy
 >>> env = FellerBuncherEnv()
 >>> _ = env.reset(seed=0)
->>> planned_cells(env, UniformPolicy(), int(Action.F))  # the tree at [1, 0] is grabbed
+>>> none, shft = make_arbitration("none", env.layout), ShortHorizonStep(env.layout)
+>>> planned_cells(env, UniformPolicy(), none, shft, int(Action.F))  # grabs the tree at [1, 0]
 ((1, 0),)
->>> planned_cells(env, UniformPolicy(), int(Action.L), steps=3)  # L, then the first best: L
+>>> planned_cells(env, UniformPolicy(), none, shft, int(Action.L), steps=3)  # then L: first best
 ((0, 1), (0, 2), (0, 3))
 """
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
+from shared_autonomy.arbitration.base import Arbitration
 from shared_autonomy.env.feller_buncher import FellerBuncherEnv
 from shared_autonomy.env.layout import Cell
 from shared_autonomy.env.world import step_one
-from shared_autonomy.session.decision import PolicyLike
+from shared_autonomy.inference.short_horizon import ShortHorizonStep
+from shared_autonomy.session.decision import PolicyLike, checked_prior
+from shared_autonomy.session.records import situation_of
 
 PLAN_STEPS = 6
 """Most moves a plan shows: the next leg of a paper-layout trip (the far tree is 5 away)."""
 
 
 def planned_cells(
-    env: FellerBuncherEnv, policy: PolicyLike, first: int, steps: int = PLAN_STEPS
+    env: FellerBuncherEnv,
+    policy: PolicyLike,
+    arbitration: Arbitration,
+    shft: ShortHorizonStep,
+    first: int,
+    steps: int = PLAN_STEPS,
 ) -> tuple[Cell, ...]:
     """The cells the robot would move through from ``env``'s state if it took ``first`` and
-    then, at each state reached, ``policy``'s most likely action (ties: the lowest code), up
-    to ``steps`` moves or the first grab, unload or end of the episode."""
+    then, at each state reached, what ``arbitration`` makes of ``policy`` there with the
+    short-horizon step ``shft`` and no human input (its most likely action, ties to the
+    lowest code), up to ``steps`` moves or the first grab, unload or end of the episode.
+    Nothing of ``env``, ``arbitration`` or ``shft`` changes."""
     tables, layout = env.tables, env.layout
-    state = env.state.copy()
-    size = env.encoder.size(tables)
+    ahead = copy.copy(shft)  # its attributes are replaced, never changed in place
+    real = env.state
+    env.state = real.copy()  # the world ahead, on a copy; the real one is put back below
     cells: list[Cell] = []
     action = int(first)
-    for _ in range(steps):
-        events = step_one(tables, state, action)
-        here = int(state.cell[0])
-        cells.append(layout.cell_at(here))
-        ended = int(state.stored[0]) == tables.n_objects or int(state.steps[0]) >= env.max_steps
-        if events.grabbed or events.unloaded or ended:
-            break
-        obs = env.encoder.encode_one(tables, state, size)
-        action = int(np.argmax(policy.probabilities(obs, tables.masks[here])))
+    try:
+        for _ in range(steps):
+            events = step_one(tables, env.state, action)
+            cells.append(layout.cell_at(int(env.state.cell[0])))
+            stored = int(env.state.stored[0]) == tables.n_objects
+            if events.grabbed or events.unloaded or stored or env.state.steps[0] >= env.max_steps:
+                break
+            obs, mask = env.observe(), env.action_masks()
+            prior = np.asarray(policy.probabilities(obs, mask), dtype=np.float64)
+            checked_prior(prior, mask, policy)
+            probs = arbitration.arbitrate(situation_of(env, prior, mask, None, ahead)).probs
+            ranked = [float(p) for p in probs]
+            action = ranked.index(max(ranked))  # the session's proposal: the first maximum
+    finally:
+        env.state = real
     return tuple(cells)
