@@ -405,8 +405,8 @@
       const plan = node("polyline", {
         points: points.map(([x, y]) => `${x},${y}`).join(" "),
         class: "plan",
-        "stroke-width": unit * 0.05,
-        "stroke-dasharray": `${unit * 0.02} ${unit * 0.1}`,
+        "stroke-width": unit * 0.07,
+        "stroke-dasharray": `${unit * 0.01} ${unit * 0.12}`,
         "data-cells": prompt.plan.map((c) => `${c[0]},${c[1]}`).join(" "),
       }, svg);
       node("title", {}, plan).textContent = "the robot's plan: " +
