@@ -153,13 +153,14 @@ def test_a_pause_refuses_every_answer_and_is_not_part_of_the_decision_time(
     assert {b["hint"] for b in paused["buttons"].values()} == {PAUSED}
     assert op.press("Good") == PAUSED
     assert op.submit(state["prompt"]["id"], op_signals_good()) == PAUSED
-    time.sleep(0.6)
+    time.sleep(2.0)  # long beside an answer given right after the resume, on a busy machine too
     assert op.resume() is None and op.resume() == "the study is not paused"
-    assert op.paused_s() >= 0.6
+    assert op.paused_s() >= 2.0
     frames = run_through(console)
     assert console.worker.report_dir is None and console.operator.snapshot()["report"] is None
     first = frames["steps"].sort_values("step").iloc[0]
-    assert first.decision_s < 0.5  # answered right after the resume: the pause is left out
+    # Answered right after the resume: with the 2 s pause counted it would be above 2 s.
+    assert first.decision_s < 1.5
     assert first.shown_s >= 0
 
 
