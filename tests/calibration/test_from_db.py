@@ -149,7 +149,7 @@ def test_a_fitted_direct_rate_reaches_the_population_and_its_people() -> None:
     from shared_autonomy.operators.population import PopulationConfig, draw_population
 
     values = {"leniency": 0.1, "override_propensity": 0.05, "feedback_noise": 0.0}
-    values |= {"rationality": 4.0, "mistake_rate": 0.0, "direct_rate": 0.0}
+    values |= {"rationality": 4.0, "mistake_rate": 0.0, "direct_rate": 0.0, "skip_rate": 0.25}
     people = [SimpleNamespace(**values, arc_first=True)]
     population, kept = population_around(people)  # type: ignore[arg-type]
     assert population.direct_rate == (0.0, 0.02) and "direct_rate" not in kept
@@ -158,3 +158,5 @@ def test_a_fitted_direct_rate_reaches_the_population_and_its_people() -> None:
     default = PopulationConfig()
     assert "direct_rate" not in default.settings()  # a study stored before it resumes
     assert {p.params.direct_rate for p in draw_population(5, 3, 0, default)} == {1.0}
+    # Skipped ratings reach the population as well, around the people's fitted rate.
+    assert population.skip_rate == (0.23, 0.27) and "skip_rate" in population.settings()

@@ -84,7 +84,22 @@ def test_without_direct_actions_their_parameters_have_no_evidence() -> None:
     fit = fit_person("P", answers, layout.objects)
     assert fit.windows == 0
     assert fit.rationality is None and fit.mistake_rate is None and fit.direct_rate is None
-    assert set(fit.values()) == {"leniency", "override_propensity", "feedback_noise"}
+    assert set(fit.values()) == {"leniency", "override_propensity", "feedback_noise", "skip_rate"}
+    assert fit.skip_rate == 0.0  # this person rated every action
+
+
+def test_the_share_of_unrated_proposals_is_the_skip_rate() -> None:
+    """A person who leaves ratings out: their rate was not fitted (every calibrated population
+    rated every action), and the unrated answers only counted as missing."""
+    layout = load_layout("paper")
+    results = _episodes(replace(TRUE, skip_rate=0.3), "EXP-1", 4)
+    answers = [
+        episode_answers(layout, EXPERIMENTS["EXP-1"], records_of(r.transitions)) for r in results
+    ]
+    fit = fit_person("P", answers, layout.objects)
+    shown = [p for a in answers for p in a.proposals]
+    assert fit.skip_rate == sum(p.rating == 0 for p in shown) / len(shown)
+    assert fit.skip_rate == pytest.approx(0.3, abs=0.1)
 
 
 def test_replays_refuse_records_that_do_not_fit() -> None:

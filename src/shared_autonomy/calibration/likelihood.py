@@ -18,13 +18,15 @@ The model is :class:`~shared_autonomy.operators.SimulatedOperator`'s, term for t
   ``p(a) ∝ exp(−rationality · cost(a))``, ``cost`` the distance to the goal after ``a``, +2
   for grabbing another object, −0.5 for the person's own route step.
 
-The order and the route are discrete: every order of the ``K`` objects (``K!``, refused for
-``K > 6``) and both routes are tried, the continuous parameters maximised for each (L-BFGS-B
-with bounds, :func:`scipy.optimize.minimize`), and the best kept. Goal changes and myopia are
-not in the likelihood (the person is taken to keep one order for the whole study), and a
-skipped rating (0) counts as missing, not as evidence. A lapse of :data:`LAPSE` is mixed into
-every proposal's answer, so that one answer the model rules out (overriding one's own action)
-costs a hypothesis dearly without making it impossible.
+The order and the route are discrete: every order of the ``K`` objects (``K!``, refused for ``K
+> 6``) and both routes are tried, the continuous parameters maximised for each (L-BFGS-B with
+bounds, :func:`scipy.optimize.minimize`), and the best kept. Goal changes and myopia are not in
+the likelihood (the person is taken to keep one order for the whole study). A skipped rating (0)
+is missing evidence of the opinion; how often the person skipped is ``skip_rate`` (the operator
+skips independently of the opinion and of overriding, so its estimate is the share of unrated
+proposals, whatever the hypothesis). A lapse of :data:`LAPSE` is mixed into every proposal's
+answer, so that one answer the model rules out (overriding one's own action) costs a hypothesis
+dearly without making it impossible.
 
 The data enter only through counts (proposals) and per-window costs (direct actions), so a
 hypothesis is scored in a few vectorised operations and equal counts are optimised once.
@@ -91,6 +93,8 @@ class FittedPerson:
     rationality: float | None
     mistake_rate: float | None
     direct_rate: float | None
+    skip_rate: float | None
+    """Share of proposals left unrated (``None`` without proposals)."""
     log_likelihood: float
     proposals: int
     """Proposal prompts answered."""
@@ -112,6 +116,7 @@ FITTED = (
     "rationality",
     "mistake_rate",
     "direct_rate",
+    "skip_rate",
 )
 """The continuous parameters :func:`fit_person` estimates."""
 
@@ -148,6 +153,7 @@ class _Features:
         overridden = np.array([int(p.override) for p in proposals], dtype=np.int64)
         # The answer's cell within its opinion class: rating × overridden × override state.
         self.p_answer = (self.p_rating * 2 + overridden) * 3 + self.p_state
+        self.n_skipped = int((self.p_rating == _RATINGS.index(0)).sum())
         self.d_standing, self.d_storage = _goal_inputs([w.world for w in used], objects)
         self.d_cost = np.array(
             [[[_costs(w, g, r) for r in routes] for g in _goals(w.world, objects)] for w in used],
@@ -335,6 +341,8 @@ def fit_person(
 
 def _best_hypothesis(name: str, data: _Features, k: int) -> FittedPerson:
     direct_rate, window_ll = _bernoulli(data.n_used, data.n_windows)
+    skip_rate, skip_ll = _bernoulli(data.n_skipped, data.n_proposals)  # the same for every
+    window_ll += skip_ll  # hypothesis: it moves the log-likelihood, not the argmax
     proposal_cache: dict[bytes, tuple[NDArray[np.float64], float]] = {}
     direct_cache: dict[bytes, tuple[NDArray[np.float64], float]] = {}
     scored: list[tuple[float, tuple[int, ...], bool, NDArray[np.float64], NDArray[np.float64]]] = []
@@ -376,6 +384,7 @@ def _best_hypothesis(name: str, data: _Features, k: int) -> FittedPerson:
         rationality=float(d_theta[0]) if data.n_used else None,
         mistake_rate=float(d_theta[1]) if data.n_used else None,
         direct_rate=direct_rate,
+        skip_rate=skip_rate,
         log_likelihood=float(log_l),
         proposals=data.n_proposals,
         windows=data.n_windows,

@@ -49,6 +49,7 @@ POPULATION_FIELDS = {
     "rationality": RATIONALITY_BOUNDS,
     "mistake_rate": (0.0, 1.0),
     "direct_rate": (0.0, 1.0),
+    "skip_rate": (0.0, 1.0),
 }
 
 
