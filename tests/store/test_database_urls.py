@@ -45,9 +45,11 @@ def test_a_sqlite_uri_is_left_to_sqlite(tmp_path: Path) -> None:
 def test_a_driver_shared_autonomy_does_not_install_is_named_with_the_url_to_write(
     url: str, fix: str
 ) -> None:
-    """``postgresql+psycopg2://`` was accepted, then failed with ModuleNotFoundError."""
-    with pytest.raises(ConfigError, match=fix):
-        database_url(url)
+    """``postgresql+psycopg2://`` was accepted, then failed with ModuleNotFoundError (and a
+    read-only command read ``sqlite+aiosqlite://`` with SQLite's own module, unasked)."""
+    for create in (True, False):
+        with pytest.raises(ConfigError, match=fix):
+            database_url(url, create=create)
 
 
 def _new_database(server: str) -> str:

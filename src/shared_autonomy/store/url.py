@@ -162,15 +162,6 @@ def database_url(target: str | Path, create: bool = True) -> URL:
             f"study database {text!r} is an in-memory database, which keeps nothing once the "
             "command ends: give a file path (study.sqlite) or sqlite:///study.sqlite"
         )
-    uri = str(url.query.get("uri", "")).lower() in ("true", "1") or str(url.database).startswith(
-        "file:"
-    )
-    if url.drivername.startswith("sqlite") and url.database is not None and not uri:
-        # The checks of a path (a read-only command given a URL of a missing file made it); a
-        # SQLite URI (``file:…?mode=ro&uri=true``) is SQLite's to open as it says.
-        _check_sqlite_file(text, Path(url.database).expanduser(), create)
-        if not create and not url.query:
-            return _reading(text, Path(url.database).expanduser())
     if url.drivername in {"postgresql", "postgres"}:
         url = url.set(drivername="postgresql+psycopg")
     if url.drivername not in {"sqlite", "sqlite+pysqlite", "postgresql+psycopg"}:
@@ -185,6 +176,15 @@ def database_url(target: str | Path, create: bool = True) -> URL:
             f"study database {text!r}: {url.drivername!r} is not supported; use a SQLite path "
             "or a postgresql:// URL"
         )
+    uri = str(url.query.get("uri", "")).lower() in ("true", "1") or str(url.database).startswith(
+        "file:"
+    )
+    if url.drivername.startswith("sqlite") and url.database is not None and not uri:
+        # The checks of a path (a read-only command given a URL of a missing file made it); a
+        # SQLite URI (``file:…?mode=ro&uri=true``) is SQLite's to open as it says.
+        _check_sqlite_file(text, Path(url.database).expanduser(), create)
+        if not create and not url.query:
+            return _reading(text, Path(url.database).expanduser())
     return url
 
 
