@@ -96,16 +96,20 @@ def planner_bytes(layout: Layout, horizon: int | None = None) -> int:
     >>> planner_bytes(load_layout("paper"))  # 40 cells × 2 loads × 2^3 standing, 101 stages
     721920
     """
-    states = layout.n_cells * (layout.capacity + 1) * (1 << len(layout.objects))
-    stages = (layout.max_steps if horizon is None else horizon) + 1
+    states, stages = _sizes(layout, horizon)
     return 8 * states * (10 * N_ACTIONS + stages)
+
+
+def _sizes(layout: Layout, horizon: int | None) -> tuple[int, int]:
+    """The planner's states (cells × loads × standing subsets) and stages (horizon + 1)."""
+    states = layout.n_cells * (layout.capacity + 1) * (1 << len(layout.objects))
+    return states, (layout.max_steps if horizon is None else horizon) + 1
 
 
 def _check_budget(layout: Layout, horizon: int | None = None) -> None:
     need = planner_bytes(layout, horizon)
     if need > PLANNER_BUDGET_BYTES:
-        states = layout.n_cells * (layout.capacity + 1) * (1 << len(layout.objects))
-        stages = (layout.max_steps if horizon is None else horizon) + 1
+        states, stages = _sizes(layout, horizon)
         raise ConfigError(
             f"layout {layout.name!r} is too big to plan exactly: its {layout.n_cells} cells × "
             f"{layout.capacity + 1} loads (task.capacity + 1) × 2^{len(layout.objects)} standing "

@@ -17,6 +17,7 @@ from shared_autonomy.errors import ConfigError
 from shared_autonomy.files import check_out
 
 if TYPE_CHECKING:  # imported where used: torch is not needed to build the parser
+    from shared_autonomy.env.layout import Layout
     from shared_autonomy.pretrain import Evaluation
 
 
@@ -137,7 +138,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_suboptimal(args: argparse.Namespace) -> int:
-    from shared_autonomy.env.layout import load_layout
     from shared_autonomy.suboptimal import HabitConfig, pretrain_suboptimal
 
     given = [
@@ -163,8 +163,7 @@ def _run_suboptimal(args: argparse.Namespace) -> int:
     except ConfigError as error:
         raise renamed(error, _FLAGS) from None
     habit = HabitConfig()
-    layout = load_layout(args.layout)
-    _check_world(args.layout, args.encoder or "rich")
+    layout = _check_world(args.layout, args.encoder or "rich")
     out = _checkpoint_out(args.out or Path(f"pretrained_{layout.name}.pt"))
     status = Console(stderr=True).status("pre-training without a human, then the handicap")
     with status, _nothing_written_if_interrupted(out):
@@ -187,15 +186,16 @@ def _run_suboptimal(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_world(layout: str, encoder: str) -> None:
-    """The layout and the encoder exist, before the progress bar is drawn."""
+def _check_world(layout: str, encoder: str) -> Layout:
+    """The layout (returned) and the encoder exist, before the progress bar is drawn."""
     from shared_autonomy.env import get_encoder, load_layout
 
-    load_layout(layout)
+    world = load_layout(layout)
     try:
         get_encoder(encoder)
     except ConfigError as error:
         raise ConfigError(f"--encoder: {error}") from None
+    return world
 
 
 @contextmanager

@@ -338,11 +338,7 @@ def _validate_numbers(layout: Layout, where: str) -> None:
 
 
 def _cell(value: Any, name: str, where: str) -> Cell:
-    if (
-        not isinstance(value, list | tuple)
-        or len(value) != 2
-        or not all(isinstance(v, int) and not isinstance(v, bool) for v in value)
-    ):
+    if not _is_cell(value):
         raise LayoutError(
             f"{where}: field '{name}' = {value!r} must be a cell [r, θ] of 2 integers"
         )
@@ -453,7 +449,7 @@ def layout_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Layout:
         )
     grid, task = _grid_and_task(data, where)
     rings = grid["rings"]
-    if not isinstance(rings, int) or isinstance(rings, bool):
+    if not _is_int(rings):
         raise LayoutError(f"{where}: field 'grid.rings' = {rings!r} must be an integer")
     sectors = _cell(grid["sectors"], "grid.sectors", where)
     objects_raw = task["objects"]
@@ -465,7 +461,7 @@ def layout_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Layout:
     ints = {}
     for item, default in (("capacity", 1), ("max_steps", 100)):
         value = task.get(item, default)
-        if not isinstance(value, int) or isinstance(value, bool):
+        if not _is_int(value):
             raise LayoutError(f"{where}: field 'task.{item}' = {value!r} must be an integer")
         ints[item] = value
     description = data.get("description", "")

@@ -93,10 +93,10 @@ class PretrainConfig(PPOConfig):
                 f"budget is spent a batch of num_envs × rollout_steps = {batch} steps at a time; "
                 f"give at least {batch}"
             )
-        if self.num_envs * self.rollout_steps < 2 * self.minibatches:
+        if batch < 2 * self.minibatches:
             raise ConfigError(
                 f"PretrainConfig: batch num_envs × rollout_steps = "
-                f"{self.num_envs * self.rollout_steps} is smaller than 2 × minibatches = "
+                f"{batch} is smaller than 2 × minibatches = "
                 f"{2 * self.minibatches}: each minibatch needs at least 2 samples (its "
                 "advantages are normalised by their spread); raise --num-envs or --rollout-steps"
             )

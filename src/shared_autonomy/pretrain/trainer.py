@@ -101,7 +101,7 @@ class _Trainer:
         best: tuple[float, Policy] | None = None
         last: Evaluation | None = None
         batch_steps = cfg.num_envs * cfg.rollout_steps
-        while steps == 0 or steps + batch_steps <= cfg.total_steps:
+        while steps + batch_steps <= cfg.total_steps:  # at least once: total >= one batch
             rollout, obs, info, plan_start = self._rollout(obs, info, plan_start)
             steps += batch_steps
             self._update(rollout)

@@ -66,6 +66,26 @@ def checked_prior(probs: NDArray[np.float64], mask: NDArray[np.bool_], policy: o
     )
 
 
+def policy_prior(
+    policy: PolicyLike, obs: NDArray[np.float32], mask: NDArray[np.bool_]
+) -> FloatArray:
+    """π0 at an encoded state: ``policy``'s probabilities, refused (:func:`checked_prior`)
+    unless a distribution on the permissible actions."""
+    prior = np.asarray(policy.probabilities(obs, mask), dtype=np.float64)
+    checked_prior(prior, mask, policy)
+    return prior
+
+
+def proposal_of(probs: FloatArray) -> int:
+    """The action proposed by ``probs``: its ``argmax``, the first maximum (as ``np.argmax``).
+
+    >>> proposal_of(np.array([0.2, 0.4, 0.4, 0.0]))
+    1
+    """
+    values = probs.tolist()
+    return values.index(max(values))  # type: ignore[no-any-return]
+
+
 @dataclass(frozen=True, eq=False)
 class Decision:
     """The autonomy's decision at ``s``: what it shows, and what every record of the step shares."""
@@ -85,9 +105,8 @@ class Decision:
 
     @property
     def proposal(self) -> int:
-        """``argmax`` of :attr:`probs` (the first maximum, as ``np.argmax``)."""
-        probs = self.probs.tolist()
-        return probs.index(max(probs))  # type: ignore[no-any-return]
+        """``argmax`` of :attr:`probs` (:func:`proposal_of`)."""
+        return proposal_of(self.probs)
 
     @property
     def source(self) -> Source:

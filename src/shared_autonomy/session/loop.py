@@ -70,7 +70,7 @@ from shared_autonomy.operators.base import (
     ShowsPlan,
 )
 from shared_autonomy.robot.backend import RobotBackend
-from shared_autonomy.session.decision import Decision, PolicyLike, behaviour_prob, checked_prior
+from shared_autonomy.session.decision import Decision, PolicyLike, behaviour_prob, policy_prior
 from shared_autonomy.session.plan import planned_cells
 from shared_autonomy.session.records import (
     LastObservation,
@@ -417,9 +417,7 @@ class Session:
         permissible actions)."""
         env = self.env
         obs, mask = self._after.observe(env), env.action_masks()
-        prior = np.asarray(self.policy.probabilities(obs, mask), dtype=np.float64)
-        checked_prior(prior, mask, self.policy)
-        return obs, mask, prior
+        return obs, mask, policy_prior(self.policy, obs, mask)
 
     def _ask(self, moment: Moment, allowed: Allowed, **shown: object) -> Signals:
         view = self._view if self._view is not None else self.world_view()

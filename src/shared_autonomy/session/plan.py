@@ -37,9 +37,8 @@ import numpy as np
 from shared_autonomy.arbitration.base import Arbitration
 from shared_autonomy.env.feller_buncher import FellerBuncherEnv
 from shared_autonomy.env.layout import Cell
-from shared_autonomy.env.world import step_one
 from shared_autonomy.inference.short_horizon import ShortHorizonStep
-from shared_autonomy.session.decision import PolicyLike, checked_prior
+from shared_autonomy.session.decision import PolicyLike, policy_prior, proposal_of
 from shared_autonomy.session.records import situation_of
 
 PLAN_STEPS = 6
@@ -59,7 +58,6 @@ def planned_cells(
     short-horizon step ``shft`` and no human input (its most likely action, ties to the
     lowest code), up to ``steps`` moves or the first grab, unload or end of the episode.
     Nothing of ``env``, ``arbitration`` or ``shft`` changes."""
-    tables, layout = env.tables, env.layout
     ahead = copy.copy(shft)  # its attributes are replaced, never changed in place
     real = env.state
     env.state = real.copy()  # the world ahead, on a copy; the real one is put back below
@@ -67,17 +65,14 @@ def planned_cells(
     action = int(first)
     try:
         for _ in range(steps):
-            events = step_one(tables, env.state, action)
-            cells.append(layout.cell_at(int(env.state.cell[0])))
-            stored = int(env.state.stored[0]) == tables.n_objects
-            if events.grabbed or events.unloaded or stored or env.state.steps[0] >= env.max_steps:
+            done = env.advance(action)
+            cells.append(env.cell)
+            if done.events.grabbed or done.events.unloaded or done.terminated or done.truncated:
                 break
-            obs, mask = env.observe(), env.action_masks()
-            prior = np.asarray(policy.probabilities(obs, mask), dtype=np.float64)
-            checked_prior(prior, mask, policy)
-            probs = arbitration.arbitrate(situation_of(env, prior, mask, None, ahead)).probs
-            ranked = [float(p) for p in probs]
-            action = ranked.index(max(ranked))  # the session's proposal: the first maximum
+            mask = env.action_masks()
+            prior = policy_prior(policy, done.obs, mask)
+            answer = arbitration.arbitrate(situation_of(env, prior, mask, None, ahead))
+            action = proposal_of(np.asarray(answer.probs, dtype=np.float64))
     finally:
         env.state = real
     return tuple(cells)

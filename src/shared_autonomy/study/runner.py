@@ -89,8 +89,8 @@ def _open_study(
         episodes=config.episodes,
         settings={**config.settings(), "steps": "all" if record_steps else "none"},
     )
-    _refuse_another_study(db, record, every_run)
     database_url(db)  # the --db checks (and its folder made) before the lease beside it
+    _refuse_another_study(db, record, every_run)
     lease = hold_study(db) if exclusive else Lease()
     try:
         store = StudyStore(db)
@@ -116,16 +116,12 @@ def _refuse_another_study(db: str | Path, record: StudyRecord, every_run: bool =
     writer's own checks and messages."""
     if "://" not in str(db) and not Path(db).expanduser().is_file():
         return
-    database_url(db)  # refuses a read-only or another program's file first, changing nothing
-    try:
+    try:  # the caller ran the --db checks (read-only, another program's file) already
         reader = StudyStore(db, create=False)
     except ConfigError:
         return
     try:
-        try:
-            reader.check_schema_version()  # first: a newer schema may have changed the rest
-        except SQLAlchemyError:
-            return
+        reader.check_schema_version()  # first: a newer schema may have changed the rest
         reader.check_study(record)
         if every_run:
             reader.check_resumable()
